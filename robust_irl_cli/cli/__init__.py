@@ -1,0 +1,46 @@
+"""The ``rirl`` command line: a thin Typer app; each command lives in its own module.
+
+Results go to stdout, progress and diagnostics to stderr. A ``UserError`` (bad input)
+becomes one line on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Optional
+
+import typer
+
+from .. import __version__
+from . import domain as domain_cmd
+from .common import run_cli
+
+app = typer.Typer(
+    name="rirl",
+    help="Robust inverse reinforcement learning from noisy robot sensor logs.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"rirl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        Optional[bool],
+        typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit."),
+    ] = None,
+) -> None:
+    """Robust-IRL: learn a patroller's reward when its states and actions are hidden."""
+
+
+app.command("domain")(domain_cmd.domain)
+
+
+def main() -> None:
+    run_cli(app)

@@ -1,0 +1,56 @@
+"""Shared CLI plumbing: option types, error handling, output helpers."""
+
+from __future__ import annotations
+
+import json
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+
+from ..config import Config, load_config
+from ..errors import UserError
+
+ConfigArg = Annotated[
+    Path, typer.Argument(help="The experiment config (YAML), e.g. configs/patrol.yaml.", show_default=False)
+]
+SetOption = Annotated[
+    Optional[list[str]],
+    typer.Option("--set", help="Override a config key, e.g. --set domain.slip=0.2 (repeatable)."),
+]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
+
+
+def fail(message: str) -> None:
+    """Print one line on stderr and exit 2."""
+    typer.echo(f"rirl: error: {message}", err=True)
+    raise typer.Exit(2)
+
+
+@contextmanager
+def user_errors():
+    """Inside a command: a ``UserError`` becomes one line on stderr and exit code 2."""
+    try:
+        yield
+    except UserError as exc:
+        fail(str(exc))
+
+
+def load(config: Path, overrides: list[str] | None) -> Config:
+    with user_errors():
+        return load_config(config, overrides or ())
+
+
+def print_json(obj: Any) -> None:
+    typer.echo(json.dumps(obj, indent=2, sort_keys=True))
+
+
+def run_cli(app: typer.Typer) -> None:
+    """Run the app, turning any ``UserError`` that escapes a command into exit code 2."""
+    try:
+        app()
+    except UserError as exc:
+        typer.echo(f"rirl: error: {exc}", err=True)
+        sys.exit(2)

@@ -1,0 +1,135 @@
+"""M-step: maximum (causal) entropy IRL as the convex dual over reward weights.
+
+``minimise_theta  log Z(theta) - theta . target + l2/2 |theta|^2``, whose gradient
+is ``E_theta[sum_{i<H} phi(s_i, a_i)] - target + l2 theta`` (``planning.dual_and_gradient``).
+At the optimum with ``l2 = 0`` the model's feature expectation equals the target
+(moment matching).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.optimize as opt
+
+from .mdp import TabularMDP
+from .planning import dual_and_gradient
+
+Method = Literal["lbfgs", "expgrad"]
+
+
+@dataclass(frozen=True)
+class MaxEntResult:
+    """Outcome of ``maxent_irl``.
+
+    Attributes:
+        theta: learned weights ``(K,)``.
+        feature_gap: ``E_theta[sum phi] - target`` at ``theta``, ``(K,)`` (with l2 > 0
+            it equals ``-l2 theta`` at the optimum, not 0).
+        gradient_norm: max-norm of the dual's gradient at ``theta``.
+        dual: the dual objective at ``theta``.
+        iterations: optimiser iterations.
+        evaluations: dual/gradient evaluations (each a soft backup + forward pass).
+        converged: whether ``gradient_norm <= tol``.
+    """
+
+    theta: np.ndarray
+    feature_gap: np.ndarray
+    gradient_norm: float
+    dual: float
+    iterations: int
+    evaluations: int
+    converged: bool
+
+
+def maxent_irl(
+    mdp: TabularMDP,
+    target_features: np.ndarray,
+    horizon: int,
+    *,
+    l2: float = 0.0,
+    method: Method = "lbfgs",
+    initial: np.ndarray | None = None,
+    start_distribution: np.ndarray | None = None,
+    tol: float = 1e-8,
+    max_iter: int = 500,
+    step_size: float = 0.5,
+) -> MaxEntResult:
+    """Fit reward weights whose soft-optimal policy matches ``target_features``.
+
+    Args:
+        mdp: the known MDP (its ``initial`` is the start distribution unless
+            ``start_distribution`` is given).
+        target_features: expected feature counts summed over ``horizon`` epochs, ``(K,)``.
+        horizon: H, the window length the counts were summed over.
+        l2: ridge weight; keeps theta finite when the target lies on the boundary of
+            what any policy can produce (a deterministic expert).
+        method: ``"lbfgs"`` (L-BFGS-B with the exact gradient) or ``"expgrad"``
+            (the paper's exponentiated gradient, in its signed EG+- form).
+        initial: warm start ``theta (K,)``; zeros if omitted.
+        tol: convergence threshold on the gradient's max-norm.
+        step_size: expgrad's base step (scaled by 1/sqrt(t) and the feature scale).
+    """
+    target = np.asarray(target_features, dtype=np.float64)
+    k = mdp.num_features
+    if target.shape != (k,):
+        raise ValueError(f"target_features: expected shape ({k},), got {target.shape}")
+    if not np.all(np.isfinite(target)):
+        raise ValueError("target_features: contains NaN or infinity")
+    if l2 < 0:
+        raise ValueError(f"l2: must be >= 0, got {l2}")
+    theta0 = np.zeros(k) if initial is None else np.asarray(initial, dtype=np.float64).copy()
+    if theta0.shape != (k,) or not np.all(np.isfinite(theta0)):
+        raise ValueError(f"initial: expected finite theta of shape ({k},)")
+    evaluations = 0
+
+    def fun(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        nonlocal evaluations
+        evaluations += 1
+        dual, grad, _ = dual_and_gradient(mdp, theta, target, horizon, start_distribution, l2)
+        return dual, grad
+
+    if method == "lbfgs":
+        res = opt.minimize(
+            fun, theta0, jac=True, method="L-BFGS-B",
+            options={"maxiter": max_iter, "gtol": tol, "ftol": 1e-15, "maxcor": 20},
+        )
+        theta, iterations = res.x, int(res.nit)
+    elif method == "expgrad":
+        theta, iterations = _expgrad(fun, theta0, horizon, tol, max_iter, step_size)
+    else:
+        raise ValueError(f"method: expected 'lbfgs' or 'expgrad', got {method!r}")
+    dual, grad, feats = dual_and_gradient(mdp, theta, target, horizon, start_distribution, l2)
+    gnorm = float(np.max(np.abs(grad))) if k else 0.0
+    return MaxEntResult(
+        theta=theta,
+        feature_gap=feats - target,
+        gradient_norm=gnorm,
+        dual=dual,
+        iterations=iterations,
+        evaluations=evaluations + 1,
+        converged=gnorm <= tol,
+    )
+
+
+def _expgrad(fun, theta0, horizon, tol, max_iter, step_size):
+    """Signed exponentiated gradient (EG+-): ``theta = u - w`` with ``u, w > 0``,
+    ``u <- u exp(-eta g)``, ``w <- w exp(+eta g)``, ``eta_t = step / (H sqrt(t))``.
+
+    Feature counts scale with H, so the step is divided by H to keep it unit-free.
+    """
+    u = np.maximum(theta0, 0.0) + 1.0
+    w = np.maximum(-theta0, 0.0) + 1.0
+    theta = u - w
+    for t in range(1, max_iter + 1):
+        _, g = fun(theta)
+        if np.max(np.abs(g), initial=0.0) <= tol:
+            return theta, t - 1
+        eta = step_size / (horizon * np.sqrt(t))
+        step = np.clip(eta * g, -5.0, 5.0)
+        u = u * np.exp(-step)
+        w = w * np.exp(step)
+        theta = u - w
+    return theta, max_iter

@@ -1,0 +1,162 @@
+"""Typed, self-validating configuration records built from YAML mappings.
+
+A config section is a frozen dataclass. ``build(cls, mapping, path)`` checks every key
+against the dataclass's fields (unknown keys are errors), coerces and checks types from
+the annotations (``int``, ``float``, ``str``, ``bool``, ``Literal``, ``tuple[float, ...]``,
+``dict[str, float]``, nested sections, ``X | None``) and the bounds in each field's
+metadata (``min``, ``max``, ``min_exclusive``), and raises ``ConfigError`` naming the
+dotted key, e.g. ``domain.slip: must be <= 1, got 1.5``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from typing import Any, Literal, Union, get_args, get_origin
+
+from .errors import ConfigError
+
+
+def spec(default: Any = dataclasses.MISSING, *, help: str = "", **bounds: float) -> Any:
+    """A dataclass field with a help text and optional bounds (min, max, min_exclusive)."""
+    meta = {"help": help, **bounds}
+    if isinstance(default, (dict, list)):
+        value = default
+        return dataclasses.field(default_factory=lambda: type(value)(value), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _type_name(tp: Any) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is str:
+        return "a string"
+    if tp is bool:
+        return "true or false"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(tp: Any, value: Any, path: str) -> Any:
+    origin = get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _coerce(args[0], value, path)
+    if origin is Literal:
+        choices = get_args(tp)
+        if value not in choices:
+            names = ", ".join(repr(c) for c in choices)
+            raise ConfigError(f"{path}: must be one of {names}, got {value!r}")
+        return value
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path}: must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path}: must have {len(args)} entries, got {len(value)}")
+        return tuple(_coerce(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict:
+        key_t, val_t = get_args(tp)
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: must be a mapping, got {value!r}")
+        return {
+            _coerce(key_t, k, f"{path}"): _coerce(val_t, v, f"{path}.{k}") for k, v in value.items()
+        }
+    if dataclasses.is_dataclass(tp):
+        return build(tp, value, path)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}: must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path}: must be a number, got {value!r}")
+        value = float(value)
+        if value != value or value in (float("inf"), float("-inf")):
+            raise ConfigError(f"{path}: must be finite, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: must be a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config type {tp!r} at {path}")  # a bug in the schema
+
+
+def _check_bounds(meta: typing.Mapping[str, Any], value: Any, path: str) -> None:
+    if value is None or isinstance(value, (bool, str, dict)):
+        return
+    items = value if isinstance(value, tuple) else (value,)
+    for v in items:
+        if not isinstance(v, (int, float)):
+            continue
+        if "min" in meta and v < meta["min"]:
+            raise ConfigError(f"{path}: must be >= {meta['min']}, got {v}")
+        if "min_exclusive" in meta and v <= meta["min_exclusive"]:
+            raise ConfigError(f"{path}: must be > {meta['min_exclusive']}, got {v}")
+        if "max" in meta and v > meta["max"]:
+            raise ConfigError(f"{path}: must be <= {meta['max']}, got {v}")
+
+
+def build(cls: type, mapping: Any, path: str = "") -> Any:
+    """Build the frozen dataclass ``cls`` from ``mapping``, validating every key."""
+    where = path or "config"
+    if mapping is None:
+        mapping = {}
+    if not isinstance(mapping, dict):
+        raise ConfigError(f"{where}: must be a mapping of keys to values, got {mapping!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    for key in mapping:
+        if key not in fields:
+            known = ", ".join(sorted(fields))
+            raise ConfigError(f"{_join(path, str(key))}: unknown key (known keys: {known})")
+    kwargs = {}
+    for name, f in fields.items():
+        key_path = _join(path, name)
+        if name in mapping:
+            value = _coerce(hints[name], mapping[name], key_path)
+        elif f.default is not dataclasses.MISSING:
+            value = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            value = f.default_factory()
+        elif dataclasses.is_dataclass(hints[name]):
+            value = build(hints[name], {}, key_path)
+        else:
+            raise ConfigError(f"{key_path}: required key is missing")
+        _check_bounds(f.metadata, value, key_path)
+        kwargs[name] = value
+    obj = cls(**kwargs)
+    check = getattr(obj, "check", None)
+    if check is not None:
+        check(path)
+    return obj
+
+
+def to_mapping(obj: Any) -> Any:
+    """The plain (YAML/JSON-ready) form of a config record."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+    if isinstance(obj, tuple):
+        return [to_mapping(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_mapping(v) for k, v in obj.items()}
+    return obj
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def field_help(cls: type) -> dict[str, str]:
+    """Help texts of a section's fields, for documentation."""
+    return {f.name: f.metadata.get("help", "") for f in dataclasses.fields(cls)}
