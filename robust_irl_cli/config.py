@@ -162,7 +162,8 @@ def config_from_mapping(data: dict, overrides: list[str] | tuple[str, ...] = ())
 
 def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """Read, override and validate a config file. Raises ``ConfigError``."""
+    data = read_yaml(path)  # its errors already name the file
     try:
-        return config_from_mapping(read_yaml(path), overrides)
+        return config_from_mapping(data, overrides)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
