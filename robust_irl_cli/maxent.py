@@ -32,7 +32,7 @@ class MaxEntResult:
         dual: the dual objective at ``theta``.
         iterations: optimiser iterations.
         evaluations: dual/gradient evaluations (each a soft backup + forward pass).
-        converged: whether ``gradient_norm <= tol``.
+        converged: whether ``gradient_norm <= tol * max(1, max|target|)``.
     """
 
     theta: np.ndarray
@@ -69,7 +69,8 @@ def maxent_irl(
         method: ``"lbfgs"`` (L-BFGS-B with the exact gradient) or ``"expgrad"``
             (the paper's exponentiated gradient, in its signed EG+- form).
         initial: warm start ``theta (K,)``; zeros if omitted.
-        tol: convergence threshold on the gradient's max-norm.
+        tol: convergence threshold on the gradient's max-norm, relative to the feature
+            scale ``max(1, max|target|)``.
         step_size: expgrad's base step (scaled by 1/sqrt(t) and the feature scale).
     """
     target = np.asarray(target_features, dtype=np.float64)
@@ -84,6 +85,7 @@ def maxent_irl(
     if theta0.shape != (k,) or not np.all(np.isfinite(theta0)):
         raise ValueError(f"initial: expected finite theta of shape ({k},)")
     evaluations = 0
+    gtol = tol * max(1.0, float(np.max(np.abs(target), initial=0.0)))
 
     def fun(theta: np.ndarray) -> tuple[float, np.ndarray]:
         nonlocal evaluations
@@ -94,11 +96,11 @@ def maxent_irl(
     if method == "lbfgs":
         res = opt.minimize(
             fun, theta0, jac=True, method="L-BFGS-B",
-            options={"maxiter": max_iter, "gtol": tol, "ftol": 1e-15, "maxcor": 20},
+            options={"maxiter": max_iter, "gtol": gtol, "ftol": 0.0, "maxcor": 20},
         )
         theta, iterations = res.x, int(res.nit)
     elif method == "expgrad":
-        theta, iterations = _expgrad(fun, theta0, horizon, tol, max_iter, step_size)
+        theta, iterations = _expgrad(fun, theta0, horizon, gtol, max_iter, step_size)
     else:
         raise ValueError(f"method: expected 'lbfgs' or 'expgrad', got {method!r}")
     dual, grad, feats = dual_and_gradient(mdp, theta, target, horizon, start_distribution, l2)
@@ -110,7 +112,7 @@ def maxent_irl(
         dual=dual,
         iterations=iterations,
         evaluations=evaluations + 1,
-        converged=gnorm <= tol,
+        converged=gnorm <= gtol,
     )
 
 
