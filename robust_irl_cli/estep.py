@@ -1,0 +1,319 @@
+"""Exact E-step: forward-backward smoothing over the hidden chain ``z_i = (s_i, a_i)``.
+
+The model (DESIGN.md, "E-step: the hidden chain"), for one window of L epochs::
+
+    P(z, o) = p0(s_0) pi_0(a_0|s_0)
+              prod_{i<L-1} T(s_{i+1}|s_i,a_i) e_i(s_i,a_i,s_{i+1}) pi_{i+1}(a_{i+1}|s_{i+1})
+              * f_{L-1}(s_{L-1}, a_{L-1}),
+    f_{L-1}(s, a) = sum_{s'} T(s'|s,a) e_{L-1}(s,a,s'),
+
+with ``e_i(s,a,s') = P(o_i | s_i=s, a_i=a, s_{i+1}=s')``. The final state ``s_L`` is
+summed out (it is not part of the chain, but the last emission depends on it).
+
+Log-emissions come in *support form*, ``(L, nnz)`` for one window or ``(W, L, nnz)``
+for W windows of equal length, entry ``j`` belonging to the transition
+``(s[j], a[j], s'[j]) = mdp.support()[.][j]``; or dense ``(L, S, A, S)`` /
+``(W, L, S, A, S)`` for small problems (entries off the support are ignored). A row
+of zeros means "no observation" in that epoch.
+
+Messages are normalised per epoch (dynamax-style) and every product
+``alpha * T * e`` is formed in log space with the per-window maximum subtracted
+before exponentiating, so long windows (L = 10,000) neither underflow nor
+overflow. The only approximation: within one epoch, transition mass below
+``exp(-745)`` relative to that epoch's largest term is dropped (it would not change
+any double-precision result by more than that relative amount).
+
+Cost per window: O(L * nnz + L * S * A) time; memory O(L * S * A) for the stored
+forward messages (the marginals have that size anyway) plus O(nnz).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+
+from .mdp import TabularMDP
+
+
+class Posterior(NamedTuple):
+    """Exact posterior of the hidden chain given the observations.
+
+    Shapes below are for batched input ``(W, L, nnz)``; for a single window
+    ``(L, nnz)`` the leading W axis is dropped.
+
+    Attributes:
+        marginals: ``gamma_i(s, a) = P(s_i=s, a_i=a | o_0..o_{L-1})``, ``(W, L, S, A)``;
+            each ``marginals[w, i]`` sums to 1.
+        log_likelihood: ``log P(o_0..o_{L-1})`` per window, ``(W,)`` (a float for one
+            window), the sum of the log scaling factors of the forward pass.
+        transition_counts: expected transition counts on the support,
+            ``sum_{i<L} P(s_i=s[j], a_i=a[j], s_{i+1}=s'[j] | o)``, ``(W, nnz)``
+            (the last epoch's ``s_L`` included); each row sums to L.
+    """
+
+    marginals: np.ndarray
+    log_likelihood: np.ndarray | float
+    transition_counts: np.ndarray
+
+
+class _Prepared(NamedTuple):
+    """Checked inputs in batched support form (internal)."""
+
+    log_e: np.ndarray  # (W, L, nnz)
+    log_pi: np.ndarray  # (L, S, A)
+    log_p0: np.ndarray  # (S,)
+    batched: bool
+
+
+def _log(x: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.log(x)
+
+
+def support_log_emissions(mdp: TabularMDP, log_emissions: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Log-emissions as a batched support-form array ``(W, L, nnz)``, and whether the
+    input was batched (``(W, L, nnz)`` or ``(W, L, S, A, S)``) rather than one window.
+
+    Dense input ``(..., S, A, S)`` is read on the transition's support only.
+    """
+    le = np.asarray(log_emissions, dtype=np.float64)
+    s_count, a_count, nnz = mdp.num_states, mdp.num_actions, mdp.nnz
+    if le.ndim in (4, 5) and le.shape[-3:] == (s_count, a_count, s_count):
+        s, a, s_next = mdp.support()
+        le = le[..., s, a, s_next]
+    elif le.ndim not in (2, 3) or le.shape[-1] != nnz:
+        raise ValueError(
+            f"log_emissions: expected (L, nnz) or (W, L, nnz) with nnz={nnz}, or dense "
+            f"(L, S, A, S) / (W, L, S, A, S) with S={s_count}, A={a_count}; got {le.shape}"
+        )
+    batched = le.ndim == 3
+    if not batched:
+        le = le[None]
+    if le.shape[1] < 1 or le.shape[0] < 1:
+        raise ValueError(f"log_emissions: need at least one window and one epoch, got {le.shape}")
+    if np.any(np.isnan(le)) or np.any(le == np.inf):
+        raise ValueError("log_emissions: contains NaN or +infinity")
+    return le, batched
+
+
+def policy_per_epoch(mdp: TabularMDP, policy: np.ndarray, length: int) -> np.ndarray:
+    """``pi_i(a|s)`` for epochs ``i < length`` as ``(length, S, A)``.
+
+    ``policy`` is time-varying ``(length, S, A)`` or stationary ``(S, A)`` (broadcast,
+    read-only view). Rows must be distributions.
+    """
+    pi = np.asarray(policy, dtype=np.float64)
+    s_count, a_count = mdp.num_states, mdp.num_actions
+    if pi.shape == (s_count, a_count):
+        pi = np.broadcast_to(pi, (length, s_count, a_count))
+    elif pi.shape != (length, s_count, a_count):
+        raise ValueError(
+            f"policy: expected (L, S, A) = ({length}, {s_count}, {a_count}) or (S, A), "
+            f"got {pi.shape}"
+        )
+    if not np.all(np.isfinite(pi)) or np.any(pi < 0):
+        raise ValueError("policy: must be finite and nonnegative")
+    if np.max(np.abs(pi.sum(axis=-1) - 1.0)) > 1e-8:
+        raise ValueError("policy: each pi_i(.|s) must sum to 1")
+    return pi
+
+
+def check_initial(mdp: TabularMDP, initial: np.ndarray | None) -> np.ndarray:
+    """The start distribution ``p0 (S,)`` (``mdp.initial`` if None), checked."""
+    p0 = mdp.initial if initial is None else np.asarray(initial, dtype=np.float64)
+    if p0.shape != (mdp.num_states,):
+        raise ValueError(f"initial: expected shape ({mdp.num_states},), got {p0.shape}")
+    if not np.all(np.isfinite(p0)) or np.any(p0 < 0) or abs(p0.sum() - 1.0) > 1e-8:
+        raise ValueError("initial: must be a finite, nonnegative distribution summing to 1")
+    return p0
+
+
+def _prepare(mdp, policy, log_emissions, initial) -> _Prepared:
+    le, batched = support_log_emissions(mdp, log_emissions)
+    pi = policy_per_epoch(mdp, policy, le.shape[1])
+    return _Prepared(le, _log(pi), _log(check_initial(mdp, initial)), batched)
+
+
+class _Support(NamedTuple):
+    """Flat support arrays and the scatter matrix onto next states (internal)."""
+
+    rows: np.ndarray  # (nnz,) row s*A+a
+    s_next: np.ndarray  # (nnz,)
+    log_t: np.ndarray  # (nnz,)
+    indptr: np.ndarray  # (S*A+1,)
+    to_next: sp.csr_array  # (nnz, S) indicator of s'[j]
+
+
+def _support(mdp: TabularMDP) -> _Support:
+    t = mdp.transitions
+    s, a, s_next = mdp.support()
+    rows = s * mdp.num_actions + a
+    nnz = mdp.nnz
+    to_next = sp.csr_array(
+        (np.ones(nnz), (np.arange(nnz), s_next)), shape=(nnz, mdp.num_states)
+    )
+    return _Support(rows, s_next, np.log(t.data), t.indptr, to_next)
+
+
+def _row_logsumexp(values: np.ndarray, indptr: np.ndarray) -> np.ndarray:
+    """``log sum_{j in row r} exp(values[..., j])`` for CSR rows (all rows nonempty)."""
+    m = np.max(values, axis=-1, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    sums = np.add.reduceat(np.exp(values - m), indptr[:-1], axis=-1)
+    return _log(sums) + m
+
+
+def last_epoch_log_factor(mdp: TabularMDP, log_e_last: np.ndarray) -> np.ndarray:
+    """``log f_{L-1}(s,a) = log sum_s' T(s'|s,a) e_{L-1}(s,a,s')`` as ``(W, S*A)``
+    from ``log_e_last (W, nnz)``."""
+    t = mdp.transitions
+    return _row_logsumexp(np.log(t.data) + log_e_last, t.indptr)
+
+
+def _forward(sup: _Support, prep: _Prepared, mdp: TabularMDP):
+    """Normalised predictive messages ``alpha_i(z) = P(z_i | o_0..o_{i-1})`` ``(W, L, S*A)``
+    and ``log P(o)`` ``(W,)``."""
+    le, log_pi = prep.log_e, prep.log_pi
+    w_count, length, _ = le.shape
+    sa = mdp.num_states * mdp.num_actions
+    alpha = np.empty((w_count, length, sa))
+    a0 = np.exp(prep.log_p0[:, None] + log_pi[0]).ravel()
+    alpha[:, 0] = a0  # sums to 1: p0 and pi_0 are distributions
+    loglik = np.zeros(w_count)
+    for i in range(length - 1):
+        terms = _log(alpha[:, i])[:, sup.rows] + sup.log_t + le[:, i]  # (W, nnz)
+        shift = _finite_max(terms, i, "forward")
+        pred = np.exp(terms - shift) @ sup.to_next  # (W, S): mass arriving in s'
+        nxt = (pred[:, :, None] * np.exp(log_pi[i + 1])[None]).reshape(w_count, sa)
+        c = nxt.sum(axis=1)
+        _check_positive(c, i)
+        alpha[:, i + 1] = nxt / c[:, None]
+        loglik += np.log(c) + shift[:, 0]
+    last = _log(alpha[:, -1]) + last_epoch_log_factor(mdp, le[:, -1])
+    shift = _finite_max(last, length - 1, "forward")
+    c = np.exp(last - shift).sum(axis=1)
+    loglik += np.log(c) + shift[:, 0]
+    return alpha, loglik
+
+
+def _finite_max(terms: np.ndarray, epoch: int, where: str) -> np.ndarray:
+    m = np.max(terms, axis=-1, keepdims=True)
+    bad = np.flatnonzero(~np.isfinite(m[:, 0]))
+    if bad.size:
+        raise ValueError(
+            f"observations have probability 0 under the model (window {int(bad[0])}, "
+            f"epoch {epoch}, {where} pass)"
+        )
+    return m
+
+
+def _check_positive(c: np.ndarray, epoch: int) -> None:
+    bad = np.flatnonzero(~(c > 0))
+    if bad.size:
+        raise ValueError(
+            f"observations have probability 0 under the model (window {int(bad[0])}, "
+            f"epoch {epoch + 1})"
+        )
+
+
+def smooth(
+    mdp: TabularMDP,
+    policy: np.ndarray,
+    log_emissions: np.ndarray,
+    initial: np.ndarray | None = None,
+) -> Posterior:
+    """Exact posterior marginals and log-likelihood of the hidden chain (forward-backward).
+
+    Args:
+        mdp: the known MDP (transitions and sizes).
+        policy: ``pi_i(a|s)``, time-varying ``(L, S, A)`` or stationary ``(S, A)``.
+        log_emissions: ``log e_i`` in support form ``(L, nnz)`` / ``(W, L, nnz)`` or dense
+            ``(L, S, A, S)`` / ``(W, L, S, A, S)``; see the module docstring.
+        initial: ``p0 (S,)``; defaults to ``mdp.initial``.
+    Returns:
+        ``Posterior`` (batched if the input was batched).
+
+    Forward: ``alpha_0(s,a) = p0(s) pi_0(a|s)``,
+    ``alpha_{i+1}(s',a') ∝ sum_{s,a} alpha_i(s,a) T(s'|s,a) e_i(s,a,s') pi_{i+1}(a'|s')``
+    with normaliser ``c_{i+1}``, and ``c_L = sum_z alpha_{L-1}(z) f_{L-1}(z)``;
+    ``log P(o) = sum_i log c_i``. Backward: ``beta_{L-1} ∝ f_{L-1}``,
+    ``beta_i(s,a) ∝ sum_{s'} T(s'|s,a) e_i(s,a,s') sum_{a'} pi_{i+1}(a'|s') beta_{i+1}(s',a')``;
+    ``gamma_i ∝ alpha_i beta_i``.
+    """
+    prep = _prepare(mdp, policy, log_emissions, initial)
+    sup = _support(mdp)
+    alpha, loglik = _forward(sup, prep, mdp)
+    le, log_pi = prep.log_e, prep.log_pi
+    w_count, length, nnz = le.shape
+    s_count, a_count = mdp.num_states, mdp.num_actions
+    marg = alpha  # overwritten epoch by epoch, after alpha_i's last use
+    counts = np.zeros((w_count, nnz))
+    log_alpha = _log(alpha[:, -1])
+    # last epoch: pairwise terms over (s, a, s_L)
+    pair = log_alpha[:, sup.rows] + sup.log_t + le[:, -1]
+    log_beta = last_epoch_log_factor(mdp, le[:, -1])
+    _accumulate(pair, log_alpha + log_beta, marg, counts, length - 1)
+    for i in range(length - 2, -1, -1):
+        # log u_{i+1}(s') = log sum_a' pi_{i+1}(a'|s') beta_{i+1}(s',a')
+        b = log_beta.reshape(w_count, s_count, a_count) + log_pi[i + 1][None]
+        log_u = _logsumexp_last(b)  # (W, S)
+        msg = sup.log_t + le[:, i] + log_u[:, sup.s_next]  # (W, nnz)
+        log_alpha = _log(alpha[:, i])
+        log_beta = _row_logsumexp(msg, sup.indptr)
+        shift = np.max(log_beta, axis=1, keepdims=True)
+        log_beta = log_beta - np.where(np.isfinite(shift), shift, 0.0)
+        _accumulate(log_alpha[:, sup.rows] + msg, log_alpha + log_beta, marg, counts, i)
+    marg = marg.reshape(w_count, length, s_count, a_count)
+    if not prep.batched:
+        return Posterior(marg[0], float(loglik[0]), counts[0])
+    return Posterior(marg, loglik, counts)
+
+
+def _accumulate(pair: np.ndarray, node: np.ndarray, marg, counts, i: int) -> None:
+    """Normalise ``exp(node)`` into ``marg[:, i]`` and add ``exp(pair)`` normalised to counts."""
+    marg[:, i] = _normalise_log(node)
+    counts += _normalise_log(pair)
+
+
+def _normalise_log(x: np.ndarray) -> np.ndarray:
+    m = np.max(x, axis=-1, keepdims=True)
+    p = np.exp(x - m)
+    return p / p.sum(axis=-1, keepdims=True)
+
+
+def _logsumexp_last(x: np.ndarray) -> np.ndarray:
+    m = np.max(x, axis=-1, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    return _log(np.exp(x - m).sum(axis=-1)) + m[..., 0]
+
+
+def log_likelihood(
+    mdp: TabularMDP,
+    policy: np.ndarray,
+    log_emissions: np.ndarray,
+    initial: np.ndarray | None = None,
+) -> np.ndarray | float:
+    """``log P(o_0..o_{L-1})`` per window ``(W,)`` (a float for one window): the forward
+    pass of ``smooth`` alone (same arguments)."""
+    prep = _prepare(mdp, policy, log_emissions, initial)
+    _, loglik = _forward(_support(mdp), prep, mdp)
+    return loglik if prep.batched else float(loglik[0])
+
+
+def expected_feature_counts(mdp: TabularMDP, posterior: Posterior) -> np.ndarray:
+    """``mean_w sum_i E[phi(s_i, a_i) | o^w]``, shape ``(K,)``: the M-step's target."""
+    marg = np.asarray(posterior.marginals)
+    if marg.ndim == 3:
+        marg = marg[None]
+    return np.einsum("sa,sak->k", marg.sum(axis=1).mean(axis=0), mdp.features)
+
+
+def start_marginal(posterior: Posterior) -> np.ndarray:
+    """``mean_w P(s_0 = s | o^w)``, shape ``(S,)``: the re-estimated start distribution."""
+    marg = np.asarray(posterior.marginals)
+    if marg.ndim == 3:
+        marg = marg[None]
+    p0 = marg[:, 0].sum(axis=-1).mean(axis=0)
+    return p0 / p0.sum()
