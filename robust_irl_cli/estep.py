@@ -167,7 +167,7 @@ def _row_logsumexp(values: np.ndarray, indptr: np.ndarray) -> np.ndarray:
 
 def last_epoch_log_factor(mdp: TabularMDP, log_e_last: np.ndarray) -> np.ndarray:
     """``log f_{L-1}(s,a) = log sum_s' T(s'|s,a) e_{L-1}(s,a,s')`` as ``(W, S*A)``
-    from ``log_e_last (W, nnz)``."""
+    from ``log_e_last (W, nnz)`` (any leading shape: ``(..., nnz) -> (..., S*A)``)."""
     t = mdp.transitions
     return _row_logsumexp(np.log(t.data) + log_e_last, t.indptr)
 
