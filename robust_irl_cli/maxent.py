@@ -99,6 +99,7 @@ def maxent_irl(
             options={"maxiter": max_iter, "gtol": gtol, "ftol": 0.0, "maxcor": 20},
         )
         theta, iterations = res.x, int(res.nit)
+        theta = _newton_polish(fun, theta, gtol)
     elif method == "expgrad":
         theta, iterations = _expgrad(fun, theta0, horizon, gtol, max_iter, step_size)
     else:
@@ -114,6 +115,41 @@ def maxent_irl(
         evaluations=evaluations + 1,
         converged=gnorm <= gtol,
     )
+
+
+def _newton_polish(fun, theta: np.ndarray, gtol: float, max_steps: int = 6) -> np.ndarray:
+    """Finish with Newton steps on the gradient when L-BFGS stalls above ``gtol``.
+
+    Near the optimum the dual's decrease falls below float precision, so a line search on
+    it cannot tell progress from noise; the gradient still can. The Hessian comes from
+    central differences of the exact gradient (2K evaluations, K small), and a step is
+    kept only if it shrinks the gradient's norm.
+    """
+    k = theta.size
+    if k == 0 or k > 64:
+        return theta
+    grad = fun(theta)[1]
+    for _ in range(max_steps):
+        gnorm = np.max(np.abs(grad))
+        if gnorm <= gtol:
+            break
+        h = 1e-5 * max(1.0, float(np.max(np.abs(theta))))
+        hess = np.empty((k, k))
+        for j in range(k):
+            e = np.zeros(k)
+            e[j] = h
+            hess[:, j] = (fun(theta + e)[1] - fun(theta - e)[1]) / (2 * h)
+        hess = 0.5 * (hess + hess.T)
+        try:
+            step = np.linalg.lstsq(hess, grad, rcond=1e-10)[0]
+        except np.linalg.LinAlgError:
+            break
+        candidate = theta - step
+        cand_grad = fun(candidate)[1]
+        if not np.max(np.abs(cand_grad)) < gnorm:
+            break
+        theta, grad = candidate, cand_grad
+    return theta
 
 
 def _expgrad(fun, theta0, horizon, tol, max_iter, step_size):

@@ -8,6 +8,7 @@ converted. Rewards are linear in features: ``r(s, a) = theta . phi(s, a)``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -158,6 +159,17 @@ class TabularMDP:
         if theta.shape != (self.num_features,):
             raise ValueError(f"theta: expected shape ({self.num_features},), got {theta.shape}")
         return self.features @ theta
+
+    @cached_property
+    def action_major(self) -> tuple[sp.csr_array, sp.csr_array]:
+        """``T`` with rows reordered to ``a*S + s`` (CSR ``(A*S, S)``) and its transpose
+        (CSR ``(S, A*S)``): planning keeps per-action arrays ``(A, S)`` contiguous, which
+        makes reductions over actions fast. Built on first use."""
+        s_count, a_count = self.num_states, self.num_actions
+        order = (np.arange(s_count)[None, :] * a_count + np.arange(a_count)[:, None]).ravel()
+        t_am = sp.csr_array(self.transitions[order])
+        t_am.sort_indices()
+        return t_am, sp.csr_array(t_am.T)
 
     def expected_next(self, values: np.ndarray) -> np.ndarray:
         """``sum_s' T(s'|s,a) values(s')`` for ``values (S,)``; returns ``(S, A)``."""

@@ -225,6 +225,26 @@ def expected_features(
     return dual_and_gradient(mdp, theta, np.zeros(mdp.num_features), horizon, initial)[2]
 
 
+def _soft_backward(
+    mdp: TabularMDP, r_am: np.ndarray, horizon: int, policy_out: np.ndarray
+) -> np.ndarray:
+    """Backward soft backup in action-major layout; fills ``policy_out (H, A, S)`` with
+    ``pi_i(a|s)`` and returns ``V_0 (S,)``."""
+    t_am, _ = mdp.action_major
+    shape = r_am.shape
+    v = np.zeros(shape[1])
+    q = np.empty(shape)
+    for i in range(horizon - 1, -1, -1):
+        np.add(r_am, (t_am @ v).reshape(shape), out=q)
+        m = q.max(axis=0)
+        np.subtract(q, m, out=q)
+        np.exp(q, out=q)
+        z = q.sum(axis=0)
+        v = m + np.log(z)
+        np.divide(q, z, out=policy_out[i])
+    return v
+
+
 def dual_and_gradient(
     mdp: TabularMDP,
     theta: np.ndarray,
@@ -238,8 +258,8 @@ def dual_and_gradient(
     ``dual = log Z(theta) - theta . target + l2/2 |theta|^2``,
     ``grad = E_theta[sum_i phi] - target + l2 theta``.
 
-    Memory-lean: keeps only ``log pi_i`` (H, S, A) between the backward soft
-    backup and the forward occupancy pass, and accumulates occupancies.
+    Memory-lean: keeps only ``pi_i`` (H, A, S) between the backward soft backup and
+    the forward occupancy pass, and accumulates occupancies.
 
     Returns:
         ``(dual, grad (K,), expected_features (K,))``.
@@ -247,22 +267,18 @@ def dual_and_gradient(
     _check_horizon(horizon)
     theta = np.asarray(theta, dtype=np.float64)
     p0 = mdp.initial if initial is None else _check_initial(mdp, initial)
-    r = mdp.reward(theta)
-    s_count, a_count = mdp.num_states, mdp.num_actions
-    log_pi = np.empty((horizon, s_count, a_count))
-    v_next = np.zeros(s_count)
-    for i in range(horizon - 1, -1, -1):
-        q = r + mdp.expected_next(v_next)
-        v_next = _logsumexp_actions(q)
-        np.subtract(q, v_next[:, None], out=log_pi[i])
-    log_z = float(p0 @ v_next)
-    visits = np.zeros((s_count, a_count))
+    r_am = np.ascontiguousarray(mdp.reward(theta).T)
+    policy = np.empty((horizon,) + r_am.shape)
+    log_z = float(p0 @ _soft_backward(mdp, r_am, horizon, policy))
+    _, t_am_t = mdp.action_major
+    visits = np.zeros(r_am.shape)
+    sa = np.empty(r_am.shape)
     d = p0
     for i in range(horizon):
-        sa = d[:, None] * np.exp(log_pi[i])
+        np.multiply(policy[i], d, out=sa)
         visits += sa
-        d = mdp.transitions_t @ sa.ravel()
-    feats = np.einsum("sa,sak->k", visits, mdp.features)
+        d = t_am_t @ sa.ravel()
+    feats = np.einsum("as,sak->k", visits, mdp.features)
     target = np.asarray(target, dtype=np.float64)
     dual = log_z - float(theta @ target) + 0.5 * l2 * float(theta @ theta)
     grad = feats - target + l2 * theta
