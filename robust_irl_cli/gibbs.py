@@ -1,0 +1,286 @@
+"""The paper's Gibbs E-step (Algorithm 3): sample the hidden chain node by node.
+
+The chain ``z_i = (s_i, a_i)`` has the joint of ``estep`` (DESIGN.md). Node ``z_i``'s
+full conditional depends only on its Markov blanket ``z_{i-1}, z_{i+1}`` and the
+emissions of epochs ``i-1`` and ``i``::
+
+    P(z_i = (s,a) | rest) ∝ [i = 0:  p0(s)                                   ]
+                            [i > 0:  T(s|s_{i-1},a_{i-1}) e_{i-1}(s_{i-1},a_{i-1},s)]
+                          * pi_i(a|s)
+                          * [i < L-1: T(s_{i+1}|s,a) e_i(s,a,s_{i+1})            ]
+                            [i = L-1: f_{L-1}(s,a) = sum_s' T(s'|s,a) e_{L-1}(s,a,s')]
+
+For ``i > 0`` the candidates are only the successors of ``(s_{i-1}, a_{i-1})`` on the
+support, times all actions, so a node costs O(max row nnz * A), not O(S * A).
+
+Schedule: one *sweep* resamples every node once: first all even epochs, then all
+odd epochs, and all windows at once. Nodes of equal parity are conditionally
+independent given the others (the chain is first-order), so updating them together
+draws each from its exact full conditional: this is a (blocked) Gibbs sampler with
+the same stationary law as the node-at-a-time Algorithm 3.
+
+Estimate and stopping rule: the first ``burn_in`` sweeps are discarded. After sweep
+``t`` of the kept ones, ``f_t = mean_w sum_i phi(s_i^w, a_i^w)`` (K,) and the running
+average is ``m_t = (1/t) sum_{u<=t} f_u``. Its relative move over that sweep is
+``delta_t = ||m_t - m_{t-1}||_1 / ||m_t||_1`` (0 if both vanish), defined for t >= 2.
+Sampling stops, converged, at the first sweep where ``delta_t < threshold`` held for
+``patience`` consecutive kept sweeps; or, not converged, after ``max_sweeps`` sweeps
+(burn-in included). Since ``delta_t ≈ |f_t - m_{t-1}| / (t |m_t|)``, the number of
+sweeps grows like ``1 / threshold``.
+
+Randomness comes only from ``np.random.default_rng(seed)``: same inputs and seed,
+same result.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Literal, NamedTuple
+
+import numpy as np
+
+from .estep import check_initial, last_epoch_log_factor, policy_per_epoch, support_log_emissions
+from .mdp import TabularMDP
+
+Init = Literal["viterbi", "prior"]
+
+
+class GibbsResult(NamedTuple):
+    """Outcome of ``gibbs_feature_expectations``.
+
+    Attributes:
+        feature_expectation: ``m_T``, the running average of ``mean_w sum_i phi``, ``(K,)``
+            (the Monte Carlo estimate of ``estep.expected_feature_counts``).
+        sweeps: sweeps run, burn-in included.
+        converged: whether the stopping rule fired before ``max_sweeps``.
+        marginals: empirical ``P(s_i=s, a_i=a | o)`` over the kept sweeps,
+            ``(W, L, S, A)`` (``(L, S, A)`` for one window).
+        sweep_features: ``f_t`` of every kept sweep, ``(T, K)`` (for batch-means errors).
+    """
+
+    feature_expectation: np.ndarray
+    sweeps: int
+    converged: bool
+    marginals: np.ndarray
+    sweep_features: np.ndarray
+
+
+class _Model(NamedTuple):
+    """Precomputed model pieces in log space (internal)."""
+
+    log_e: np.ndarray  # (W, L, nnz)
+    log_pi: np.ndarray  # (L, S, A)
+    log_p0: np.ndarray  # (S,)
+    log_t: np.ndarray  # (nnz,)
+    s_next: np.ndarray  # (nnz,)
+    indptr: np.ndarray  # (S*A+1,)
+    keys: np.ndarray  # (nnz,) row * S + s', strictly increasing
+    log_f_last: np.ndarray  # (W, S*A)
+    num_states: int
+    num_actions: int
+
+
+def _model(mdp, policy, log_emissions, initial) -> tuple[_Model, bool]:
+    le, batched = support_log_emissions(mdp, log_emissions)
+    with np.errstate(divide="ignore"):
+        log_pi = np.log(policy_per_epoch(mdp, policy, le.shape[1]))
+        log_p0 = np.log(check_initial(mdp, initial))
+    t = mdp.transitions
+    s, a, s_next = mdp.support()
+    keys = (s * mdp.num_actions + a) * mdp.num_states + s_next
+    model = _Model(le, log_pi, log_p0, np.log(t.data), s_next, t.indptr, keys,
+                   last_epoch_log_factor(mdp, le[:, -1]), mdp.num_states, mdp.num_actions)
+    return model, batched
+
+
+def _log_edge(model: _Model, rows: np.ndarray, s_next: np.ndarray, w: np.ndarray,
+              epoch: np.ndarray) -> np.ndarray:
+    """``log T(s'|row) + log e_epoch(row, s')`` for matching-shape index arrays; -inf off
+    the support."""
+    key = rows * model.num_states + s_next
+    j = np.searchsorted(model.keys, key)
+    jc = np.minimum(j, len(model.keys) - 1)
+    ok = model.keys[jc] == key
+    vals = model.log_t[jc] + model.log_e[w, epoch, jc]
+    return np.where(ok, vals, -np.inf)
+
+
+def _candidates(model: _Model, z: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate values and unnormalised log full conditionals of ``z[:, nodes]``.
+
+    Returns ``(cand (W, n, C) int values s*A+a, logw (W, n, C))``, padded with -inf.
+    ``nodes`` must not contain 0 together with others (node 0 has all S*A candidates).
+    """
+    w_count, length = z.shape
+    a_count, s_count = model.num_actions, model.num_states
+    n = len(nodes)
+    w_idx = np.arange(w_count)[:, None, None]
+    if n == 1 and nodes[0] == 0:
+        cand_s = np.repeat(np.arange(s_count), a_count)[None, None, :].repeat(w_count, 0)
+        cand_a = np.tile(np.arange(a_count), s_count)[None, None, :].repeat(w_count, 0)
+        logw = (model.log_p0[:, None] + model.log_pi[0]).ravel()[None, None, :]
+        logw = np.broadcast_to(logw, cand_s.shape)
+    else:
+        prev = z[:, nodes - 1]  # (W, n) rows of the previous node
+        start = model.indptr[prev]
+        width = int(np.max(np.diff(model.indptr)))
+        k = np.arange(width)
+        j = start[..., None] + k  # (W, n, m)
+        valid = k < (model.indptr[prev + 1] - start)[..., None]
+        j = np.where(valid, j, start[..., None])
+        entry = model.log_t[j] + model.log_e[w_idx, (nodes - 1)[None, :, None], j]
+        entry = np.where(valid, entry, -np.inf)
+        s_c = model.s_next[j]
+        cand_s = np.repeat(s_c, a_count, axis=2)  # (W, n, m*A)
+        cand_a = np.tile(np.arange(a_count), width)[None, None, :] + 0 * cand_s
+        logw = np.repeat(entry, a_count, axis=2) + model.log_pi[nodes[None, :, None], cand_s, cand_a]
+    cand = cand_s * a_count + cand_a
+    epochs = np.broadcast_to(nodes[None, :, None], cand.shape)
+    last = epochs == length - 1
+    w_b = np.broadcast_to(w_idx, cand.shape)
+    nxt = np.where(last, 0, np.minimum(epochs + 1, length - 1))
+    nxt_state = z[w_b, nxt] // a_count
+    ahead = np.where(
+        last,
+        model.log_f_last[w_b, cand],
+        _log_edge(model, cand, nxt_state, w_b, epochs),
+    )
+    return cand, logw + ahead
+
+
+def full_conditional(
+    mdp: TabularMDP,
+    policy: np.ndarray,
+    log_emissions: np.ndarray,
+    initial: np.ndarray | None,
+    states: np.ndarray,
+    actions: np.ndarray,
+    node: int,
+) -> np.ndarray:
+    """``P(z_node = (s, a) | z_{-node}, o)`` as ``(W, S, A)`` (``(S, A)`` for one window),
+    for the chain ``states, actions (W, L)``; the sampler's conditional, exposed for tests."""
+    model, batched = _model(mdp, policy, log_emissions, initial)
+    z = np.atleast_2d(states) * mdp.num_actions + np.atleast_2d(actions)
+    cand, logw = _candidates(model, z, np.array([node]))
+    out = np.zeros((z.shape[0], mdp.num_states * mdp.num_actions))
+    p = _normalised(logw[:, 0])
+    np.add.at(out, (np.arange(z.shape[0])[:, None].repeat(cand.shape[2], 1), cand[:, 0]), p)
+    out = out.reshape(z.shape[0], mdp.num_states, mdp.num_actions)
+    return out if batched else out[0]
+
+
+def _normalised(logw: np.ndarray) -> np.ndarray:
+    m = np.max(logw, axis=-1, keepdims=True)
+    if not np.all(np.isfinite(m)):
+        raise ValueError(
+            "gibbs: a node has no value of positive probability given its neighbours "
+            "(the initial chain is impossible under the observations; use init='viterbi')"
+        )
+    p = np.exp(logw - m)
+    return p / p.sum(axis=-1, keepdims=True)
+
+
+def _resample(model: _Model, z: np.ndarray, nodes: np.ndarray, rng: np.random.Generator) -> None:
+    cand, logw = _candidates(model, z, nodes)
+    cum = np.cumsum(_normalised(logw), axis=-1)
+    u = rng.random(cum.shape[:2])
+    pick = np.minimum((cum < u[..., None]).sum(axis=-1), cum.shape[-1] - 1)
+    z[:, nodes] = np.take_along_axis(cand, pick[..., None], axis=-1)[..., 0]
+
+
+def _initial_chain(mdp, model: _Model, policy, initial, init, rng) -> np.ndarray:
+    w_count, length, _ = model.log_e.shape
+    a_count = mdp.num_actions
+    if isinstance(init, str):
+        if init == "viterbi":
+            from .baselines import viterbi
+
+            path = viterbi(mdp, policy, model.log_e, initial)
+            return path.states * a_count + path.actions
+        if init == "prior":
+            from .rollout import sample_trajectories
+
+            pi = policy_per_epoch(mdp, policy, length)
+            traj = sample_trajectories(mdp, np.ascontiguousarray(pi), w_count, rng,
+                                       initial=check_initial(mdp, initial))
+            return traj.states[:, :length] * a_count + traj.actions
+        raise ValueError(f"init: expected 'viterbi', 'prior' or (states, actions), got {init!r}")
+    states, actions = (np.atleast_2d(np.asarray(x, dtype=np.int64)) for x in init)
+    if states.shape != (w_count, length) or actions.shape != (w_count, length):
+        raise ValueError(f"init: states and actions must have shape ({w_count}, {length})")
+    return states * a_count + actions
+
+
+def gibbs_feature_expectations(
+    mdp: TabularMDP,
+    policy: np.ndarray,
+    log_emissions: np.ndarray,
+    initial: np.ndarray | None = None,
+    *,
+    threshold: float = 1e-3,
+    burn_in: int = 20,
+    seed: int = 0,
+    max_sweeps: int = 100_000,
+    patience: int = 5,
+    init: Init | tuple[np.ndarray, np.ndarray] = "viterbi",
+    callback: Callable[[int, float], None] | None = None,
+) -> GibbsResult:
+    """Monte Carlo feature expectations of the hidden chain by Gibbs sampling.
+
+    Args:
+        mdp, policy, log_emissions, initial: as ``estep.smooth``.
+        threshold: stop when the running average's relative L1 move per sweep stays
+            below this for ``patience`` consecutive kept sweeps (module docstring).
+        burn_in: sweeps discarded before averaging.
+        seed: seed of ``np.random.default_rng``.
+        max_sweeps: hard cap on sweeps, burn-in included.
+        init: the starting chain: ``"viterbi"`` (the default: the jointly most likely
+            chain, always of positive probability), ``"prior"`` (a draw from the prior
+            chain, ignoring observations), or explicit ``(states, actions)`` ``(W, L)``.
+        callback: called as ``callback(sweep, delta)`` after each kept sweep.
+    Returns:
+        ``GibbsResult``.
+    """
+    if threshold <= 0:
+        raise ValueError(f"threshold: must be > 0, got {threshold}")
+    if burn_in < 0 or max_sweeps < burn_in + 2 or patience < 1:
+        raise ValueError("need burn_in >= 0, patience >= 1 and max_sweeps >= burn_in + 2")
+    rng = np.random.default_rng(seed)
+    model, batched = _model(mdp, policy, log_emissions, initial)
+    w_count, length, _ = model.log_e.shape
+    z = _initial_chain(mdp, model, policy, initial, init, rng)
+    a_count, sa = mdp.num_actions, mdp.num_states * mdp.num_actions
+    blocks = [np.array([0])] + [b for b in (np.arange(2, length, 2), np.arange(1, length, 2)) if b.size]
+    counts = np.zeros((w_count, length, sa))
+    wi = (np.arange(w_count)[:, None], np.arange(length)[None, :])
+    phi = mdp.features
+    trace: list[np.ndarray] = []
+    running = np.zeros(mdp.num_features)
+    calm, converged, sweep = 0, False, 0
+    for sweep in range(1, max_sweeps + 1):
+        for nodes in blocks:
+            _resample(model, z, nodes, rng)
+        if sweep <= burn_in:
+            continue
+        f = phi[z // a_count, z % a_count].sum(axis=1).mean(axis=0)
+        counts[wi[0], wi[1], z] += 1.0
+        trace.append(f)
+        t = len(trace)
+        previous, running = running, running + (f - running) / t
+        if t >= 2:
+            norm = np.abs(running).sum()
+            move = np.abs(running - previous).sum()
+            delta = move / norm if norm > 0 else (0.0 if move == 0 else np.inf)
+            calm = calm + 1 if delta < threshold else 0
+            if callback is not None:
+                callback(sweep, float(delta))
+            if calm >= patience:
+                converged = True
+                break
+    marginals = (counts / len(trace)).reshape(w_count, length, mdp.num_states, a_count)
+    return GibbsResult(
+        feature_expectation=running,
+        sweeps=sweep,
+        converged=converged,
+        marginals=marginals if batched else marginals[0],
+        sweep_features=np.array(trace),
+    )
