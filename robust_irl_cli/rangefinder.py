@@ -1,0 +1,269 @@
+"""Range finder math: a Kinect-like LaserScan in a grid map, and sightings from scans.
+
+Coordinates. World metres, x east, y north. Grid row 0 is the TOP row, so cell
+``(r, c)`` of a ``(rows, cols)`` map spans ``x in [c*cell, (c+1)*cell)`` and
+``y in [(rows-1-r)*cell, (rows-r)*cell)``. Beam ``i`` points at the world angle
+``yaw + angle_min + i * angle_increment`` (counter-clockwise from east).
+
+Range values follow ROS REP 117: a finite value in ``[range_min, range_max]``
+is a return; ``+inf`` means no return within ``range_max``; ``-inf`` a return
+closer than ``range_min``; NaN (only ever in recorded data) an invalid reading.
+Functions that consume scans use finite values only, except that
+:func:`background_ranges` treats ``+inf`` as "far".
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+
+def _beam_angles(n_beams: int, angle_min: float, angle_increment: float, yaw: float) -> np.ndarray:
+    return float(yaw) + float(angle_min) + float(angle_increment) * np.arange(int(n_beams))
+
+
+def cast_scan(
+    opaque: np.ndarray,
+    cell_size: float,
+    origin_xy: Sequence[float],
+    yaw: float,
+    angle_min: float,
+    angle_increment: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+    bodies: Sequence[Sequence[float]] | np.ndarray = (),
+) -> np.ndarray:
+    """Ranges ``(n_beams,)`` float32 of one scan from ``origin_xy`` against walls and bodies.
+
+    Walls are the ``opaque`` cells (``(rows, cols)`` bool), traversed exactly
+    (Amanatides-Woo, all beams at once); outside the map is empty space.
+    ``bodies``: ``(B, 3)`` circles ``(x, y, radius)`` in metres. A beam returns
+    the distance to the first wall face or body surface it meets: ``+inf`` if
+    that is beyond ``range_max``, ``-inf`` if it is closer than ``range_min``
+    (a sensor inside an opaque cell or a body returns 0, hence ``-inf`` when
+    ``range_min > 0``). On a tie between two faces (a beam through a cell
+    corner) the x face is crossed first.
+    """
+    grid = np.asarray(opaque, dtype=bool)
+    rows, cols = grid.shape
+    cell = float(cell_size)
+    ox, oy = (float(v) for v in origin_xy)
+    ang = _beam_angles(n_beams, angle_min, angle_increment, yaw)
+    dx, dy = np.cos(ang), np.sin(ang)
+    n = ang.size
+
+    # --- walls, in grid units (1 = one cell); x grid = column, y grid = rows from the bottom
+    gx0, gy0 = ox / cell, oy / cell
+    t_max_grid = float(range_max) / cell
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_x = np.where(dx != 0.0, 1.0 / dx, np.inf)
+        inv_y = np.where(dy != 0.0, 1.0 / dy, np.inf)
+        # Slab entry into the map's bounding box [0, cols] x [0, rows].
+        tx1, tx2 = (0.0 - gx0) * inv_x, (cols - gx0) * inv_x
+        ty1, ty2 = (0.0 - gy0) * inv_y, (rows - gy0) * inv_y
+    tx1 = np.where(dx == 0.0, np.where((gx0 >= 0) & (gx0 < cols), -np.inf, np.inf), tx1)
+    tx2 = np.where(dx == 0.0, np.where((gx0 >= 0) & (gx0 < cols), np.inf, -np.inf), tx2)
+    ty1 = np.where(dy == 0.0, np.where((gy0 >= 0) & (gy0 < rows), -np.inf, np.inf), ty1)
+    ty2 = np.where(dy == 0.0, np.where((gy0 >= 0) & (gy0 < rows), np.inf, -np.inf), ty2)
+    t_enter = np.maximum.reduce([np.minimum(tx1, tx2), np.minimum(ty1, ty2), np.zeros(n)])
+    t_exit = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+    active = (t_enter < t_exit) & (t_enter <= t_max_grid)
+
+    t = np.where(active, t_enter, 0.0)
+    px = gx0 + t * dx
+    py = gy0 + t * dy
+    # On a cell boundary the ray is in the cell it is moving into.
+    ci = np.floor(px)
+    cj = np.floor(py)
+    ci = np.where((dx < 0) & (px == ci), ci - 1, ci)
+    cj = np.where((dy < 0) & (py == cj), cj - 1, cj)
+    ci = np.clip(ci, 0, cols - 1).astype(np.int64)
+    cj = np.clip(cj, 0, rows - 1).astype(np.int64)
+    step_i = np.where(dx > 0, 1, -1)
+    step_j = np.where(dy > 0, 1, -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        next_x = np.where(dx > 0, ci + 1.0, ci.astype(np.float64))
+        next_y = np.where(dy > 0, cj + 1.0, cj.astype(np.float64))
+        t_next_x = np.where(dx != 0.0, (next_x - gx0) * inv_x, np.inf)
+        t_next_y = np.where(dy != 0.0, (next_y - gy0) * inv_y, np.inf)
+    t_delta_x = np.abs(inv_x)
+    t_delta_y = np.abs(inv_y)
+    wall_t = np.full(n, np.inf)
+    idx = np.flatnonzero(active)
+    for _ in range(rows + cols + 2):
+        if idx.size == 0:
+            break
+        is_wall = grid[rows - 1 - cj[idx], ci[idx]]
+        wall_t[idx[is_wall]] = t[idx[is_wall]]
+        idx = idx[~is_wall]
+        # Step to the next cell through the nearer face.
+        go_x = t_next_x[idx] <= t_next_y[idx]
+        ix, iy = idx[go_x], idx[~go_x]
+        t[ix] = t_next_x[ix]
+        ci[ix] += step_i[ix]
+        t_next_x[ix] += t_delta_x[ix]
+        t[iy] = t_next_y[iy]
+        cj[iy] += step_j[iy]
+        t_next_y[iy] += t_delta_y[iy]
+        inside = (ci[idx] >= 0) & (ci[idx] < cols) & (cj[idx] >= 0) & (cj[idx] < rows)
+        idx = idx[inside & (t[idx] <= t_max_grid)]
+    hit = wall_t * cell
+
+    # --- bodies: first intersection of each beam with each circle
+    b = np.asarray(bodies, dtype=np.float64).reshape(-1, 3)
+    if b.size:
+        ex, ey = b[:, 0] - ox, b[:, 1] - oy  # (B,)
+        proj = dx[:, None] * ex + dy[:, None] * ey  # (n, B)
+        perp2 = (ex * ex + ey * ey) - proj * proj
+        disc = b[:, 2] ** 2 - perp2
+        with np.errstate(invalid="ignore"):
+            root = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
+        near, far = proj - root, proj + root
+        s = np.where(near >= 0.0, near, np.where(far >= 0.0, 0.0, np.inf))
+        s = np.where(disc >= 0.0, s, np.inf)
+        hit = np.minimum(hit, s.min(axis=1))
+
+    out = np.where(hit > float(range_max), np.inf, hit)
+    out = np.where(out < float(range_min), -np.inf, out)
+    return out.astype(np.float32)
+
+
+def scan_to_points(
+    ranges: np.ndarray,
+    angle_min: float,
+    angle_increment: float,
+    origin_xy: Sequence[float],
+    yaw: float,
+) -> np.ndarray:
+    """World coordinates ``(m, 2)`` of the finite returns of a scan, in beam order."""
+    r = np.asarray(ranges, dtype=np.float64).ravel()
+    ang = _beam_angles(r.size, angle_min, angle_increment, yaw)
+    ok = np.isfinite(r)
+    o = np.asarray(origin_xy, dtype=np.float64).reshape(2)
+    return o + r[ok, None] * np.stack([np.cos(ang[ok]), np.sin(ang[ok])], axis=1)
+
+
+def background_ranges(scans: np.ndarray, quantile: float = 0.9) -> np.ndarray:
+    """Static background ``(n_beams,)`` per beam: a high quantile over ``(n_scans, n_beams)`` scans.
+
+    ``+inf`` (no return) counts as the farthest value, so open space has an
+    infinite background; NaN and ``-inf`` (invalid, too close) are ignored; a
+    beam with no valid reading gets NaN. The quantile is an order statistic
+    (no interpolation). Assumes a moving body covers each beam in fewer than
+    ``1 - quantile`` of the scans.
+    """
+    x = np.asarray(scans, dtype=np.float64)
+    x = np.atleast_2d(x)
+    x = np.where(np.isnan(x) | (x == -np.inf), np.nan, x)
+    if x.shape[0] == 0:
+        return np.full(x.shape[1], np.nan)
+    valid = ~np.isnan(x)
+    out = np.full(x.shape[1], np.nan)
+    cols = np.flatnonzero(valid.any(axis=0))
+    if cols.size:
+        out[cols] = np.nanquantile(x[:, cols], quantile, axis=0, method="higher")
+    return out
+
+
+def extract_sightings(
+    ranges: np.ndarray,
+    background: np.ndarray,
+    angle_min: float,
+    angle_increment: float,
+    origin_xy: Sequence[float],
+    yaw: float,
+    *,
+    min_gap: float = 0.3,
+    min_beams: int = 2,
+    max_cluster_gap: float = 0.3,
+    body_radius: float = 0.0,
+) -> np.ndarray:
+    """Sightings ``(m, 2)`` in world coordinates: clusters of beams much shorter than the background.
+
+    A beam is foreground when its range is finite and shorter than its
+    (non-NaN) background by more than ``min_gap`` metres. Foreground beams
+    form one cluster while they are adjacent (consecutive indices, wrapping
+    round for a full 360 degree scan) and their return points are at most
+    ``max_cluster_gap`` metres apart; each cluster of at least ``min_beams``
+    beams gives one sighting.
+
+    With ``body_radius = 0`` the sighting is the centroid of the cluster's
+    points. The beams hit the body's near surface, so that centroid lies
+    about ``(pi/4) R`` in front of the centre of a circular body of radius R
+    (far field, dense beams); with ``body_radius = R > 0`` the sighting is
+    instead the centre of a circle of radius R fitted to the points (least
+    squares on ``|p - c| - R``, a few Gauss-Newton steps) started from the
+    centroid moved ``(pi/4) R`` away from the sensor, keeping the start when
+    the fit wanders more than R from it (too few or noisy points).
+    """
+    r = np.asarray(ranges, dtype=np.float64).ravel()
+    bg = np.asarray(background, dtype=np.float64).ravel()
+    if bg.shape != r.shape:
+        raise ValueError(f"background has {bg.size} beams, the scan {r.size}")
+    n = r.size
+    o = np.asarray(origin_xy, dtype=np.float64).reshape(2)
+    if n == 0:
+        return np.zeros((0, 2))
+    ang = _beam_angles(n, angle_min, angle_increment, yaw)
+    with np.errstate(invalid="ignore"):
+        fg = np.isfinite(r) & ~np.isnan(bg) & (r < bg - float(min_gap))
+    pts = o + np.where(fg, r, 0.0)[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    full_circle = abs(angle_increment) * n >= 2.0 * math.pi - 1e-9
+    # Break between consecutive beams i, i+1 unless both are foreground and close.
+    nxt = np.roll(np.arange(n), -1)
+    link = fg & fg[nxt] & (np.linalg.norm(pts[nxt] - pts, axis=1) <= float(max_cluster_gap))
+    if not full_circle:
+        link[-1] = False
+    idx = np.flatnonzero(fg)
+    if idx.size == 0:
+        return np.zeros((0, 2))
+    # Clusters start at foreground beams not linked from their predecessor
+    # (index -1 is the last beam: linked only on a full circle).
+    starts = [int(i) for i in idx if not link[i - 1]]
+    if not starts:  # one cluster all round the circle
+        starts = [int(idx[0])]
+        link = link.copy()
+        link[starts[0] - 1] = False
+    out = []
+    for s in starts:
+        members = [s]
+        i = s
+        while link[i] and len(members) < n:
+            i = int(nxt[i])
+            members.append(i)
+        if len(members) < int(min_beams):
+            continue
+        p = pts[members]
+        out.append(_body_centre(p, o, float(body_radius)) if body_radius > 0 else p.mean(axis=0))
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
+def _body_centre(points: np.ndarray, origin: np.ndarray, radius: float) -> np.ndarray:
+    """Centre of a circle of known radius through ``points`` on its side facing ``origin``."""
+    centroid = points.mean(axis=0)
+    u = centroid - origin
+    norm = float(np.hypot(*u))
+    if norm == 0.0:
+        return centroid
+    start = centroid + (math.pi / 4.0) * radius * u / norm
+    c = start.copy()
+    for _ in range(20):
+        diff = c - points
+        dist = np.hypot(diff[:, 0], diff[:, 1])
+        if np.any(dist == 0.0):
+            break
+        res = dist - radius
+        jac = diff / dist[:, None]
+        step, *_ = np.linalg.lstsq(jac, -res, rcond=None)
+        c = c + step
+        if float(np.hypot(*step)) < 1e-12 * max(radius, 1.0):
+            break
+    if not np.all(np.isfinite(c)) or float(np.hypot(*(c - start))) > radius:
+        return start
+    # The mirror solution (behind the points, toward the sensor) is not a body.
+    if float(np.dot(c - centroid, u)) < 0.0:
+        return start
+    return c
