@@ -1,0 +1,182 @@
+"""Observation models: per-epoch log-emissions ``log e_i(s, a, s')`` on the transition's support.
+
+An epoch's observation depends on the motion that happened in it, ``s -> s'`` (DESIGN.md,
+"E-step"): the sound follows the expert's continuous path from ``pos(s)`` to ``pos(s')``,
+and a range sighting sees it somewhere along that path. The action matters only through
+the motion, so emissions are computed per *distinct motion* and scattered onto the
+support entries ``j`` (``mdp.support()`` order). Output shape ``(L, nnz)``; a row of zeros
+means "no information". Sensors are conditionally independent given the motion, so
+``fused = sound + range``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from .domains import Domain
+from .sound import expected_fit_params, log_likelihood_params, log_likelihood_samples
+
+MOVED, TURNED, STATIONARY = 0, 1, 2
+MOTION_KINDS = ("moved", "turned", "stationary")
+
+
+class Motions(NamedTuple):
+    """The distinct motions of a domain's transition support.
+
+    Attributes:
+        start: ``(M, 2)`` metres, ``pos(s)``.
+        end: ``(M, 2)`` metres, ``pos(s')``.
+        kind: ``(M,)`` int, MOVED (positions differ), TURNED (same place, heading
+            differs) or STATIONARY.
+        end_state_in_view, start_state_in_view: ``(M,)`` bool.
+        index: ``(nnz,)`` int, the motion of each support entry.
+    """
+
+    start: np.ndarray
+    end: np.ndarray
+    kind: np.ndarray
+    start_in_view: np.ndarray
+    end_in_view: np.ndarray
+    index: np.ndarray
+
+    def scatter(self, per_motion: np.ndarray) -> np.ndarray:
+        """``(..., M)`` per-motion values -> ``(..., nnz)`` per support entry."""
+        return per_motion[..., self.index]
+
+
+def support_motions(domain: Domain) -> Motions:
+    """Group the support entries of ``domain.mdp`` by motion ``(pos(s), heading(s), pos(s'), heading(s'))``."""
+    s, _, s_next = domain.mdp.support()
+    geo = domain.geometry
+    pair = s * domain.mdp.num_states + s_next
+    unique_pairs, index = np.unique(pair, return_inverse=True)
+    s_u, n_u = unique_pairs // domain.mdp.num_states, unique_pairs % domain.mdp.num_states
+    start, end = geo.positions[s_u], geo.positions[n_u]
+    moved = np.any(np.abs(end - start) > 1e-12, axis=1)
+    turned = ~moved & (np.abs(np.angle(np.exp(1j * (geo.headings[n_u] - geo.headings[s_u])))) > 1e-9)
+    kind = np.where(moved, MOVED, np.where(turned, TURNED, STATIONARY))
+    return Motions(start, end, kind, geo.in_view[s_u], geo.in_view[n_u], index.astype(np.int64))
+
+
+def sound_samples_emissions(
+    motions: Motions,
+    listener: np.ndarray,
+    loudness: Sequence[float],
+    taus: Sequence[np.ndarray],
+    intensities: Sequence[np.ndarray],
+    sigma: float,
+) -> np.ndarray:
+    """The default sound emission: exact Gaussian likelihood of each epoch's raw samples.
+
+    ``log e_i = sum_j log N(I_j; k_m / r_m^2(tau_j), sigma^2)`` for each motion m, with
+    ``r_m^2`` from ``sound.motion_curve`` and ``k_m = loudness[kind_m]``.
+
+    Args:
+        loudness: ``(3,)`` source loudness for moved, turned, stationary motions.
+        taus, intensities: per epoch, the samples' normalised times in [0, 1) and values.
+        sigma: the microphone's noise std (the pooled estimate from ingest).
+    Returns:
+        ``(L, nnz)``; epochs without samples are rows of zeros.
+    """
+    from .sound import motion_curve
+
+    params = motion_curve(motions.start, motions.end, listener)
+    k = np.asarray(loudness, dtype=np.float64)[motions.kind]
+    out = np.zeros((len(taus), len(motions.index)))
+    for i, (tau, y) in enumerate(zip(taus, intensities)):
+        if len(tau) == 0:
+            continue
+        out[i] = motions.scatter(log_likelihood_samples(tau, y, params, k, sigma))
+    return out
+
+
+def sound_params_emissions(
+    motions: Motions,
+    listener: np.ndarray,
+    loudness: Sequence[float],
+    k_ref: float,
+    fit_params: np.ndarray,
+    fit_cov: np.ndarray,
+    model_cov: np.ndarray,
+) -> np.ndarray:
+    """The paper's sound emission: Gaussian in curve-parameter space.
+
+    ``log e_i = log N(fit_i; mu_m, Sigma_i + Sigma_0)`` with ``mu_m`` the parameters a fit
+    with loudness ``k_ref`` expects for motion m (``sound.expected_fit_params``).
+
+    Args:
+        fit_params: ``(L, 3)`` fitted (a, b, c), NaN where an epoch has no fit.
+        fit_cov: ``(L, 3, 3)`` their covariance.
+        model_cov: ``(3, 3)`` model noise ``Sigma_0``.
+    Returns:
+        ``(L, nnz)``; epochs without a fit are rows of zeros.
+    """
+    k = np.asarray(loudness, dtype=np.float64)[motions.kind]
+    mu = expected_fit_params(motions.start, motions.end, listener, k, k_ref)
+    out = np.zeros((len(fit_params), len(motions.index)))
+    for i in range(len(fit_params)):
+        out[i] = motions.scatter(log_likelihood_params(fit_params[i], fit_cov[i], mu, model_cov))
+    return out
+
+
+def in_view_fraction(motions: Motions, domain: Domain, points: int = 16) -> np.ndarray:
+    """Fraction ``(M,)`` of each motion's straight path inside the range finder's view.
+
+    The path from ``start`` to ``end`` is sampled at ``points`` midpoints; a point is in
+    view if the grid cell under it is a viewed cell.
+    """
+    cells, size = domain.cells, domain.cell_size
+    rows = int(cells[:, 0].max()) + 1 if domain.grid is None else domain.grid.shape[0]
+    seen = np.zeros((rows, int(cells[:, 1].max()) + 1), dtype=bool)
+    seen[cells[domain.geometry.in_view, 0], cells[domain.geometry.in_view, 1]] = True
+    tau = (np.arange(points) + 0.5) / points
+    path = motions.start[:, None, :] + tau[None, :, None] * (motions.end - motions.start)[:, None, :]
+    col = np.clip(np.floor(path[..., 0] / size).astype(np.int64), 0, seen.shape[1] - 1)
+    row = np.clip(rows - 1 - np.floor(path[..., 1] / size).astype(np.int64), 0, rows - 1)
+    return seen[row, col].mean(axis=1)
+
+
+def range_emissions(
+    motions: Motions,
+    view_fraction: np.ndarray,
+    n_sightings: np.ndarray,
+    sighting_xy: np.ndarray,
+    sighting_tau: np.ndarray,
+    *,
+    noise_std: float,
+    detect_prob: float,
+    frames_per_epoch: float,
+    unseen: str = "none",
+    false_alarm_logpdf: float = -20.0,
+) -> np.ndarray:
+    """Range-finder emission per epoch.
+
+    Seen (``n >= 1`` sightings, mean position ``x``, mean normalised time ``tau``): for a
+    motion whose path is ever in view, ``log N(x; start + tau (end - start), sigma^2 / n I)``;
+    for one never in view, ``false_alarm_logpdf`` (a sighting it cannot explain).
+    Unseen: ``unseen="none"`` (the paper) gives no information; ``"negative"`` gives
+    ``log P(no detection | m) = frames_in_view_m * log(1 - p_detect)``, with
+    ``frames_in_view_m = frames_per_epoch * view_fraction_m``.
+
+    Returns ``(L, nnz)``.
+    """
+    if unseen not in ("none", "negative"):
+        raise ValueError(f"unseen: expected 'none' or 'negative', got {unseen!r}")
+    n = np.asarray(n_sightings)
+    out_m = np.zeros((len(n), len(view_fraction)))
+    visible = view_fraction > 0
+    seen = n > 0
+    if np.any(seen):
+        tau = np.where(np.isfinite(sighting_tau), sighting_tau, 0.5)[seen]
+        pos = motions.start[None] + tau[:, None, None] * (motions.end - motions.start)[None]
+        var = noise_std**2 / n[seen][:, None]
+        d2 = ((sighting_xy[seen][:, None, :] - pos) ** 2).sum(axis=-1)
+        ll = -0.5 * d2 / var - np.log(2 * math.pi * var)
+        out_m[seen] = np.where(visible[None], ll, false_alarm_logpdf)
+    if unseen == "negative" and np.any(~seen):
+        log_miss = frames_per_epoch * view_fraction * math.log1p(-min(detect_prob, 1 - 1e-12))
+        out_m[~seen] = log_miss[None]
+    return out_m[:, motions.index]
