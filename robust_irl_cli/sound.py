@@ -293,7 +293,9 @@ def _levenberg_marquardt(p, rss, x, z, feasible, rss_of, max_iter: int = 200):
         drop = rss - rss_new
         p, rss = cand, rss_new
         lam = max(lam / 5.0, 1e-12)
-        if drop <= 1e-15 * max(rss, 1e-300) and rel_step < 1e-12:
+        # Relative decrease of the RSS: converged once it stalls (rss_new is
+        # then at its noise or round-off floor).
+        if drop <= 1e-12 * (rss + drop):
             break
         if rss == 0.0 or rel_step < 1e-15 or float(np.max(np.abs(p))) >= _DIVERGED:
             break
