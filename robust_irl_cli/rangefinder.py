@@ -15,7 +15,7 @@ Functions that consume scans use finite values only, except that
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -15,7 +15,9 @@ from robust_irl_cli.rangefinder import (
     scan_to_points,
 )
 
-KINECT = dict(angle_min=-0.5, angle_increment=1.0 / 640, n_beams=640, range_min=0.45, range_max=8.0)
+KINECT = {
+    "angle_min": -0.5, "angle_increment": 1.0 / 640, "n_beams": 640, "range_min": 0.45, "range_max": 8.0,
+}
 
 
 def room(rows: int = 10, cols: int = 12) -> np.ndarray:
@@ -242,7 +244,10 @@ def test_full_circle_scan_wraps_round():
     g = np.zeros((20, 20), dtype=bool)
     origin = (10.0, 10.0)
     n = 360
-    kw = dict(angle_min=-math.pi, angle_increment=2 * math.pi / n, n_beams=n, range_min=0.0, range_max=8.0)
+    kw = {
+        "angle_min": -math.pi, "angle_increment": 2 * math.pi / n, "n_beams": n,
+        "range_min": 0.0, "range_max": 8.0,
+    }
     centre = (7.0, 10.0)  # due west: straddles beam 0 and beam n-1
     bg = cast_scan(g, 1.0, origin, 0.0, **kw)
     r = cast_scan(g, 1.0, origin, 0.0, **kw, bodies=[(*centre, 0.3)])
