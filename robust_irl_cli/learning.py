@@ -1,0 +1,145 @@
+"""Learning from per-epoch log-emissions: Robust-IRL (EM) and the baselines, then scoring.
+
+Pure functions over arrays; the stage that reads ingest artifacts and writes results is
+``learn_stage``. Methods:
+
+* ``robust``: EM over the hidden chain (``em.robust_irl``), exact or Gibbs E-step.
+* ``mlt``: the paper's most likely trajectory baseline (``baselines.most_likely_trajectory``).
+* ``viterbi``: hard EM on the jointly most likely chain (``baselines.viterbi_irl``).
+* ``oracle``: MaxEnt IRL on the true trajectories (needs ground truth).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable, Literal, NamedTuple
+
+import numpy as np
+
+from . import baselines
+from .em import EMProgress, robust_irl
+from .errors import UserError
+from .mdp import TabularMDP
+from .metrics import score
+from .schema import spec
+
+METHODS = ("robust", "mlt", "viterbi", "oracle")
+Method = Literal["robust", "mlt", "viterbi", "oracle"]
+
+
+@dataclass(frozen=True)
+class LearnConfig:
+    """``learn``: how rewards are learned from the epochs table."""
+
+    methods: tuple[str, ...] = spec(
+        ("robust", "mlt"), help="methods `rirl run` learns with (robust, mlt, viterbi, oracle)"
+    )
+    observation: Literal["sound", "range", "fused"] = spec(
+        "fused", help="which sensors the emissions use: sound, range, or both (fused)"
+    )
+    estep: Literal["exact", "gibbs"] = spec(
+        "exact", help="robust-IRL's E-step: exact forward-backward or the paper's Gibbs sampler"
+    )
+    mstep: Literal["maxent", "exact"] = spec(
+        "maxent", help="robust-IRL's M-step: the paper's MaxEnt dual, or the exact EM M-step"
+    )
+    l2: float = spec(
+        0.01, help="ridge on theta (keeps it finite for a deterministic expert)", min=0
+    )
+    max_iter: int = spec(100, help="EM iterations at most", min=1)
+    tol: float = spec(
+        1e-4, help="EM stops when the log-likelihood changes by less", min_exclusive=0
+    )
+    restarts: int = spec(0, help="extra EM runs from random theta; the best likelihood wins", min=0)
+    seed: int = spec(0, help="seed for restarts and the Gibbs sampler", min=0)
+    gibbs_threshold: float = spec(
+        1e-3, help="Gibbs stops when the running feature expectation moves less (relative)",
+        min_exclusive=0,
+    )
+    gibbs_burn_in: int = spec(20, help="Gibbs sweeps discarded before averaging", min=0)
+    gibbs_max_sweeps: int = spec(20_000, help="Gibbs sweeps at most", min=1)
+
+    def check(self, path: str) -> None:
+        from .errors import ConfigError
+
+        p = f"{path}." if path else ""
+        for m in self.methods:
+            if m not in METHODS:
+                raise ConfigError(f"{p}methods: unknown method {m!r} (methods: {', '.join(METHODS)})")
+
+
+class MethodOutcome(NamedTuple):
+    """One method's result.
+
+    Attributes:
+        method: its name.
+        theta: learned weights ``(K,)``.
+        log_likelihood: EM's objective per iteration (robust), else empty.
+        iterations: EM (or hard-EM) iterations; 0 for one-shot methods.
+        converged: whether the method's own stopping rule was met.
+        seconds: wall time of the method.
+        details: method-specific extras (JSON-ready).
+    """
+
+    method: str
+    theta: np.ndarray
+    log_likelihood: np.ndarray
+    iterations: int
+    converged: bool
+    seconds: float
+    details: dict
+
+
+def run_method(
+    mdp: TabularMDP,
+    log_emissions: np.ndarray,
+    method: str,
+    cfg: LearnConfig,
+    truth: tuple[np.ndarray, np.ndarray] | None = None,
+    progress: Callable[[EMProgress], None] | None = None,
+) -> MethodOutcome:
+    """Learn ``theta`` from ``log_emissions (W, L, nnz)`` with one method.
+
+    ``truth = (states (W, L+1), actions (W, L))`` is needed by ``oracle`` only.
+    """
+    start = time.perf_counter()
+    if method == "robust":
+        res = robust_irl(
+            mdp, log_emissions, estep=cfg.estep, mstep=cfg.mstep, restarts=cfg.restarts,
+            seed=cfg.seed, l2=cfg.l2, max_iter=cfg.max_iter, tol=cfg.tol, callback=progress,
+            gibbs_threshold=cfg.gibbs_threshold, gibbs_burn_in=cfg.gibbs_burn_in,
+            gibbs_max_sweeps=cfg.gibbs_max_sweeps,
+        )
+        return MethodOutcome(
+            method, res.theta, np.asarray(res.log_likelihood), int(res.iterations),
+            bool(res.converged), time.perf_counter() - start,
+            {"phase_seconds": {k: float(v) for k, v in res.seconds.items()},
+             "best_restart": int(res.best_restart)},
+        )
+    if method == "mlt":
+        res = baselines.most_likely_trajectory(mdp, log_emissions, l2=cfg.l2)
+    elif method == "viterbi":
+        res = baselines.viterbi_irl(mdp, log_emissions, l2=cfg.l2)
+    elif method == "oracle":
+        if truth is None:
+            raise UserError("method oracle needs ground truth (true_state, true_action), "
+                            "which this input does not carry")
+        res = baselines.oracle(mdp, truth[0], truth[1], l2=cfg.l2)
+    else:
+        raise UserError(f"unknown method {method!r} (methods: {', '.join(METHODS)})")
+    fit = res.fit
+    return MethodOutcome(
+        method, res.theta, np.zeros(0), int(res.iterations),
+        bool(fit.converged), time.perf_counter() - start,
+        {"mstep_iterations": int(fit.iterations), "feature_gap": [float(x) for x in fit.feature_gap]},
+    )
+
+
+def scores(mdp: TabularMDP, theta_true: np.ndarray | None, theta: np.ndarray, discount: float) -> dict:
+    """ILE, normalised ILE, EVD and policy agreement, or ``{}`` without a true reward."""
+    if theta_true is None:
+        return {}
+    s = score(mdp, theta_true, theta, discount)
+    return {"ile": s.ile, "normalized_ile": s.normalized_ile, "evd": s.evd,
+            "policy_agreement": s.policy_agreement}
