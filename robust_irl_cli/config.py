@@ -17,6 +17,7 @@ from typing import Any, Literal
 import yaml
 
 from .errors import ConfigError
+from .logs.settings import IngestConfig, RangeConfig, SimulateConfig, SoundConfig, TopicsConfig
 from .schema import build, spec
 
 DEFAULT_PATROL_MAP = """\
@@ -96,6 +97,12 @@ class Config:
     """A whole rirl configuration."""
 
     domain: DomainConfig = spec(help="the expert's MDP")
+    sound: SoundConfig = spec(help="the microphone: loudness, sampling, noise (logs/settings.py)")
+    range: RangeConfig = spec(help="the range finder: sightings or LaserScan (logs/settings.py)")
+    simulate: SimulateConfig = spec(help="rirl simulate: the expert's run")
+    topics: TopicsConfig = spec(help="topic names in the logs")
+    ingest: IngestConfig = spec(help="rirl ingest: epochs, windows, sources")
+    learn: "LearnConfig" = spec(help="rirl learn: methods, E-step, M-step, observation model")
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
@@ -167,3 +174,6 @@ def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
         return config_from_mapping(data, overrides)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+from .learning import LearnConfig  # noqa: E402  (learning imports schema only; placed last to avoid a cycle)

@@ -12,6 +12,9 @@ import typer
 
 from .. import __version__
 from . import domain as domain_cmd
+from . import info as info_cmd
+from . import ingest as ingest_cmd
+from . import simulate as simulate_cmd
 from .common import run_cli
 
 app = typer.Typer(
@@ -40,6 +43,9 @@ def _root(
 
 
 app.command("domain")(domain_cmd.domain)
+app.command("simulate")(simulate_cmd.simulate)
+app.command("info")(info_cmd.info)
+app.command("ingest")(ingest_cmd.ingest)
 
 
 def main() -> None:

@@ -1,0 +1,152 @@
+"""A content-addressed cache of stage artifacts (DESIGN.md, "Artifacts and cache").
+
+An entry lives in ``<root>/<stage>/<key>/``; its key is the SHA-256 of the canonical JSON
+of ``{stage, version, config, seed, inputs}``: the stage's name and version, the part of
+the config the stage uses, the seed, and the hashes of its inputs (file contents for
+logs, keys for upstream entries). Package versions and the git commit go into the
+entry's ``manifest.json``, not into the key.
+
+Writing: the stage writes its files into a fresh temporary directory beside the entry,
+then ``manifest.json`` (the key's parts and each file's SHA-256) is written last and
+the directory renamed into place. An entry without ``manifest.json`` does not exist;
+when two processes compute the same entry, the first rename wins and the other's copy
+is discarded, so an entry is never half written.
+
+Root: ``--cache-dir``, else ``$RIRL_CACHE_DIR``, else ``.rirl-cache`` in the working
+directory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any, Callable
+
+MANIFEST = "manifest.json"
+ENV_VAR = "RIRL_CACHE_DIR"
+PACKAGES = ("robust-irl", "numpy", "scipy", "pandas", "mcap", "mcap-ros2-support")
+
+
+def canonical_json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, default=str)
+
+
+def stage_key(stage: str, version: str | int, config: Any, seed: int | None, inputs: list[str]) -> str:
+    """The cache key (hex SHA-256) of one stage run."""
+    parts = {"stage": stage, "version": str(version), "config": config, "seed": seed,
+             "inputs": list(inputs)}
+    return hashlib.sha256(canonical_json(parts).encode()).hexdigest()
+
+
+def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while True:
+            b = fh.read(block)
+            if not b:
+                return h.hexdigest()
+            h.update(b)
+
+
+def default_root() -> Path:
+    env = os.environ.get(ENV_VAR)
+    return Path(env) if env else Path.cwd() / ".rirl-cache"
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def _git_commit() -> str | None:
+    try:
+        here = Path(__file__).resolve().parent
+        res = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5)
+        return res.stdout.strip() or None if res.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+class Cache:
+    """A cache rooted at ``root`` (see the module docstring)."""
+
+    def __init__(self, root: str | Path | None = None):
+        self.root = Path(root) if root is not None else default_root()
+
+    def entry_dir(self, stage: str, key: str) -> Path:
+        return self.root / stage / key
+
+    def lookup(self, stage: str, key: str) -> Path | None:
+        """The entry's directory if it exists (has its manifest), else None."""
+        d = self.entry_dir(stage, key)
+        return d if (d / MANIFEST).is_file() else None
+
+    def manifest(self, path: str | Path) -> dict:
+        return json.loads((Path(path) / MANIFEST).read_text())
+
+    def verify(self, path: str | Path) -> list[str]:
+        """Files of an entry whose SHA-256 differs from its manifest (empty: intact)."""
+        path = Path(path)
+        bad = []
+        for name, digest in self.manifest(path).get("files", {}).items():
+            f = path / name
+            if not f.is_file() or sha256_file(f) != digest:
+                bad.append(name)
+        return bad
+
+    def put(self, stage: str, key: str, build: Callable[[Path], None], *, version: str | int,
+            config: Any, seed: int | None, inputs: list[str], force: bool = False) -> Path:
+        """Compute an entry with ``build(tmpdir)`` (which writes the files) and publish it.
+
+        Returns the entry's directory. With ``force`` an existing entry is replaced.
+        """
+        final = self.entry_dir(stage, key)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key[:12]}.", dir=final.parent))
+        try:
+            build(tmp)
+            files = {p.name: sha256_file(p) for p in sorted(tmp.iterdir()) if p.is_file()}
+            manifest = {
+                "stage": stage, "version": str(version), "key": key, "seed": seed,
+                "config": config, "inputs": list(inputs), "files": files,
+                "packages": _versions(), "git_commit": _git_commit(),
+            }
+            (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+            if force and final.exists():
+                trash = Path(tempfile.mkdtemp(prefix=f".old-{key[:12]}.", dir=final.parent))
+                os.replace(final, trash / "entry")
+                shutil.rmtree(trash, ignore_errors=True)
+            elif final.exists() and not (final / MANIFEST).is_file():
+                shutil.rmtree(final, ignore_errors=True)  # a leftover without manifest: not an entry
+            try:
+                os.rename(tmp, final)
+            except OSError:
+                if (final / MANIFEST).is_file():  # another process published it first
+                    shutil.rmtree(tmp, ignore_errors=True)
+                    return final
+                raise
+            return final
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+    def copy_out(self, path: str | Path, out: str | Path) -> Path:
+        """Copy an entry's files (manifest included) into directory ``out``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        for p in sorted(Path(path).iterdir()):
+            if p.is_file():
+                shutil.copyfile(p, out / p.name)
+        return out

@@ -1,0 +1,39 @@
+"""``rirl info LOG...``: what is in an MCAP log, whether it is healthy, and what rirl would use."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ..errors import UserError
+from .common import JsonOption, SetOption, load, print_json
+
+
+def info(
+    logs: Annotated[list[Path], typer.Argument(help="MCAP log files.", show_default=False)],
+    config: Annotated[
+        Optional[Path], typer.Option("--config", help="Config whose topic names to check (default: the simulator's).")
+    ] = None,
+    set_: SetOption = None,
+    json_: JsonOption = False,
+) -> None:
+    """Describe logs: library, time span, topics (type, encoding, count, decodable), metadata,
+    attachments, health (CRCs, summary, truncation), the topics rirl would use, the true reward."""
+    from ..logs.info import describe_log, format_text
+
+    topics = load(config, set_).topics if config is not None else None
+    results, failed = [], 0
+    for path in logs:
+        try:
+            results.append(describe_log(path, topics))
+        except UserError as exc:
+            typer.echo(f"rirl: error: {exc}", err=True)
+            failed += 1
+    if json_:
+        print_json(results if len(logs) != 1 else (results[0] if results else None))
+    else:
+        typer.echo("\n\n".join(format_text(r) for r in results))
+    if failed:
+        raise typer.Exit(2)

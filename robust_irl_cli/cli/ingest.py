@@ -1,0 +1,69 @@
+"""``rirl ingest LOG... --config CONFIG``: logs -> the per-epoch observation table (cached)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import JsonOption, SetOption, load, print_json, user_errors
+
+
+def ingest(
+    logs: Annotated[list[Path], typer.Argument(help="MCAP log files (each one run of the expert).", show_default=False)],
+    config: Annotated[Path, typer.Option("--config", help="The experiment config (YAML).", show_default=False)],
+    set_: SetOption = None,
+    out: Annotated[
+        Optional[Path], typer.Option("--out", "-o", help="Also copy the artifacts into this directory.")
+    ] = None,
+    cache_dir: Annotated[
+        Optional[Path], typer.Option("--cache-dir", help="Cache root (default: $RIRL_CACHE_DIR or ./.rirl-cache).")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Recompute even if the cache has the result.")] = False,
+    json_: JsonOption = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only errors on stderr.")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Per-log details on stderr.")] = False,
+) -> None:
+    """Decode the configured topics, cut the run into epochs and windows, fit the sound curve per
+    epoch, summarise sightings, join ground truth. Writes epochs.csv, samples.npz, meta.json and
+    manifest.json into the cache; prints the result's directory on stdout."""
+    cfg = load(config, set_)
+    from ..cache import Cache
+    from ..logs.ingest import ingest_logs, last_status, load_ingest
+
+    def say(msg: str) -> None:
+        if not quiet:
+            typer.echo(f"ingest: {msg}", err=True)
+
+    with user_errors():
+        entry = ingest_logs(logs, cfg, Cache(cache_dir), force=force, progress=say if verbose or not quiet else None)
+        status = last_status()
+        result = load_ingest(entry)
+        meta = result.meta
+        if out is not None:
+            Cache(cache_dir).copy_out(entry, out)
+    if not quiet:
+        if status["hit"]:
+            typer.echo(f"ingest: cache hit: {entry}", err=True)
+        skipped = [f"{s['topic']} ({s['reason']})" for src in meta["sources"] for s in src["skipped_channels"]]
+        damaged = [f"{src['path']}: " + "; ".join(src["health"]["problems"]) for src in meta["sources"]
+                   if not src["health"]["healthy"]]
+        noise = meta["pooled_noise_std"]
+        typer.echo(
+            f"ingest: {meta['epochs']} epochs in {meta['windows']} windows from {len(meta['sources'])} log(s); "
+            f"pooled noise std {noise:.4g}" if noise is not None else
+            f"ingest: {meta['epochs']} epochs in {meta['windows']} windows; no sound fit",
+            err=True,
+        )
+        for s in skipped:
+            typer.echo(f"ingest: warning: skipped channel {s}", err=True)
+        for d in damaged:
+            typer.echo(f"ingest: warning: salvaged {d}", err=True)
+    where = out if out is not None else entry
+    if json_:
+        print_json({"path": str(where), "entry": str(entry), "cache_hit": status["hit"],
+                    "epochs": meta["epochs"], "windows": meta["windows"],
+                    "pooled_noise_std": meta["pooled_noise_std"]})
+    else:
+        typer.echo(str(where))

@@ -1,0 +1,336 @@
+"""Choosing and decoding a log's channels for the ingest: by topic AND message type.
+
+:class:`LogCollector` is the ``on_channel`` callback of :func:`mcap_read.scan_log`. A channel
+is used when its topic is one the config names and its schema is a type the ingest
+understands; anything else on a configured topic is skipped with the reason recorded
+(wrong type, not CDR, a service schema, an undecodable definition). Messages that fail
+to decode are counted per topic. Values are kept in compact arrays, raw audio reduced
+to one intensity per chunk and scans to sightings as they stream past, so memory grows
+with the number of samples, not with the raw data.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from array import array
+from collections import Counter
+
+import numpy as np
+
+from ..config import Config
+from ..domains import Domain
+from . import ros2
+
+SOUND_TYPES = {"std_msgs/Float32": "<f", "std_msgs/Float64": "<d"}
+RANGE_TYPES = {"geometry_msgs/PointStamped"}
+SCAN_TYPES = {"sensor_msgs/LaserScan"}
+AUDIO_TYPES = {"audio_common_msgs/AudioStamped", "audio_common_msgs/AudioData",
+               "audio_common_msgs/AudioDataStamped"}
+AUDIO_INFO_TYPES = {"audio_common_msgs/AudioInfo"}
+TYPED_AUDIO = (("float32_data", 1.0), ("int32_data", 2.0 ** 31), ("int24_data", 2.0 ** 23),
+               ("int16_data", 2.0 ** 15), ("int8_data", 2.0 ** 7))
+RAW_CODINGS = {"", "wave", "wav", "raw", "pcm"}
+
+
+def _find(obj, keys: tuple[str, ...]):
+    """The first dict (depth first) holding any of ``keys``."""
+    if isinstance(obj, dict):
+        if any(k in obj for k in keys):
+            return obj
+        for v in obj.values():
+            found = _find(v, keys)
+            if found is not None:
+                return found
+    return None
+
+
+class LogCollector:
+    """Collects the configured streams of one log (see the module docstring)."""
+
+    def __init__(self, cfg: Config, domain: Domain):
+        self.cfg = cfg
+        self.domain = domain
+        t = cfg.topics
+        self.roles = {t.sound: "sound", t.audio: "audio", t.audio_info: "audio_info",
+                      t.range: "range", t.scan: "scan", t.ground_truth: "ground_truth"}
+        self.roles.pop("", None)
+        self.sound_t, self.sound_v = array("q"), array("d")
+        self.audio_t, self.audio_v = array("q"), array("d")
+        self.raw_audio: list[tuple[int, bool, int, float]] = []  # ros-drivers: (time, stamped, bytes, ms)
+        self.audio_infos: list[dict] = []
+        self.range_t, self.range_xy = array("q"), array("d")
+        self.scan_t, self.scan_xy = array("q"), array("d")
+        self.gt: dict[int, dict] = {}
+        self.used: dict[str, dict] = {}  # role -> {"topic", "type", "messages"}
+        self.skipped: list[dict] = []  # channels on configured topics that were not used
+        self.undecodable: Counter = Counter()
+        self.out_of_order: Counter = Counter()
+        self.audio_kind = ""  # "typed" (mgonzs13) or "raw" (ros-drivers)
+        self._last: dict[str, int] = {}
+        self.scans = _ScanSightings(cfg, domain, self.scan_t, self.scan_xy)
+        self.notes: list[str] = []
+
+    # -- channel selection ------------------------------------------------------------
+    def on_channel(self, ch, schema):
+        role = self.roles.get(ch.topic)
+        if role is None:
+            return None
+        tname = ros2.normalise_type(schema.name) if schema is not None else ""
+        full = schema.name if schema is not None else "(no schema)"
+
+        def skip(reason: str):
+            self.skipped.append({"topic": ch.topic, "type": full, "encoding": ch.message_encoding,
+                                 "reason": reason})
+            return None
+
+        if role == "ground_truth":
+            if ch.message_encoding != "json":
+                return skip(f"message encoding {ch.message_encoding!r}, expected json")
+            return self._counted(role, ch.topic, full, self._on_gt)
+        if ch.message_encoding != "cdr":
+            return skip(f"message encoding {ch.message_encoding!r} is not cdr")
+        expected = {"sound": SOUND_TYPES, "range": RANGE_TYPES, "scan": SCAN_TYPES,
+                    "audio": AUDIO_TYPES, "audio_info": AUDIO_INFO_TYPES}[role]
+        if tname not in expected:
+            return skip(f"type {full}, expected {' or '.join(sorted(expected))}")
+        try:
+            if schema is not None and schema.encoding == "ros2msg" and schema.data:
+                mt = ros2.MessageType.from_definition(schema.name, schema.data.decode("utf-8", "replace"))
+            else:
+                key = next((k for k in ros2.DEFINITIONS if ros2.normalise_type(k) == tname), None)
+                if key is None:
+                    return skip(f"schema encoding {getattr(schema, 'encoding', '')!r} without a ros2msg definition")
+                mt = ros2.MessageType.from_definition(key, ros2.DEFINITIONS[key])
+        except (ros2.UnsupportedType, ValueError) as exc:
+            return skip(f"cannot use its definition: {exc}")
+        if role == "sound":
+            if mt.field_names() != ["data"]:
+                return skip(f"definition of {full} has fields {mt.field_names()}, expected 'data'")
+            code = SOUND_TYPES[tname]
+            return self._counted(role, ch.topic, full, self._sound_handler(mt, code, ch.topic))
+        if role == "range":
+            self.scans.disabled = self.cfg.ingest.range_source == "auto" or self.scans.disabled
+        if role == "scan" and self.cfg.ingest.range_source in ("none", "sightings"):
+            return skip(f"ingest.range_source is {self.cfg.ingest.range_source}")
+        if role == "range" and self.cfg.ingest.range_source in ("none", "scan"):
+            return skip(f"ingest.range_source is {self.cfg.ingest.range_source}")
+        handler = {"range": self._on_point, "scan": self._on_scan, "audio": self._on_audio,
+                   "audio_info": self._on_audio_info}[role]
+        return self._counted(role, ch.topic, full, lambda t, pt, data: handler(mt, ch.topic, t, data))
+
+    def _counted(self, role, topic, type_name, fn):
+        rec = self.used.setdefault(role, {"topic": topic, "type": type_name, "messages": 0})
+
+        def h(t, pt, data):
+            rec["messages"] += 1
+            last = self._last.get(topic)
+            if last is not None and t < last:
+                self.out_of_order[topic] += 1
+            self._last[topic] = t
+            fn(t, pt, data)
+
+        return h
+
+    # -- handlers ---------------------------------------------------------------------
+    def _sound_handler(self, mt, code, topic):
+        size = struct.calcsize(code)
+        unpack = struct.Struct(code).unpack_from
+        st, sv = self.sound_t, self.sound_v
+
+        def h(t, pt, data):
+            if len(data) >= 4 + size and data[0] == 0 and data[1] == 1:
+                (v,) = unpack(data, 4)
+            else:
+                try:
+                    v = float(mt.decode(bytes(data))["data"])
+                except ros2.DecodeError:
+                    self.undecodable[topic] += 1
+                    return
+            st.append(t)
+            sv.append(v)
+
+        return h
+
+    def _decode(self, mt, topic, data):
+        try:
+            return mt.decode(bytes(data))
+        except ros2.DecodeError:
+            self.undecodable[topic] += 1
+            return None
+
+    def _on_gt(self, t, pt, data):
+        try:
+            rec = json.loads(bytes(data))
+            epoch = int(rec["epoch"])
+            self.gt[epoch] = {
+                "t_start": float(rec["t_start"]) if "t_start" in rec else None,
+                "state": int(rec["state"]["index"]), "state_name": rec["state"].get("name"),
+                "action": int(rec["action"]["index"]),
+                "next_state": int(rec["next_state"]["index"]),
+                "log_time": int(t),
+            }
+        except (ValueError, KeyError, TypeError):
+            self.undecodable[self.cfg.topics.ground_truth] += 1
+
+    def _on_point(self, mt, topic, t, data):
+        msg = self._decode(mt, topic, data)
+        if msg is None:
+            return
+        stamp = ros2.stamp_ns(msg)
+        self.range_t.append(stamp if stamp is not None else t)
+        self.range_xy.append(float(msg["point"]["x"]))
+        self.range_xy.append(float(msg["point"]["y"]))
+
+    def _on_scan(self, mt, topic, t, data):
+        if self.scans.disabled:
+            return
+        msg = self._decode(mt, topic, data)
+        if msg is None:
+            return
+        stamp = ros2.stamp_ns(msg)
+        self.scans.add(stamp if stamp is not None else t, msg)
+
+    def _on_audio_info(self, mt, topic, t, data):
+        msg = self._decode(mt, topic, data)
+        if msg is not None and not self.audio_infos:
+            self.audio_infos.append(msg)
+
+    def _on_audio(self, mt, topic, t, data):
+        if self.cfg.ingest.sound_source == "intensity" or (
+            self.cfg.ingest.sound_source == "auto" and "sound" in self.used
+        ):
+            return  # the Float32 topic is there and preferred
+        msg = self._decode(mt, topic, data)
+        if msg is None:
+            return
+        stamp = ros2.stamp_ns(msg)
+        typed = _find(msg, tuple(k for k, _ in TYPED_AUDIO) + ("uint8_data",))
+        ref = self.cfg.sound.audio_reference
+        if typed is not None:
+            self.audio_kind = "typed"
+            info = _find(msg, ("rate", "sample_rate")) or {}
+            rate = int(info.get("rate", info.get("sample_rate", 0)) or self.cfg.sound.audio_rate_hz)
+            channels = max(int(info.get("channels", 1) or 1), 1)
+            x = None
+            for key, scale in TYPED_AUDIO:
+                arr = typed.get(key)
+                if arr is not None and len(arr):
+                    x = np.asarray(arr, dtype=np.float64) / scale
+                    break
+            if x is None and typed.get("uint8_data"):
+                x = (np.frombuffer(typed["uint8_data"], np.uint8).astype(np.float64) - 128.0) / 128.0
+            if x is None:
+                self.notes.append("empty audio chunk")
+                return
+            dur = int(round(x.size / channels / rate * 1e9))
+            centre = (stamp + dur // 2) if stamp is not None else (t - dur // 2)
+            self.audio_t.append(centre)
+            self.audio_v.append(ref * float(np.mean(x * x)))
+            return
+        raw = _find(msg, ("data",))
+        if raw is None or not isinstance(raw.get("data"), bytes):
+            self.undecodable[topic] += 1
+            return
+        self.audio_kind = "raw"
+        b = raw["data"]
+        x = np.frombuffer(b[: len(b) // 2 * 2], dtype="<i2").astype(np.float64) / 32768.0
+        ms = float(np.mean(x * x)) if x.size else float("nan")
+        self.raw_audio.append((stamp if stamp is not None else t, stamp is not None, len(b), ms))
+
+    # -- results ----------------------------------------------------------------------
+    def finish(self) -> None:
+        self.scans.finish()
+
+    def raw_audio_streams(self) -> tuple[np.ndarray, np.ndarray]:
+        """ros-drivers' raw chunks as (times, intensities); raises ValueError (a user error)
+        when the coding cannot be read as PCM."""
+        topic = self.cfg.topics.audio
+        if not self.audio_infos:
+            raise ValueError(
+                f"raw audio on {topic} is audio_common_msgs/AudioData (bytes) but there is no "
+                f"AudioInfo on {self.cfg.topics.audio_info} to say how it is coded"
+            )
+        info = self.audio_infos[0]
+        coding = str(info.get("coding_format", "")).lower()
+        if coding not in RAW_CODINGS:
+            raise ValueError(
+                f"raw audio on {topic} is coded as {coding!r} (AudioInfo.coding_format); only "
+                "uncompressed PCM (wave) can be read: record with coding_format wave"
+            )
+        fmt = str(info.get("sample_format", "S16LE")).upper()
+        if fmt not in ("S16LE", ""):
+            raise ValueError(f"raw audio on {topic} has sample_format {fmt!r}; only S16LE is supported")
+        rate = int(info.get("sample_rate", 0)) or self.cfg.sound.audio_rate_hz
+        channels = max(int(info.get("channels", 1)), 1)
+        times, vals = [], []
+        for t, stamped, nbytes, ms in self.raw_audio:
+            dur = int(round(nbytes / 2 / channels / rate * 1e9))
+            times.append(t + dur // 2 if stamped else t - dur // 2)
+            vals.append(self.cfg.sound.audio_reference * ms)
+        return np.asarray(times, dtype=np.int64), np.asarray(vals, dtype=np.float64)
+
+
+class _ScanSightings:
+    """LaserScan -> sightings, streaming: the background is the high quantile of the first
+    ``range.background_scans`` scans (buffered), then each scan is compared with it. The
+    scanner is taken to sit at the listener facing ``range.scan_yaw_deg``."""
+
+    def __init__(self, cfg: Config, domain: Domain, out_t: array, out_xy: array):
+        self.r = cfg.range
+        self.origin = np.asarray(domain.geometry.listener, dtype=np.float64)
+        self.yaw = float(np.deg2rad(cfg.range.scan_yaw_deg))
+        self.buffer: list = []
+        self.background = None
+        self.out_t, self.out_xy = out_t, out_xy
+        self.scans = 0
+        self.mismatched = 0
+        self.disabled = False
+
+    def add(self, t: int, msg: dict) -> None:
+        self.scans += 1
+        ranges = np.asarray(msg["ranges"], dtype=np.float64)
+        item = (t, ranges, float(msg["angle_min"]), float(msg["angle_increment"]))
+        if self.background is None:
+            self.buffer.append(item)
+            if len(self.buffer) >= self.r.background_scans:
+                self._flush()
+            return
+        self._extract(*item)
+
+    def _flush(self) -> None:
+        from ..rangefinder import background_ranges
+
+        if not self.buffer:
+            return
+        n = self.buffer[0][1].size
+        same = [b for b in self.buffer if b[1].size == n]
+        self.background = background_ranges(np.stack([b[1] for b in same]))
+        items, self.buffer = self.buffer, []
+        for item in items:
+            self._extract(*item)
+
+    def _extract(self, t, ranges, angle_min, angle_inc) -> None:
+        from ..rangefinder import extract_sightings
+
+        bg = self.background
+        if ranges.size != bg.size:
+            self.mismatched += 1
+            return
+        with np.errstate(invalid="ignore"):
+            fg = np.isfinite(ranges) & (ranges < bg - self.r.scan_min_gap)
+        if int(fg.sum()) < self.r.scan_min_beams:
+            return
+        pts = extract_sightings(
+            ranges, bg, angle_min, angle_inc, self.origin, self.yaw, min_gap=self.r.scan_min_gap,
+            min_beams=self.r.scan_min_beams, max_cluster_gap=self.r.scan_cluster_gap,
+            body_radius=self.r.body_radius,
+        )
+        for x, y in pts:
+            self.out_t.append(t)
+            self.out_xy.append(float(x))
+            self.out_xy.append(float(y))
+
+    def finish(self) -> None:
+        if self.background is None:
+            self._flush()

@@ -1,0 +1,116 @@
+"""Pure epoch math of the ingest: cutting time-stamped streams into decision epochs,
+cleaning them (counted, never silent), per-epoch sound fits and sighting summaries.
+
+Times are integer nanoseconds; epoch ``i`` of a run that starts at ``t0`` covers
+``[t0 + i D, t0 + (i+1) D)`` and ``tau = (t - t0 - i D) / D`` in ``[0, 1)``.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import NamedTuple
+
+import numpy as np
+
+from ..sound import SoundFit, fit_sound_curve
+
+
+class Stream(NamedTuple):
+    """A cleaned stream cut into epochs: rows sorted by (epoch, time).
+
+    ``epoch (n,)`` int, ``tau (n,)``, ``values (n, k)``; ``counts`` says what was dropped.
+    """
+
+    epoch: np.ndarray
+    tau: np.ndarray
+    values: np.ndarray
+    counts: dict
+
+
+def clean_stream(times: np.ndarray, values: np.ndarray, t0: int, d_ns: int, n_epochs: int) -> Stream:
+    """Sort by time, drop non-finite values and exact duplicates (same time and value), and
+    cut into ``n_epochs`` epochs; samples outside the run are dropped. Counts each case:
+    ``received``, ``non_finite``, ``duplicates`` (exact repeats, dropped),
+    ``duplicate_times`` (same time, another value: kept), ``outside_run``, ``kept``."""
+    times = np.asarray(times, dtype=np.int64)
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim == 1:
+        values = values[:, None]
+    counts = {"received": int(times.size)}
+    finite = np.all(np.isfinite(values), axis=1)
+    counts["non_finite"] = int((~finite).sum())
+    times, values = times[finite], values[finite]
+    order = np.lexsort(tuple(values.T[::-1]) + (times,))
+    times, values = times[order], values[order]
+    if times.size:
+        same_t = np.diff(times) == 0
+        same_v = np.all(np.diff(values, axis=0) == 0, axis=1)
+        dup = np.concatenate([[False], same_t & same_v])
+        counts["duplicates"] = int(dup.sum())
+        times, values = times[~dup], values[~dup]
+        counts["duplicate_times"] = int((np.diff(times) == 0).sum())
+    else:
+        counts["duplicates"] = counts["duplicate_times"] = 0
+    rel = times - int(t0)
+    epoch = np.floor_divide(rel, int(d_ns))
+    inside = (rel >= 0) & (epoch < n_epochs)
+    counts["outside_run"] = int((~inside).sum())
+    epoch, rel, values = epoch[inside], rel[inside], values[inside]
+    tau = (rel - epoch * int(d_ns)) / float(d_ns)
+    counts["kept"] = int(epoch.size)
+    return Stream(epoch.astype(np.int64), tau, values, counts)
+
+
+def offsets_of(epoch: np.ndarray, n_epochs: int) -> np.ndarray:
+    """CSR-style offsets ``(n_epochs+1,)`` of rows sorted by epoch."""
+    return np.searchsorted(epoch, np.arange(n_epochs + 1), side="left").astype(np.int64)
+
+
+def fit_epochs(stream: Stream, n_epochs: int, k: float, min_samples: int) -> tuple[list[SoundFit], Counter]:
+    """One :class:`SoundFit` per epoch (epochs without samples get a ``too few samples`` no-fit)."""
+    off = offsets_of(stream.epoch, n_epochs)
+    y = stream.values[:, 0]
+    fits, reasons = [], Counter()
+    for i in range(n_epochs):
+        lo, hi = off[i], off[i + 1]
+        f = fit_sound_curve(stream.tau[lo:hi], y[lo:hi], k, min_samples=min_samples)
+        fits.append(f)
+        if not f.ok:
+            reasons["no samples" if hi == lo else f.reason] += 1
+    return fits, reasons
+
+
+def fit_columns(fits: list[SoundFit]) -> dict[str, np.ndarray]:
+    """Table columns ``a, b, c, cov_aa .. cov_cc, rmse`` (NaN where there is no fit)."""
+    n = len(fits)
+    p = np.full((n, 3), np.nan)
+    cov = np.full((n, 3, 3), np.nan)
+    rmse = np.full(n, np.nan)
+    for i, f in enumerate(fits):
+        if f.ok:
+            p[i], cov[i], rmse[i] = f.params, f.cov, f.rmse
+    cols = {"a": p[:, 0], "b": p[:, 1], "c": p[:, 2]}
+    for (i, j), name in zip(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)),
+                            ("aa", "ab", "ac", "bb", "bc", "cc")):
+        cols[f"cov_{name}"] = cov[:, i, j]
+    cols["rmse"] = rmse
+    return cols
+
+
+def sighting_columns(stream: Stream, n_epochs: int) -> dict[str, np.ndarray]:
+    """Per epoch: ``n_range``, the mean sighting ``range_x, range_y`` and the mean sighting time
+    ``range_tau`` (NaN when there is none). Under constant-velocity motion ``p0 -> p1`` the mean
+    of the sightings estimates ``p0 + range_tau (p1 - p0)`` with noise std ``sigma / sqrt(n)``."""
+    off = offsets_of(stream.epoch, n_epochs)
+    n = np.diff(off)
+    sums = np.zeros((n_epochs, 3))
+    if stream.epoch.size:
+        np.add.at(sums, stream.epoch, np.column_stack([stream.values[:, :2], stream.tau]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = sums / n[:, None]
+    mean[n == 0] = np.nan
+    return {"n_range": n, "range_x": mean[:, 0], "range_y": mean[:, 1], "range_tau": mean[:, 2]}
+
+
+def nonpositive(stream: Stream) -> int:
+    return int((stream.values[:, 0] <= 0).sum()) if stream.values.size else 0

@@ -1,0 +1,373 @@
+"""``rirl ingest``: MCAP logs -> the per-epoch observation table learning reads.
+
+Python API:
+
+* :func:`ingest_logs(paths, config, cache=None, force=False, progress=None)` -> the cache
+  entry's directory (a hit when the logs' contents and the config part it uses are
+  unchanged; ``last_status()`` says which).
+* :func:`load_ingest(path)` -> :class:`IngestResult` (the epochs table, each epoch's sound
+  samples and sightings, the meta dict).
+
+Artifacts (in the entry):
+
+* ``epochs.csv``: one row per decision epoch of each log: ``log`` (index into
+  ``meta["sources"]``), ``window`` (``epoch // H``), ``epoch``, ``t_start`` (seconds),
+  ``n_sound``, the fit ``a, b, c`` (m^2, for the reference loudness ``sound.k_move``),
+  its covariance ``cov_aa .. cov_cc`` and ``rmse`` (NaN: no fit), ``n_range`` and
+  ``range_x, range_y`` (the mean of the epoch's sightings, metres) with ``range_tau``
+  (their mean normalised time: under the constant-velocity motion ``p0 -> p1`` the mean
+  sighting estimates ``p0 + range_tau (p1 - p0)``), and ``true_state, true_action,
+  true_next_state`` (state and action indices) when the log has ground truth.
+* ``samples.npz`` (no pickle): ``sound_offsets (N+1,)``, ``sound_tau``, ``sound_intensity``
+  (rows ``sound_offsets[i]:sound_offsets[i+1]`` belong to table row i), and likewise
+  ``range_offsets``, ``range_tau``, ``range_xy (m, 2)``.
+* ``meta.json``: sources (path, sha256, size, health), topics used and their counts, what
+  was skipped and why, cleaning counts, fits by outcome, the pooled noise estimate, the
+  true reward if the log carries one, the domain config, listener, epoch duration, window.
+* ``manifest.json``: see :mod:`robust_irl_cli.cache`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..cache import Cache, stage_key
+from ..config import Config
+from ..domains import build_domain
+from ..errors import UserError
+from ..schema import to_mapping
+from ..sound import pooled_noise_std
+from . import epochs as ep
+from .collect import LogCollector
+from .mcap_read import file_sha256, scan_log
+
+STAGE, VERSION = "ingest", "1"
+NS = 1_000_000_000
+_last_status = {"hit": False, "path": None}
+
+
+def last_status() -> dict:
+    """Whether the last :func:`ingest_logs` call was a cache hit, and its entry."""
+    return dict(_last_status)
+
+
+def epoch_seconds(cfg: Config) -> float:
+    return cfg.ingest.epoch_seconds if cfg.ingest.epoch_seconds is not None else cfg.simulate.epoch_seconds
+
+
+def config_part(cfg: Config) -> dict:
+    """The part of the config the ingest uses (the cache key's config)."""
+    r = to_mapping(cfg.range)
+    return {
+        "domain": to_mapping(cfg.domain),
+        "topics": to_mapping(cfg.topics),
+        "ingest": {**to_mapping(cfg.ingest), "epoch_seconds": epoch_seconds(cfg)},
+        "sound": {k: getattr(cfg.sound, k) for k in ("k_move", "audio_reference", "audio_rate_hz")},
+        "range": {k: v for k, v in r.items() if k.startswith("scan_") or k in ("body_radius", "background_scans")},
+    }
+
+
+def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None = None, *,
+                force: bool = False, progress: Callable[[str], None] | None = None) -> Path:
+    """Ingest ``paths`` under ``config`` into the cache; returns the entry's directory."""
+    say = progress or (lambda msg: None)
+    if not paths:
+        raise UserError("no logs given")
+    cache = cache or Cache()
+    sources = []
+    for p in paths:
+        from .mcap_read import check_file
+
+        path = check_file(p)
+        sources.append({"path": str(path), "sha256": file_sha256(path), "size": path.stat().st_size})
+    part = config_part(config)
+    inputs = [s["sha256"] for s in sources]
+    key = stage_key(STAGE, VERSION, part, None, inputs)
+    hit = None if force else cache.lookup(STAGE, key)
+    if hit is not None:
+        _last_status.update(hit=True, path=str(hit))
+        return hit
+
+    def build(tmp: Path) -> None:
+        _run(sources, config, tmp, say)
+
+    entry = cache.put(STAGE, key, build, version=VERSION, config=part, seed=None, inputs=inputs, force=force)
+    _last_status.update(hit=False, path=str(entry))
+    return entry
+
+
+def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserError:
+    have = sorted({(c.topic, report.schemas[c.schema_id].name if c.schema_id in report.schemas else "?")
+                   for c in report.channels.values()})
+    listing = ", ".join(f"{t} ({ty})" for t, ty in have) or "no topics at all"
+    t = cfg.topics
+    why = "".join(f"; {s['topic']} skipped: {s['reason']}" for s in col.skipped
+                  if s["topic"] in (t.sound, t.audio))
+    return UserError(
+        f"{path}: the sound topic {t.sound} (std_msgs/msg/Float32) is absent, and so is raw audio "
+        f"on {t.audio}{why}; the log has: {listing}"
+    )
+
+
+def _read_one(index: int, src: dict, cfg: Config, domain, say) -> tuple[pd.DataFrame, dict, dict]:
+    path = src["path"]
+    col = LogCollector(cfg, domain)
+    report = scan_log(path, col.on_channel)
+    col.finish()
+    if report.problems():
+        say(f"{path}: damaged log, salvaged {report.messages} messages; " + "; ".join(report.problems()))
+    d = epoch_seconds(cfg)
+    d_ns = int(round(d * NS))
+
+    # sound source
+    source = cfg.ingest.sound_source
+    if source == "auto":
+        source = "intensity" if "sound" in col.used else ("audio" if "audio" in col.used else "")
+    if source == "intensity" and "sound" not in col.used or source == "audio" and "audio" not in col.used or not source:
+        raise _missing_sound(path, cfg, report, col)
+    if source == "intensity":
+        st, sv = np.frombuffer(col.sound_t, np.int64), np.frombuffer(col.sound_v, np.float64)
+    elif col.audio_kind == "raw":
+        try:
+            st, sv = col.raw_audio_streams()
+        except ValueError as exc:
+            raise UserError(f"{path}: {exc}") from None
+    else:
+        st, sv = np.frombuffer(col.audio_t, np.int64), np.frombuffer(col.audio_v, np.float64)
+    # range source
+    rsrc = "none"
+    if cfg.ingest.range_source in ("auto", "sightings") and "range" in col.used:
+        rsrc = "sightings"
+        rt, rxy = np.frombuffer(col.range_t, np.int64), np.frombuffer(col.range_xy, np.float64)
+    elif cfg.ingest.range_source in ("auto", "scan") and "scan" in col.used:
+        rsrc = "scan"
+        rt, rxy = np.frombuffer(col.scan_t, np.int64), np.frombuffer(col.scan_xy, np.float64)
+    if rsrc == "none":
+        rt, rxy = np.zeros(0, np.int64), np.zeros(0)
+        if cfg.ingest.range_source in ("sightings", "scan"):
+            t = cfg.topics.range if cfg.ingest.range_source == "sightings" else cfg.topics.scan
+            raise UserError(f"{path}: ingest.range_source is {cfg.ingest.range_source} but topic {t} "
+                            "is absent or unusable")
+    rxy = rxy.reshape(-1, 2)
+
+    # where the run starts, how many epochs
+    gt = col.gt
+    gt_t0 = None
+    if gt:
+        starts = [(g["t_start"] * NS if g["t_start"] is not None else g["log_time"]) - e * d_ns
+                  for e, g in gt.items()]
+        gt_t0 = int(round(min(starts)))
+    if cfg.ingest.start_time is not None:
+        t0, rule = int(round(cfg.ingest.start_time * NS)), "start_time"
+    elif cfg.ingest.start in ("auto", "ground_truth") and gt_t0 is not None:
+        t0, rule = gt_t0, "ground_truth"
+    elif cfg.ingest.start == "ground_truth":
+        raise UserError(f"{path}: ingest.start is ground_truth but the log has no ground truth on "
+                        f"{cfg.topics.ground_truth}")
+    else:
+        firsts = [int(a.min()) for a in (st, rt) if a.size]
+        if not firsts:
+            raise UserError(f"{path}: no sensor messages to cut into epochs")
+        t0, rule = min(firsts), "first_message"
+    if gt:
+        n_epochs = max(gt) + 1
+    else:
+        lasts = [int(a.max()) for a in (st, rt) if a.size]
+        n_epochs = max(0, (max(lasts) - t0) // d_ns + 1) if lasts else 0
+    if n_epochs <= 0:
+        raise UserError(f"{path}: every sensor message lies before the run's start")
+
+    sound = ep.clean_stream(st, sv, t0, d_ns, n_epochs)
+    rng = ep.clean_stream(rt, rxy, t0, d_ns, n_epochs)
+    fits, reasons = ep.fit_epochs(sound, n_epochs, cfg.sound.k_move, cfg.ingest.min_samples)
+    off = ep.offsets_of(sound.epoch, n_epochs)
+    table = {
+        "log": np.full(n_epochs, index), "window": np.arange(n_epochs) // cfg.ingest.window,
+        "epoch": np.arange(n_epochs), "t_start": (t0 + np.arange(n_epochs) * d_ns) / NS,
+        "n_sound": np.diff(off),
+    }
+    table.update(ep.fit_columns(fits))
+    table.update(ep.sighting_columns(rng, n_epochs))
+    mismatch = 0
+    if gt:
+        names = domain.mdp.state_names
+        for k, key in (("true_state", "state"), ("true_action", "action"), ("true_next_state", "next_state")):
+            table[k] = np.array([gt[e][key] if e in gt else -1 for e in range(n_epochs)])
+        mismatch = sum(1 for g in gt.values() if g["state_name"] is not None and
+                       (g["state"] >= len(names) or names[g["state"]] != g["state_name"]))
+        if mismatch:
+            say(f"{path}: {mismatch} ground-truth states do not match the config's domain")
+    df = pd.DataFrame(table)
+    samples = {"sound": (sound, off), "range": (rng, ep.offsets_of(rng.epoch, n_epochs))}
+    ok = sum(f.ok for f in fits)
+    meta = {
+        **src,
+        "header": report.header,
+        "health": {"healthy": report.healthy, "problems": report.problems(), "truncated": report.truncated,
+                   "messages_read": report.messages, "messages_lost": report.lost_messages,
+                   "bad_chunks": len(report.bad_chunks)},
+        "topics_used": {role: rec for role, rec in col.used.items()},
+        "sound_source": source, "audio_flavour": col.audio_kind or None, "range_source": rsrc,
+        "skipped_channels": col.skipped,
+        "undecodable_messages": dict(col.undecodable),
+        "out_of_order_messages": dict(col.out_of_order),
+        "sound_samples": {**sound.counts, "non_positive_kept": ep.nonpositive(sound)},
+        "range_sightings": rng.counts,
+        "scans": {"read": col.scans.scans, "beam_count_mismatch": col.scans.mismatched} if rsrc == "scan" else None,
+        "epochs": n_epochs, "start_rule": rule, "t0_ns": t0,
+        "fits": {"ok": ok, "no_fit": dict(sorted(reasons.items()))},
+        "epochs_without_sound": int((np.diff(off) == 0).sum()),
+        "ground_truth_epochs": len(gt), "ground_truth_state_mismatches": mismatch,
+        "log_metadata": {m["name"]: m["data"] for m in report.metadata},
+        "pooled_noise_std_log": _finite(pooled_noise_std(fits)),
+    }
+    say(f"{path}: {n_epochs} epochs, {ok} fitted, {sound.counts['kept']} sound samples ({source}), "
+        f"{rng.counts['kept']} sightings ({rsrc})" + (f", ground truth for {len(gt)}" if gt else ""))
+    return df, meta, {"fits": fits, **samples}
+
+
+def _finite(x: float):
+    return float(x) if np.isfinite(x) else None
+
+
+def _true_reward(metas: list[dict]):
+    for m in metas:
+        data = m["log_metadata"].get("rirl")
+        if data and "reward" in data:
+            try:
+                return json.loads(data["reward"])
+            except ValueError:
+                return None
+    return None
+
+
+def _run(sources: list[dict], cfg: Config, out: Path, say) -> None:
+    domain = build_domain(cfg.domain)
+    frames, metas, all_fits = [], [], []
+    s_tau, s_val, s_n, r_tau, r_xy, r_n = [], [], [], [], [], []
+    for i, src in enumerate(sources):
+        df, meta, extra = _read_one(i, src, cfg, domain, say)
+        frames.append(df)
+        metas.append(meta)
+        all_fits.extend(extra["fits"])
+        sound, off = extra["sound"]
+        s_tau.append(sound.tau)
+        s_val.append(sound.values[:, 0])
+        s_n.append(np.diff(off))
+        rng, roff = extra["range"]
+        r_tau.append(rng.tau)
+        r_xy.append(rng.values[:, :2].reshape(-1, 2))
+        r_n.append(np.diff(roff))
+    table = pd.concat(frames, ignore_index=True)
+    if any("true_state" in f for f in frames):
+        for c in ("true_state", "true_action", "true_next_state"):
+            table[c] = table[c].fillna(-1).astype(np.int64)
+    table.to_csv(out / "epochs.csv", index=False)
+    save_npz(
+        out / "samples.npz",
+        sound_offsets=np.concatenate([[0], np.cumsum(np.concatenate(s_n))]).astype(np.int64),
+        sound_tau=np.concatenate(s_tau), sound_intensity=np.concatenate(s_val),
+        range_offsets=np.concatenate([[0], np.cumsum(np.concatenate(r_n))]).astype(np.int64),
+        range_tau=np.concatenate(r_tau), range_xy=np.concatenate(r_xy).reshape(-1, 2),
+    )
+    pooled = pooled_noise_std(all_fits)
+    meta = {
+        "stage": STAGE, "version": VERSION, "rirl_version": __version__,
+        "sources": metas,
+        "epochs": int(len(table)), "windows": int(table.groupby(["log", "window"]).ngroups) if len(table) else 0,
+        "epoch_seconds": epoch_seconds(cfg), "window": cfg.ingest.window,
+        "pooled_noise_std": _finite(pooled),
+        "fit_loudness": cfg.sound.k_move,
+        "true_reward": _true_reward(metas),
+        "domain": to_mapping(cfg.domain),
+        "listener": [float(v) for v in domain.geometry.listener],
+        "config": config_part(cfg),
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
+
+
+def save_npz(path: Path, **arrays: np.ndarray) -> None:
+    """Like ``np.savez`` but byte-stable: fixed zip timestamps, sorted names, no pickle."""
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name in sorted(arrays):
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, Counter):
+        return dict(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+@dataclass(frozen=True, eq=False)
+class IngestResult:
+    """An ingest entry, loaded.
+
+    Attributes:
+        path: the entry's directory.
+        epochs: the table (``epochs.csv``), one row per epoch.
+        sound_offsets, sound_tau, sound_intensity: row i's samples are
+            ``sound_tau[sound_offsets[i]:sound_offsets[i+1]]`` (and the intensities alike).
+        range_offsets, range_tau, range_xy: the sightings alike (``range_xy (m, 2)``).
+        meta: ``meta.json``.
+    """
+
+    path: Path
+    epochs: pd.DataFrame
+    sound_offsets: np.ndarray
+    sound_tau: np.ndarray
+    sound_intensity: np.ndarray
+    range_offsets: np.ndarray
+    range_tau: np.ndarray
+    range_xy: np.ndarray
+    meta: dict
+
+    def sound(self, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(tau, intensity)`` of table row ``row``."""
+        lo, hi = self.sound_offsets[row], self.sound_offsets[row + 1]
+        return self.sound_tau[lo:hi], self.sound_intensity[lo:hi]
+
+    def sightings(self, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(tau, xy (m, 2))`` of table row ``row``."""
+        lo, hi = self.range_offsets[row], self.range_offsets[row + 1]
+        return self.range_tau[lo:hi], self.range_xy[lo:hi]
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return "true_state" in self.epochs.columns
+
+    def windows(self):
+        """``[(log, window, row indices)]`` in table order."""
+        return [(int(k[0]), int(k[1]), np.asarray(v)) for k, v in
+                self.epochs.groupby(["log", "window"], sort=True).indices.items()]
+
+
+def load_ingest(path: str | Path) -> IngestResult:
+    """Load an ingest entry (a cache entry or a ``--out`` copy). Raises ``UserError``."""
+    p = Path(path)
+    need = ("epochs.csv", "samples.npz", "meta.json")
+    missing = [n for n in need if not (p / n).is_file()]
+    if missing:
+        raise UserError(f"{p}: not an ingest result (missing {', '.join(missing)})")
+    df = pd.read_csv(p / "epochs.csv")
+    with np.load(p / "samples.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads((p / "meta.json").read_text())
+    return IngestResult(p, df, arrays["sound_offsets"], arrays["sound_tau"], arrays["sound_intensity"],
+                        arrays["range_offsets"], arrays["range_tau"], arrays["range_xy"], meta)

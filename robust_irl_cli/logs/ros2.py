@@ -1,0 +1,372 @@
+"""ROS 2 messages without a ROS install: definitions (``ros2msg``), a CDR decoder driven by
+any definition text, and fast encoders for the messages the simulator writes.
+
+Decoding (``MessageType.from_definition(name, text).decode(payload)``) follows the rules
+rosbag2 uses when it stores a schema: the first section is the message itself, further
+sections start with a line of ``=`` and ``MSG: pkg/Type``; nested types are written
+``pkg/Type``, ``pkg/msg/Type``, ``Type`` (same package) or ``Header``. Payloads are XCDR1
+with the 4-byte encapsulation header (little or big endian); primitives are aligned to
+their size relative to the end of that header. Primitive arrays come back as read-only
+numpy arrays, ``uint8[]``/``byte[]`` as ``bytes``, messages as dicts. Service and action
+definitions (``---`` separators) and ``wstring`` are refused with :class:`UnsupportedType`.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+SEPARATOR = "=" * 80
+
+# name -> (struct code, size, numpy dtype)
+PRIMITIVES = {
+    "bool": ("?", 1, "u1"),
+    "byte": ("B", 1, "u1"),
+    "char": ("B", 1, "u1"),
+    "int8": ("b", 1, "i1"),
+    "uint8": ("B", 1, "u1"),
+    "int16": ("h", 2, "i2"),
+    "uint16": ("H", 2, "u2"),
+    "int32": ("i", 4, "i4"),
+    "uint32": ("I", 4, "u4"),
+    "int64": ("q", 8, "i8"),
+    "uint64": ("Q", 8, "u8"),
+    "float32": ("f", 4, "f4"),
+    "float64": ("d", 8, "f8"),
+}
+
+
+class UnsupportedType(ValueError):
+    """A definition this decoder cannot handle (service, action, wstring, unknown type)."""
+
+
+class DecodeError(ValueError):
+    """A payload that does not match its definition."""
+
+
+def normalise_type(name: str) -> str:
+    """``pkg/msg/Type`` and ``pkg/Type`` -> ``pkg/Type``."""
+    parts = name.strip().split("/")
+    if len(parts) == 3 and parts[1] == "msg":
+        return f"{parts[0]}/{parts[2]}"
+    return name.strip()
+
+
+@dataclass(frozen=True)
+class Field:
+    name: str
+    type: str  # a primitive, "string", or a normalised message type
+    array: str  # "", "fixed" or "seq"
+    length: int = 0
+
+
+def _parse_fields(text: str, package: str) -> list[Field]:
+    fields = []
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        if line == "---":
+            raise UnsupportedType("a service or action definition ('---'), not a message")
+        parts = line.split(None, 2)
+        if len(parts) < 2:
+            raise UnsupportedType(f"cannot parse definition line {raw!r}")
+        tp, name = parts[0], parts[1]
+        if "=" in name or (len(parts) > 2 and parts[2].startswith("=")):
+            continue  # a constant
+        if "=" in tp:
+            continue
+        array, length = "", 0
+        if tp.endswith("]"):
+            base, _, inner = tp[:-1].partition("[")
+            tp = base
+            if inner == "" or inner.startswith("<="):
+                array = "seq"
+            else:
+                array, length = "fixed", int(inner)
+        if "<=" in tp:  # bounded string
+            tp = tp.split("<=", 1)[0]
+        if tp == "wstring":
+            raise UnsupportedType("wstring fields are not supported")
+        if tp not in PRIMITIVES and tp != "string":
+            if tp == "Header":
+                tp = "std_msgs/Header"
+            elif "/" not in tp:
+                tp = f"{package}/{tp}"
+            tp = normalise_type(tp)
+        fields.append(Field(name, tp, array, length))
+    return fields
+
+
+def parse_definition(name: str, text: str) -> dict[str, list[Field]]:
+    """All message types in a rosbag2-style definition, by normalised name."""
+    name = normalise_type(name)
+    if "/srv/" in name or "/action/" in name:
+        raise UnsupportedType(f"{name} is a service or action type, not a message")
+    types: dict[str, list[Field]] = {}
+    current, lines = name, []
+
+    def flush():
+        pkg = current.split("/", 1)[0]
+        types[current] = _parse_fields("\n".join(lines), pkg)
+
+    for line in text.splitlines():
+        if line.strip() and set(line.strip()) == {"="}:
+            flush()
+            current, lines = None, []
+            continue
+        if current is None:
+            if line.startswith("MSG:"):
+                current = normalise_type(line[4:].strip())
+            continue
+        lines.append(line)
+    if current is not None:
+        flush()
+    return types
+
+
+class MessageType:
+    """A compiled decoder for one message type and its dependencies."""
+
+    def __init__(self, name: str, types: dict[str, list[Field]]):
+        self.name = normalise_type(name)
+        self.types = types
+        self._check(self.name, set())
+
+    @classmethod
+    def from_definition(cls, name: str, text: str) -> "MessageType":
+        return cls(name, parse_definition(name, text))
+
+    def _check(self, name: str, seen: set) -> None:
+        if name not in self.types:
+            raise UnsupportedType(f"the definition does not include {name}")
+        if name in seen:
+            return
+        seen.add(name)
+        for f in self.types[name]:
+            if f.type not in PRIMITIVES and f.type != "string":
+                self._check(f.type, seen)
+
+    def field_names(self, name: str | None = None) -> list[str]:
+        return [f.name for f in self.types[name or self.name]]
+
+    def decode(self, payload: bytes) -> dict:
+        if len(payload) < 4:
+            raise DecodeError("payload shorter than the CDR header")
+        kind = payload[1]
+        if payload[0] != 0 or kind not in (0, 1, 2, 3):
+            raise DecodeError(f"unknown CDR encapsulation {payload[:2].hex()}")
+        endian = "<" if kind in (1, 3) else ">"
+        try:
+            value, _ = self._decode(self.name, memoryview(payload), 4, endian)
+        except (struct.error, ValueError, IndexError) as exc:
+            raise DecodeError(f"payload does not match {self.name}: {exc}") from None
+        return value
+
+    def _decode(self, name: str, buf, pos: int, e: str):
+        out = {}
+        fields = self.types[name]
+        if not fields:  # ROS 2 gives an empty message one uint8 placeholder member
+            return out, min(pos + 1, len(buf))
+        for f in fields:
+            out[f.name], pos = self._field(f, buf, pos, e)
+        return out, pos
+
+    def _field(self, f: Field, buf, pos: int, e: str):
+        if f.array:
+            if f.array == "seq":
+                pos += (-(pos - 4)) % 4
+                (count,) = struct.unpack_from(e + "I", buf, pos)
+                pos += 4
+            else:
+                count = f.length
+            if f.type in PRIMITIVES:
+                code, size, dt = PRIMITIVES[f.type]
+                if count:
+                    pos += (-(pos - 4)) % size
+                end = pos + count * size
+                if end > len(buf):
+                    raise DecodeError(f"array {f.name} runs past the payload")
+                if f.type in ("uint8", "byte") :
+                    return bytes(buf[pos:end]), end
+                arr = np.frombuffer(buf, dtype=np.dtype(dt).newbyteorder(e), count=count, offset=pos)
+                return arr, end
+            items = []
+            for _ in range(count):
+                v, pos = self._scalar(f.type, buf, pos, e)
+                items.append(v)
+            return items, pos
+        return self._scalar(f.type, buf, pos, e)
+
+    def _scalar(self, tp: str, buf, pos: int, e: str):
+        if tp in PRIMITIVES:
+            code, size, _ = PRIMITIVES[tp]
+            pos += (-(pos - 4)) % size
+            (v,) = struct.unpack_from(e + code, buf, pos)
+            return v, pos + size
+        if tp == "string":
+            pos += (-(pos - 4)) % 4
+            (n,) = struct.unpack_from(e + "I", buf, pos)
+            pos += 4
+            if pos + n > len(buf):
+                raise DecodeError("string runs past the payload")
+            s = bytes(buf[pos:pos + max(n - 1, 0)]).decode("utf-8", errors="replace")
+            return s, pos + n
+        return self._decode(tp, buf, pos, e)
+
+
+# ---------------------------------------------------------------------------------------
+# Definitions of the messages the simulator writes (as rosbag2 stores them).
+
+_HEADER = """\
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec"""
+
+FLOAT32 = "std_msgs/msg/Float32"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
+AUDIO_STAMPED = "audio_common_msgs/msg/AudioStamped"  # mgonzs13/audio_common
+AUDIO_DATA = "audio_common_msgs/msg/AudioData"  # ros-drivers/audio_common (uint8[] data)
+AUDIO_DATA_STAMPED = "audio_common_msgs/msg/AudioDataStamped"
+AUDIO_INFO = "audio_common_msgs/msg/AudioInfo"
+
+DEFINITIONS = {
+    FLOAT32: "float32 data\n",
+    POINT_STAMPED: "std_msgs/Header header\ngeometry_msgs/Point point\n" + _HEADER + """
+================================================================================
+MSG: geometry_msgs/Point
+float64 x
+float64 y
+float64 z
+""",
+    LASER_SCAN: """std_msgs/Header header
+float32 angle_min
+float32 angle_max
+float32 angle_increment
+float32 time_increment
+float32 scan_time
+float32 range_min
+float32 range_max
+float32[] ranges
+float32[] intensities
+""" + _HEADER + "\n",
+    AUDIO_STAMPED: "std_msgs/Header header\naudio_common_msgs/Audio audio\n" + _HEADER + """
+================================================================================
+MSG: audio_common_msgs/Audio
+audio_common_msgs/AudioData audio_data
+audio_common_msgs/AudioInfo info
+================================================================================
+MSG: audio_common_msgs/AudioData
+float32[] float32_data
+int32[] int32_data
+int32[] int24_data
+int16[] int16_data
+int8[] int8_data
+uint8[] uint8_data
+================================================================================
+MSG: audio_common_msgs/AudioInfo
+int32 format
+int32 channels
+int32 rate
+int32 chunk
+""",
+    # ros-drivers' flavour, for tests of the reader (the simulator does not write it).
+    AUDIO_DATA: "uint8[] data\n",
+    AUDIO_DATA_STAMPED: "std_msgs/Header header\naudio_common_msgs/AudioData audio\n" + _HEADER + """
+================================================================================
+MSG: audio_common_msgs/AudioData
+uint8[] data
+""",
+    AUDIO_INFO: "uint8 channels\nuint32 sample_rate\nstring sample_format\nuint32 bitrate\nstring coding_format\n",
+}
+
+PA_INT16 = 8  # PortAudio's paInt16, the format code mgonzs13's nodes use
+
+
+def _header_bytes(stamp_ns: int, frame_id: str) -> bytes:
+    """CDR header (LE) + std_msgs/Header; returns bytes whose length is 4 + header size."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    fid = frame_id.encode() + b"\0"
+    return b"\x00\x01\x00\x00" + struct.pack("<iII", sec, nsec, len(fid)) + fid
+
+
+def _pad(buf: bytearray, align: int) -> None:
+    buf.extend(b"\0" * ((-(len(buf) - 4)) % align))
+
+
+def encode_float32(value: float) -> bytes:
+    return struct.pack("<4sf", b"\x00\x01\x00\x00", value)
+
+
+def encode_point_stamped(stamp_ns: int, frame_id: str, x: float, y: float, z: float = 0.0) -> bytes:
+    buf = bytearray(_header_bytes(stamp_ns, frame_id))
+    _pad(buf, 8)
+    buf += struct.pack("<ddd", x, y, z)
+    return bytes(buf)
+
+
+def encode_laser_scan(
+    stamp_ns: int, frame_id: str, angle_min: float, angle_max: float, angle_increment: float,
+    time_increment: float, scan_time: float, range_min: float, range_max: float,
+    ranges: np.ndarray, intensities: np.ndarray | None = None,
+) -> bytes:
+    buf = bytearray(_header_bytes(stamp_ns, frame_id))
+    _pad(buf, 4)
+    buf += struct.pack(
+        "<7f", angle_min, angle_max, angle_increment, time_increment, scan_time, range_min, range_max
+    )
+    r = np.ascontiguousarray(ranges, dtype="<f4")
+    buf += struct.pack("<I", r.size) + r.tobytes()
+    i = np.zeros(0, "<f4") if intensities is None else np.ascontiguousarray(intensities, dtype="<f4")
+    buf += struct.pack("<I", i.size) + i.tobytes()
+    return bytes(buf)
+
+
+def encode_audio_stamped(stamp_ns: int, frame_id: str, pcm: np.ndarray, rate: int, channels: int = 1) -> bytes:
+    """mgonzs13's AudioStamped with int16 PCM in ``int16_data``."""
+    buf = bytearray(_header_bytes(stamp_ns, frame_id))
+    pcm = np.ascontiguousarray(pcm, dtype="<i2")
+    _pad(buf, 4)
+    buf += struct.pack("<IIII", 0, 0, 0, pcm.size)  # float32, int32, int24 empty; int16 count
+    buf += pcm.tobytes()
+    _pad(buf, 4)
+    buf += struct.pack("<II", 0, 0)  # int8, uint8 empty
+    buf += struct.pack("<iiii", PA_INT16, channels, rate, pcm.size // max(channels, 1))
+    return bytes(buf)
+
+
+def encode_audio_data(pcm_bytes: bytes) -> bytes:
+    """ros-drivers' AudioData (raw bytes)."""
+    return b"\x00\x01\x00\x00" + struct.pack("<I", len(pcm_bytes)) + pcm_bytes
+
+
+def encode_audio_info(channels: int, sample_rate: int, sample_format: str, bitrate: int, coding: str) -> bytes:
+    buf = bytearray(b"\x00\x01\x00\x00")
+    buf += struct.pack("<B", channels)
+    _pad(buf, 4)
+    buf += struct.pack("<I", sample_rate)
+    sf = sample_format.encode() + b"\0"
+    buf += struct.pack("<I", len(sf)) + sf
+    _pad(buf, 4)
+    buf += struct.pack("<I", bitrate)
+    cf = coding.encode() + b"\0"
+    buf += struct.pack("<I", len(cf)) + cf
+    return bytes(buf)
+
+
+def stamp_ns(msg: dict) -> int | None:
+    """``header.stamp`` in nanoseconds, or None if the message has no (nonzero) header stamp."""
+    header = msg.get("header") if isinstance(msg, dict) else None
+    if not isinstance(header, dict) or not isinstance(header.get("stamp"), dict):
+        return None
+    st = header["stamp"]
+    ns = int(st.get("sec", 0)) * 1_000_000_000 + int(st.get("nanosec", st.get("nsec", 0)))
+    return ns if ns > 0 else None

@@ -1,0 +1,395 @@
+"""``rirl simulate``: the expert's run and what a robot's sensors would record of it.
+
+Pure parts (numpy in, numpy out): :func:`expert_run` (states and actions of one run
+under the configured policy), :func:`motion_loudness`, :func:`sound_schedule`,
+:func:`audio_schedule`, :func:`sighting_schedule`. The stage :func:`write_log` draws
+them block by block (bounded memory for long runs) and writes an MCAP log as rosbag2
+would: ROS 2 channels CDR-encoded with ``ros2msg`` schemas, a JSON ground-truth channel
+with a ``jsonschema`` schema, a metadata record ``rirl`` (domain, true reward, seed,
+timing) and the resolved config as the attachment ``config.yaml``.
+
+Timing: epoch ``i`` starts at ``t_i = start_time + i D`` (integer nanoseconds, a fixed
+origin, never the wall clock). Within it the expert moves at constant velocity from
+``positions[s_i]`` to ``positions[s_{i+1}]``. Randomness comes from independent streams
+spawned from the seed (trajectory, sound, audio, range), so switching a sensor on or
+off does not change the trajectory or the other sensors' draws. Same seed, same config,
+same package versions: the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..config import Config
+from ..domains import Domain, build_domain
+from ..errors import ConfigError, UserError
+from ..planning import value_iteration
+from ..schema import to_mapping
+from ..sound import motion_curve
+from . import ros2
+
+NS = 1_000_000_000
+BLOCK_EPOCHS = 64  # epochs drawn and written at a time
+CHUNK_SIZE = 512 * 1024
+
+GROUND_TRUTH_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "rirl.GroundTruthEpoch",
+    "description": "The expert's true decision epoch i: state s_i, action a_i, next state s_{i+1}.",
+    "type": "object",
+    "properties": {
+        "epoch": {"type": "integer"},
+        "t_start": {"type": "number", "description": "epoch start, seconds since the Unix epoch"},
+        "state": {"type": "object", "properties": {"index": {"type": "integer"}, "name": {"type": "string"}}},
+        "action": {"type": "object", "properties": {"index": {"type": "integer"}, "name": {"type": "string"}}},
+        "next_state": {"type": "object", "properties": {"index": {"type": "integer"}, "name": {"type": "string"}}},
+        "position": {"type": "array", "items": {"type": "number"}, "description": "metres, at t_start"},
+        "heading": {"type": "number", "description": "radians, 0 = east"},
+        "next_position": {"type": "array", "items": {"type": "number"}},
+        "next_heading": {"type": "number"},
+        "motion": {"type": "string", "enum": ["move", "turn", "stop"]},
+    },
+    "required": ["epoch", "t_start", "state", "action", "next_state"],
+}
+
+
+def expert_policy(domain: Domain, cfg: Config) -> np.ndarray:
+    """``pi(a|s)`` ``(S, A)``: greedy in Q* (optimal) or Boltzmann in Q*/temperature (soft)."""
+    sol = value_iteration(domain.mdp, domain.theta_true, domain.discount)
+    s_count, a_count = sol.q.shape
+    if cfg.simulate.policy == "optimal":
+        pi = np.zeros((s_count, a_count))
+        pi[np.arange(s_count), sol.policy] = 1.0
+        return pi
+    z = sol.q / cfg.simulate.temperature
+    z = z - z.max(axis=1, keepdims=True)
+    pi = np.exp(z)
+    return pi / pi.sum(axis=1, keepdims=True)
+
+
+def expert_run(domain: Domain, policy: np.ndarray, epochs: int, start: int | None,
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One continuous run: states ``(epochs+1,)`` and actions ``(epochs,)``."""
+    mdp = domain.mdp
+    t = mdp.transitions
+    states = np.empty(epochs + 1, dtype=np.int64)
+    actions = np.empty(epochs, dtype=np.int64)
+    s = int(rng.choice(mdp.num_states, p=mdp.initial)) if start is None else int(start)
+    cum_pi = np.cumsum(policy, axis=1)
+    for i in range(epochs):
+        states[i] = s
+        a = int(min(np.searchsorted(cum_pi[s], rng.random() * cum_pi[s, -1], side="right"),
+                    mdp.num_actions - 1))
+        actions[i] = a
+        row = s * mdp.num_actions + a
+        lo, hi = t.indptr[row], t.indptr[row + 1]
+        p = t.data[lo:hi]
+        j = int(min(np.searchsorted(np.cumsum(p), rng.random() * p.sum(), side="right"), hi - lo - 1))
+        s = int(t.indices[lo + j])
+    states[epochs] = s
+    return states, actions
+
+
+def motion_types(domain: Domain, s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
+    """0 move (positions differ), 1 turn (only the heading differs), 2 stop."""
+    g = domain.geometry
+    moved = np.any(g.positions[s] != g.positions[s_next], axis=-1)
+    turned = g.headings[s] != g.headings[s_next]
+    return np.where(moved, 0, np.where(turned, 1, 2))
+
+
+MOTION_NAMES = ("move", "turn", "stop")
+
+
+def motion_loudness(cfg: Config, kinds: np.ndarray) -> np.ndarray:
+    k = np.array([cfg.sound.k_move, cfg.sound.k_turn, cfg.sound.k_stop])
+    return k[kinds]
+
+
+def coverage_windows(cfg: Config, epochs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Start (seconds after the epoch's start) of each epoch's sampled window."""
+    d = cfg.simulate.epoch_seconds
+    span = cfg.sound.coverage * d
+    if cfg.sound.coverage_mode == "start" or span >= d:
+        return np.zeros(len(epochs))
+    return rng.random(len(epochs)) * (d - span)
+
+
+def sound_schedule(cfg: Config, n_epochs: int, window_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times: (epoch index, offset in seconds within the epoch), flat arrays."""
+    d = cfg.simulate.epoch_seconds
+    rate = cfg.sound.sample_rate_hz
+    n = max(1, int(np.floor(cfg.sound.coverage * d * rate + 1e-9)))
+    j = np.arange(n) / rate
+    epoch = np.repeat(np.arange(n_epochs), n)
+    offset = window_start[epoch] + np.tile(j, n_epochs)
+    keep = offset < d
+    return epoch[keep], offset[keep]
+
+
+def intensity_at(domain: Domain, cfg: Config, s: np.ndarray, s_next: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Noise-free ``k / r^2(tau)`` of motions ``s -> s_next`` at normalised times ``tau``."""
+    g = domain.geometry
+    abc = motion_curve(g.positions[s], g.positions[s_next], g.listener)
+    k = motion_loudness(cfg, motion_types(domain, s, s_next))
+    r2 = (abc[:, 0] * tau + abc[:, 1]) * tau + abc[:, 2]
+    return k / r2
+
+
+def audio_pcm(intensity: np.ndarray, cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """``(m, chunk)`` int16 chunks whose mean square is ``intensity / audio_reference`` (full scale
+    32768): random-sign samples of one amplitude. Negative readings clip to silence."""
+    chunk = cfg.sound.audio_chunk
+    amp = np.sqrt(np.clip(intensity, 0.0, None) / cfg.sound.audio_reference) * 32768.0
+    amp = np.clip(np.rint(amp), 0, 32767).astype(np.int32)
+    signs = rng.integers(0, 2, size=(len(intensity), chunk), dtype=np.int8) * 2 - 1
+    return (signs * amp[:, None]).astype(np.int16)
+
+
+class _Channels:
+    def __init__(self, writer):
+        self.writer = writer
+        self.ids: dict[str, int] = {}
+        self.seq: dict[int, int] = {}
+
+    def add(self, topic: str, type_name: str, encoding: str = "cdr") -> int:
+        if encoding == "cdr":
+            sid = self.writer.register_schema(type_name, "ros2msg", ros2.DEFINITIONS[type_name].encode())
+        else:
+            sid = self.writer.register_schema(
+                type_name, "jsonschema", json.dumps(GROUND_TRUTH_SCHEMA, sort_keys=True).encode()
+            )
+        cid = self.writer.register_channel(topic, encoding, sid, {"offered_qos_profiles": ""} if encoding == "cdr" else {})
+        self.ids[topic] = cid
+        self.seq[cid] = 0
+        return cid
+
+    def write(self, cid: int, log_time: int, data: bytes, publish_time: int | None = None) -> None:
+        self.writer.add_message(cid, log_time, data, publish_time if publish_time is not None else log_time,
+                                sequence=self.seq[cid])
+        self.seq[cid] += 1
+
+
+def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None) -> dict:
+    """Simulate the expert and write its log to ``out``; returns a summary (counts, times)."""
+    from mcap.writer import CompressionType, Writer
+    import mcap
+
+    domain = build_domain(cfg.domain)
+    n_epochs = cfg.simulate.epochs if epochs is None else int(epochs)
+    if cfg.range.enabled and cfg.range.laser_scan and domain.grid is None:
+        raise ConfigError("range.laser_scan: needs a map to scan (domain.kind: patrol)")
+    start = None
+    if cfg.simulate.start_state:
+        names = domain.mdp.state_names
+        if cfg.simulate.start_state not in names:
+            raise ConfigError(f"simulate.start_state: no state {cfg.simulate.start_state!r} "
+                              f"(e.g. {', '.join(names[:4])}, ...)")
+        start = names.index(cfg.simulate.start_state)
+    streams = np.random.SeedSequence(int(seed)).spawn(5)
+    rng_traj, rng_sound, rng_audio, rng_range, rng_scan = (np.random.default_rng(s) for s in streams)
+    policy = expert_policy(domain, cfg)
+    states, actions = expert_run(domain, policy, n_epochs, start, rng_traj)
+
+    d = cfg.simulate.epoch_seconds
+    d_ns = int(round(d * NS))
+    t0 = int(round(cfg.simulate.start_time * NS))
+    mdp, g = domain.mdp, domain.geometry
+    frame = cfg.simulate.frame_id
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    counts: dict[str, int] = {}
+
+    resolved = to_mapping(cfg)
+    resolved["simulate"]["seed"] = int(seed)
+    resolved["simulate"]["epochs"] = n_epochs
+    import yaml
+
+    config_text = yaml.safe_dump(resolved, sort_keys=False)
+    tmp = out.with_name(out.name + ".part")
+    with open(tmp, "wb") as fh:
+        writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library=f"rirl {__version__} (python mcap {mcap.__version__})")
+        ch = _Channels(writer)
+        # An empty topics.ground_truth writes no ground-truth channel (tools that only know
+        # ROS 2 schemas, e.g. rosbags, refuse a jsonschema channel).
+        c_gt = ch.add(cfg.topics.ground_truth, "rirl.GroundTruthEpoch", "json") if cfg.topics.ground_truth else None
+        c_sound = ch.add(cfg.topics.sound, ros2.FLOAT32)
+        c_audio = ch.add(cfg.topics.audio, ros2.AUDIO_STAMPED) if cfg.sound.raw_audio else None
+        c_range = c_scan = None
+        if cfg.range.enabled:
+            if cfg.range.laser_scan:
+                c_scan = ch.add(cfg.topics.scan, ros2.LASER_SCAN)
+            else:
+                c_range = ch.add(cfg.topics.range, ros2.POINT_STAMPED)
+
+        scan = _ScanSetup(domain, cfg) if c_scan is not None else None
+        audio_ns = int(round(cfg.sound.audio_chunk * NS / cfg.sound.audio_rate_hz))
+        span = cfg.sound.coverage * d
+        next_audio = 0  # global chunk counter
+        range_ns = int(round(NS / cfg.range.rate_hz))
+        next_range = 0
+        noise = cfg.sound.noise_std
+        for b0 in range(0, n_epochs, BLOCK_EPOCHS):
+            b1 = min(n_epochs, b0 + BLOCK_EPOCHS)
+            ep = np.arange(b0, b1)
+            msgs: list[tuple[int, int, int, bytes, int]] = []  # (log_time, channel, order, data, publish)
+            for i in (ep if c_gt is not None else ()):
+                s, a, s2 = int(states[i]), int(actions[i]), int(states[i + 1])
+                rec = {
+                    "epoch": int(i), "t_start": (t0 + int(i) * d_ns) / NS,
+                    "state": {"index": s, "name": mdp.state_names[s]},
+                    "action": {"index": a, "name": mdp.action_names[a]},
+                    "next_state": {"index": s2, "name": mdp.state_names[s2]},
+                    "position": [float(v) for v in g.positions[s]], "heading": float(g.headings[s]),
+                    "next_position": [float(v) for v in g.positions[s2]],
+                    "next_heading": float(g.headings[s2]),
+                    "motion": MOTION_NAMES[int(motion_types(domain, np.array([s]), np.array([s2]))[0])],
+                }
+                tt = t0 + int(i) * d_ns
+                msgs.append((tt, c_gt, 0, json.dumps(rec, sort_keys=True).encode(), tt))
+            # sound intensity samples
+            wstart = coverage_windows(cfg, ep, rng_sound)
+            e_loc, off = sound_schedule(cfg, len(ep), wstart)
+            e = ep[e_loc]
+            tau = off / d
+            val = intensity_at(domain, cfg, states[e], states[e + 1], tau)
+            if noise > 0:
+                val = val + rng_sound.normal(0.0, noise, size=val.shape)
+            times = t0 + e * d_ns + np.rint(off * NS).astype(np.int64)
+            for t, v in zip(times.tolist(), val.astype(np.float32).tolist()):
+                msgs.append((t, c_sound, 1, ros2.encode_float32(v), t))
+            block_end = t0 + b1 * d_ns
+            # raw audio chunks: a continuous stream, kept where the chunk's middle is covered
+            if c_audio is not None:
+                m_end = (block_end - t0) // audio_ns + 1
+                m = np.arange(next_audio, m_end)
+                starts = t0 + m * audio_ns
+                mids = starts + audio_ns // 2
+                m = m[mids < block_end]
+                next_audio = int(m[-1]) + 1 if m.size else next_audio
+                starts = t0 + m * audio_ns
+                mids = starts + audio_ns // 2
+                ei = (mids - t0) // d_ns
+                within = (mids - t0 - ei * d_ns) / NS - wstart[ei - b0]
+                keep = (within >= 0) & (within < span)
+                starts, mids, ei = starts[keep], mids[keep], ei[keep]
+                tau_a = (mids - t0 - ei * d_ns) / d_ns
+                val_a = intensity_at(domain, cfg, states[ei], states[ei + 1], tau_a)
+                if noise > 0:
+                    val_a = val_a + rng_audio.normal(0.0, noise, size=val_a.shape)
+                pcm = audio_pcm(val_a, cfg, rng_audio)
+                for k, st in enumerate(starts.tolist()):
+                    data = ros2.encode_audio_stamped(st, frame, pcm[k], cfg.sound.audio_rate_hz)
+                    msgs.append((st + audio_ns, c_audio, 2, data, st + audio_ns))
+            # range: sightings or scans at a fixed rate over the run
+            if c_range is not None or c_scan is not None:
+                j_end = (block_end - t0 + range_ns - 1) // range_ns
+                j = np.arange(next_range, j_end)
+                next_range = int(j_end)
+                tj = t0 + j * range_ns
+                ei = (tj - t0) // d_ns
+                tau_r = (tj - t0 - ei * d_ns) / d_ns
+                p0, p1 = g.positions[states[ei]], g.positions[states[ei + 1]]
+                pos = p0 + tau_r[:, None] * (p1 - p0)
+                if c_range is not None:
+                    cell_state = np.where(tau_r < 0.5, states[ei], states[ei + 1])
+                    seen = g.in_view[cell_state] & (rng_range.random(len(tj)) < cfg.range.detect_prob)
+                    obs = pos + rng_range.normal(0.0, cfg.range.noise_std, size=pos.shape)
+                    for t, (x, y) in zip(tj[seen].tolist(), obs[seen].tolist()):
+                        msgs.append((t, c_range, 3, ros2.encode_point_stamped(t, frame, x, y), t))
+                else:
+                    for t, (x, y) in zip(tj.tolist(), pos.tolist()):
+                        msgs.append((t, c_scan, 3, scan.message(t, x, y, rng_scan), t))
+            msgs.sort(key=lambda m: (m[0], m[2]))
+            for t, cid, _, data, pub in msgs:
+                ch.write(cid, t, data, pub)
+        meta = {
+            "domain": domain.name, "kind": domain.kind, "seed": str(int(seed)),
+            "features": json.dumps(list(mdp.feature_names)),
+            "reward": json.dumps({n: float(w) for n, w in zip(mdp.feature_names, domain.theta_true)}),
+            "epochs": str(n_epochs), "epoch_seconds": repr(float(d)), "start_time_ns": str(t0),
+            "listener": json.dumps([float(v) for v in g.listener]), "rirl_version": __version__,
+        }
+        writer.add_metadata("rirl", meta)
+        writer.add_attachment(t0, t0, "config.yaml", "application/yaml", config_text.encode())
+        writer.finish()
+        counts = {topic: ch.seq[cid] for topic, cid in ch.ids.items()}
+    tmp.replace(out)
+    return {"path": str(out), "epochs": n_epochs, "seed": int(seed), "messages": counts,
+            "duration_s": n_epochs * d, "domain": domain.name}
+
+
+class _ScanSetup:
+    """LaserScan simulation: the static walls cast once; per scan only the beams that can
+    meet the expert's body are re-cast with it."""
+
+    def __init__(self, domain: Domain, cfg: Config):
+        from ..rangefinder import cast_scan
+
+        self.cast = cast_scan
+        r = cfg.range
+        self.cfg = r
+        self.frame = cfg.simulate.frame_id
+        self.opaque = domain.grid.opaque()
+        self.cell = domain.cell_size
+        self.origin = np.asarray(domain.geometry.listener, dtype=np.float64)
+        self.yaw = float(np.deg2rad(r.scan_yaw_deg))
+        fov = float(np.deg2rad(r.scan_fov_deg))
+        self.n = r.scan_beams
+        full = r.scan_fov_deg >= 360.0
+        self.inc = fov / self.n if full else fov / max(self.n - 1, 1)
+        self.angle_min = -fov / 2.0
+        self.angle_max = self.angle_min + self.inc * (self.n - 1)
+        self.base = cast_scan(self.opaque, self.cell, self.origin, self.yaw, self.angle_min, self.inc,
+                              self.n, r.scan_range_min, r.scan_range_max)
+        self.scan_time = 1.0 / r.rate_hz
+
+    def ranges(self, x: float, y: float) -> np.ndarray:
+        r = self.cfg
+        out = self.base.copy()
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        dist = float(np.hypot(dx, dy))
+        rad = r.body_radius
+        if dist - rad > r.scan_range_max:
+            return out
+        half = np.pi if dist <= rad else float(np.arcsin(min(1.0, rad / dist)))
+        centre = float(np.arctan2(dy, dx)) - self.yaw - self.angle_min
+        lo = int(np.floor((centre - half) / self.inc)) - 1
+        hi = int(np.ceil((centre + half) / self.inc)) + 1
+        idx = np.arange(lo, hi + 1)
+        if self.cfg.scan_fov_deg >= 360.0:
+            idx = np.unique(idx % self.n)
+        else:
+            idx = idx[(idx >= 0) & (idx < self.n)]
+        if idx.size == 0:
+            return out
+        # Cast contiguous runs of beams (a run may wrap round on a full circle).
+        breaks = np.flatnonzero(np.diff(idx) != 1) + 1
+        for run in np.split(idx, breaks):
+            part = self.cast(self.opaque, self.cell, self.origin, self.yaw,
+                             self.angle_min + run[0] * self.inc, self.inc, run.size,
+                             r.scan_range_min, r.scan_range_max, bodies=[(x, y, rad)])
+            out[run] = part
+        return out
+
+    def message(self, t: int, x: float, y: float, rng: np.random.Generator) -> bytes:
+        r = self.cfg
+        ranges = self.ranges(x, y).astype(np.float64)
+        fin = np.isfinite(ranges)
+        if r.scan_noise_std > 0:
+            ranges[fin] += rng.normal(0.0, r.scan_noise_std, size=int(fin.sum()))
+        return ros2.encode_laser_scan(
+            t, self.frame, self.angle_min, self.angle_max, self.inc, self.scan_time / self.n,
+            self.scan_time, r.scan_range_min, r.scan_range_max, ranges.astype(np.float32),
+        )
+
+
+def check_seed(seed: int) -> int:
+    if seed < 0:
+        raise UserError(f"--seed: must be >= 0, got {seed}")
+    return seed
