@@ -54,3 +54,14 @@ def run_cli(app: typer.Typer) -> None:
     except UserError as exc:
         typer.echo(f"rirl: error: {exc}", err=True)
         sys.exit(2)
+
+
+CacheDirOption = Annotated[
+    Optional[Path],
+    typer.Option("--cache-dir", help="Cache root (default: $RIRL_CACHE_DIR or ./.rirl-cache)."),
+]
+ForceOption = Annotated[bool, typer.Option("--force", help="Recompute even if the cache has the result.")]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Only errors on stderr.")]
+ConfigOption = Annotated[
+    Path, typer.Option("--config", help="The experiment config (YAML).", show_default=False)
+]

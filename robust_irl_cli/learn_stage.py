@@ -1,0 +1,263 @@
+"""The ``learn`` stage: ingest artifacts in, one cached result per method out.
+
+Input is an MCAP log (ingested on the way, through the cache) or an ingest artifact
+directory (a cache entry or an ``rirl ingest --out`` copy). Per method the cache entry
+holds ``result.json`` (method, settings, theta, metrics where the true reward is known,
+the EM log-likelihood trace, iterations, seconds) and ``policy.npz`` (the learned greedy
+policy for the evaluation discount and the soft finite-horizon policy).
+
+Windows: learning uses the ingest's windows of exactly ``ingest.window`` epochs; a
+shorter last window is skipped and counted in ``result.json`` (``epochs_skipped``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from .cache import Cache, stage_key
+from .config import Config
+from .domains import Domain, build_domain
+from .errors import UserError
+from .learning import MethodOutcome, run_method, scores
+from .logs.ingest import IngestResult, ingest_logs, load_ingest
+from .observation import (
+    in_view_fraction,
+    range_emissions,
+    sound_params_emissions,
+    sound_samples_emissions,
+    support_motions,
+)
+from .planning import soft_backup, value_iteration
+from .schema import to_mapping
+
+STAGE, VERSION = "learn", "1"
+
+
+class LearningData(NamedTuple):
+    """What learning needs from an ingest entry.
+
+    Attributes:
+        log_emissions: ``(W, L, nnz)`` per full window.
+        truth: ``(states (W, L+1), actions (W, L))`` or ``None`` without ground truth.
+        theta_true: the true reward ``(K,)`` if the log carries one, else ``None``.
+        info: counts for the result (windows, epochs used and skipped, noise estimate).
+    """
+
+    log_emissions: np.ndarray
+    truth: tuple[np.ndarray, np.ndarray] | None
+    theta_true: np.ndarray | None
+    info: dict
+
+
+def resolve_input(path: str | Path, cfg: Config, cache: Cache, force: bool = False,
+                  say: Callable[[str], None] = lambda m: None) -> tuple[IngestResult, str]:
+    """Load (ingesting first if ``path`` is a log) and return the entry with its input key."""
+    p = Path(path)
+    if p.is_dir():
+        ing = load_ingest(p)
+        manifest = p / "manifest.json"
+        if manifest.is_file():
+            key = json.loads(manifest.read_text()).get("key")
+        else:
+            key = None
+        if not key:
+            h = hashlib.sha256()
+            for name in ("epochs.csv", "samples.npz", "meta.json"):
+                h.update((p / name).read_bytes())
+            key = h.hexdigest()
+        return ing, key
+    if p.suffix.lower() in (".json", ".csv"):
+        raise UserError(f"{p}: expected a log (.mcap) or an ingest directory, not a file of results")
+    entry = ingest_logs([p], cfg, cache, force=force, progress=say)
+    return load_ingest(entry), json.loads((entry / "manifest.json").read_text())["key"]
+
+
+def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: str) -> LearningData:
+    """Emissions per full window, truth and true reward from an ingest entry."""
+    df = ing.epochs
+    length = int(ing.meta.get("window", cfg.ingest.window))
+    windows = ing.windows()
+    full = [rows for _, _, rows in windows if len(rows) == length]
+    skipped = int(sum(len(rows) for _, _, rows in windows if len(rows) != length))
+    if not full:
+        raise UserError(
+            f"{ing.path}: no complete window of {length} epochs ({len(df)} epochs in all); "
+            "ingest with a smaller ingest.window"
+        )
+    rows = np.concatenate(full)
+    motions = support_motions(domain)
+    nnz = domain.mdp.nnz
+    log_e = np.zeros((len(rows), nnz))
+    sigma = float(ing.meta.get("pooled_noise_std", math.nan))
+    if observation in ("sound", "fused"):
+        loud = (cfg.sound.k_move, cfg.sound.k_turn, cfg.sound.k_stop)
+        listener = np.asarray(ing.meta.get("listener", domain.geometry.listener), dtype=float)
+        if cfg.sound.likelihood == "samples":
+            if not math.isfinite(sigma) or sigma <= 0:
+                raise UserError(f"{ing.path}: no sound noise estimate (no epoch could be fitted); "
+                                "cannot use the samples likelihood")
+            samples = [ing.sound(int(r)) for r in rows]
+            log_e += sound_samples_emissions(
+                motions, listener, loud, [s[0] for s in samples], [s[1] for s in samples], sigma
+            )
+        else:
+            params = df[["a", "b", "c"]].to_numpy(dtype=float)[rows]
+            cov = _covariances(df)[rows]
+            k_ref = float(ing.meta.get("fit_loudness", cfg.sound.k_move))
+            model_cov = np.eye(3) * cfg.sound.model_noise**2
+            log_e += sound_params_emissions(motions, listener, loud, k_ref, params, cov, model_cov)
+    if observation in ("range", "fused"):
+        n, xy, tau = _sighting_summary(ing, rows)
+        frames = cfg.range.rate_hz * float(ing.meta.get("epoch_seconds", 1.0))
+        log_e += range_emissions(
+            motions, in_view_fraction(motions, domain), n, xy, tau,
+            noise_std=max(cfg.range.noise_std, 1e-3), detect_prob=cfg.range.detect_prob,
+            frames_per_epoch=frames, unseen=cfg.range.unseen,
+        )
+    w = len(full)
+    truth = None
+    if ing.has_ground_truth and df["true_state"].notna().all():
+        st = df["true_state"].to_numpy()
+        nx = df["true_next_state"].to_numpy()
+        ac = df["true_action"].to_numpy()
+        states = np.stack([np.append(st[r], nx[r[-1]]) for r in full]).astype(np.int64)
+        actions = np.stack([ac[r] for r in full]).astype(np.int64)
+        truth = (states, actions)
+    theta_true = _true_theta(domain, ing.meta)
+    info = {"windows": w, "window_length": length, "epochs_used": int(len(rows)),
+            "epochs_skipped": skipped, "pooled_noise_std": sigma}
+    return LearningData(log_e.reshape(w, length, nnz), truth, theta_true, info)
+
+
+def _covariances(df) -> np.ndarray:
+    cols = ["cov_aa", "cov_ab", "cov_ac", "cov_bb", "cov_bc", "cov_cc"]
+    v = df[cols].to_numpy(dtype=float)
+    aa, ab, ac, bb, bc, cc = v.T
+    return np.stack([np.stack([aa, ab, ac], -1), np.stack([ab, bb, bc], -1),
+                     np.stack([ac, bc, cc], -1)], axis=-2)
+
+
+def _sighting_summary(ing: IngestResult, rows: np.ndarray):
+    n = np.zeros(len(rows), dtype=np.int64)
+    xy = np.full((len(rows), 2), np.nan)
+    tau = np.full(len(rows), np.nan)
+    for k, r in enumerate(rows):
+        t, p = ing.sightings(int(r))
+        if len(t):
+            n[k], xy[k], tau[k] = len(t), p.mean(axis=0), t.mean()
+    return n, xy, tau
+
+
+def _true_theta(domain: Domain, meta: dict) -> np.ndarray | None:
+    reward = meta.get("true_reward")
+    if not reward:
+        return None
+    names = domain.mdp.feature_names
+    if set(reward) - set(names):
+        raise UserError(f"the log's true reward names features {sorted(reward)} that the "
+                        f"config's domain does not have ({', '.join(names)})")
+    return np.array([float(reward.get(n, 0.0)) for n in names])
+
+
+def config_part(cfg: Config, method: str) -> dict:
+    """The config this stage's output depends on (the cache key's config)."""
+    learn = to_mapping(cfg.learn)
+    learn.pop("methods")
+    if method != "robust":
+        for k in ("estep", "mstep", "max_iter", "tol", "restarts", "gibbs_threshold",
+                  "gibbs_burn_in", "gibbs_max_sweeps"):
+            learn.pop(k)
+    if method == "oracle":
+        learn.pop("observation")
+    sound = {k: getattr(cfg.sound, k) for k in ("k_move", "k_turn", "k_stop", "likelihood", "model_noise")}
+    rng = {k: getattr(cfg.range, k) for k in ("noise_std", "detect_prob", "rate_hz", "unseen")}
+    return {"method": method, "domain": to_mapping(cfg.domain), "learn": learn,
+            "sound": sound, "range": rng}
+
+
+def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache | None = None, *,
+          force: bool = False, say: Callable[[str], None] = lambda m: None,
+          progress=None) -> list[tuple[dict, Path, bool]]:
+    """Run each method on one input; returns ``[(result, entry dir, cache hit)]``."""
+    cache = cache or Cache()
+    domain = build_domain(cfg.domain)
+    ing, input_key = resolve_input(input_path, cfg, cache, force=False, say=say)
+    data = None
+    out = []
+    for method in methods:
+        part = config_part(cfg, method)
+        key = stage_key(STAGE, VERSION, part, cfg.learn.seed, [input_key])
+        hit = None if force else cache.lookup(STAGE, key)
+        if hit is not None:
+            out.append((json.loads((hit / "result.json").read_text()), hit, True))
+            continue
+        if data is None:
+            observation = cfg.learn.observation
+            data = learning_data(domain, ing, cfg, observation)
+        outcome = run_method(domain.mdp, data.log_emissions, method, cfg.learn, data.truth,
+                             progress=(lambda p, m=method: progress(m, p)) if progress else None)
+        result = _result(domain, cfg, ing, data, outcome, input_path)
+        entry = cache.put(STAGE, key, lambda tmp: _write(tmp, domain, cfg, data, outcome, result),
+                          version=VERSION, config=part, seed=cfg.learn.seed, inputs=[input_key],
+                          force=force)
+        out.append((result, entry, False))
+    return out
+
+
+def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
+            outcome: MethodOutcome, input_path) -> dict:
+    names = domain.mdp.feature_names
+    metrics = scores(domain.mdp, data.theta_true, outcome.theta, domain.discount)
+    trace = [float(x) for x in outcome.log_likelihood]
+    flags = [k for k, v in metrics.items() if not math.isfinite(v)]
+    if not np.all(np.isfinite(outcome.theta)):
+        flags.append("theta")
+    return {
+        "method": outcome.method,
+        "domain": domain.name,
+        "kind": domain.kind,
+        "input": str(input_path),
+        "observation": cfg.learn.observation if outcome.method != "oracle" else "truth",
+        "estep": cfg.learn.estep if outcome.method == "robust" else None,
+        "mstep": cfg.learn.mstep if outcome.method == "robust" else None,
+        "sound_likelihood": cfg.sound.likelihood,
+        "noise_std_config": cfg.sound.noise_std,
+        "noise_std_estimated": _json_float(data.info["pooled_noise_std"]),
+        "gibbs_threshold": cfg.learn.gibbs_threshold if cfg.learn.estep == "gibbs" else None,
+        "l2": cfg.learn.l2,
+        "seed": cfg.learn.seed,
+        "theta": {n: float(t) for n, t in zip(names, outcome.theta)},
+        "theta_true": None if data.theta_true is None
+        else {n: float(t) for n, t in zip(names, data.theta_true)},
+        **{k: _json_float(v) for k, v in metrics.items()},
+        "log_likelihood": trace,
+        "iterations": outcome.iterations,
+        "converged": outcome.converged,
+        "seconds": round(outcome.seconds, 3),
+        "non_finite": flags,
+        **data.info,
+        "pooled_noise_std": _json_float(data.info["pooled_noise_std"]),
+        "details": outcome.details,
+    }
+
+
+def _json_float(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _write(tmp: Path, domain: Domain, cfg: Config, data: LearningData, outcome: MethodOutcome,
+           result: dict) -> None:
+    (tmp / "result.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+    greedy = value_iteration(domain.mdp, outcome.theta, domain.discount).policy
+    soft = soft_backup(domain.mdp, outcome.theta, data.info["window_length"]).policy
+    from .logs.ingest import save_npz
+
+    save_npz(tmp / "policy.npz", greedy=greedy.astype(np.int64), soft=soft,
+             theta=np.asarray(outcome.theta, dtype=np.float64))
