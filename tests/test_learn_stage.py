@@ -1,0 +1,98 @@
+import json
+import warnings
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from robust_irl_cli.cache import Cache
+from robust_irl_cli.cli import app
+from robust_irl_cli.config import load_config
+from robust_irl_cli.domains import build_domain
+from robust_irl_cli.learn_stage import learn, learning_data
+from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
+from robust_irl_cli.logs.simulate import write_log
+from robust_irl_cli.observation import support_motions
+
+runner = CliRunner()
+QUIET = ["--set", "sound.noise_std=0.0001", "--set", "ingest.window=20"]
+
+
+@pytest.fixture(scope="module")
+def patrol_log(tmp_path_factory):
+    d = tmp_path_factory.mktemp("learn")
+    cfg = load_config("configs/patrol.yaml", ["sound.noise_std=0.0001", "ingest.window=20"])
+    write_log(cfg, 3, d / "patrol.mcap", epochs=100)
+    return d, cfg
+
+
+def test_emissions_have_one_row_per_epoch_on_the_support(patrol_log):
+    d, cfg = patrol_log
+    ing = load_ingest(ingest_logs([d / "patrol.mcap"], cfg, Cache(d / "cache")))
+    dom = build_domain(cfg.domain)
+    data = learning_data(dom, ing, cfg, "fused")
+    assert data.log_emissions.shape == (5, 20, dom.mdp.nnz)
+    assert data.info["epochs_skipped"] == 0 and data.truth is not None
+    np.testing.assert_allclose(data.theta_true, dom.theta_true)
+    # with little noise the true motion of each epoch is (nearly) the most likely one
+    states, actions = data.truth
+    m = support_motions(dom)
+    s, a, s2 = dom.mdp.support()
+    flat = data.log_emissions.reshape(100, -1)
+    true_s, true_s2 = states[:, :-1].ravel(), states[:, 1:].ravel()
+    true_motion = [m.index[np.flatnonzero((s == x) & (s2 == y))[0]] for x, y in zip(true_s, true_s2)]
+    best_motion = m.index[np.argmax(flat, axis=1)]
+    same_geometry = [np.allclose(m.start[b], m.start[t]) and np.allclose(m.end[b], m.end[t])
+                     for b, t in zip(best_motion, true_motion)]
+    assert np.mean(same_geometry) > 0.9
+
+
+def test_learn_matches_the_oracle_at_low_noise_and_caches(patrol_log):
+    d, cfg = patrol_log
+    cache = Cache(d / "cache")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        results = learn(d / "patrol.mcap", cfg, ["robust", "mlt", "oracle"], cache)
+    by = {r["method"]: r for r, _, hit in results}
+    assert not any(hit for _, _, hit in results)
+    assert by["robust"]["ile"] == by["oracle"]["ile"] == 0.0
+    assert by["robust"]["policy_agreement"] == 1.0
+    trace = np.array(by["robust"]["log_likelihood"])
+    assert trace.size >= 2 and np.all(np.isfinite(trace))
+    for r, entry, _ in results:
+        assert (entry / "result.json").is_file() and (entry / "policy.npz").is_file()
+        assert Cache(d / "cache").verify(entry) == []
+    again = learn(d / "patrol.mcap", cfg, ["robust", "mlt", "oracle"], cache)
+    assert all(hit for _, _, hit in again)
+    assert [r for r, _, _ in again] == [r for r, _, _ in results]
+
+
+def test_cli_learn_prints_a_row_per_method_and_json(patrol_log):
+    d, _ = patrol_log
+    args = ["learn", str(d / "patrol.mcap"), "--config", "configs/patrol.yaml", *QUIET,
+            "--cache-dir", str(d / "cache"), "-m", "mlt", "-m", "oracle"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    rows = res.stdout.splitlines()
+    assert rows[0].split()[:3] == ["method", "ILE", "nILE"]
+    assert rows[1].startswith("mlt") and rows[2].startswith("oracle")
+    res = runner.invoke(app, args + ["--json"])
+    out = json.loads(res.stdout)
+    assert [r["method"] for r in out] == ["mlt", "oracle"] and all(r["cache_hit"] for r in out)
+
+
+def _error(args):
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("rirl: error")]
+    assert len(lines) == 1 and "Traceback" not in res.output
+    return lines[0]
+
+
+def test_learn_bad_inputs_are_one_line_and_exit_2(patrol_log, tmp_path):
+    d, _ = patrol_log
+    base = ["--config", "configs/patrol.yaml", "--cache-dir", str(tmp_path / "c")]
+    assert "not an ingest result" in _error(["learn", str(tmp_path), *base])
+    assert "unknown method" in _error(["learn", str(d / "patrol.mcap"), *base, "-m", "magic"])
+    assert "learn.estep" in _error(["learn", str(d / "patrol.mcap"), *base, "--estep", "guess"])
+    assert "window" in _error(["learn", str(d / "patrol.mcap"), *base, "--set", "ingest.window=500"])
