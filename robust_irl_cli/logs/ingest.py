@@ -105,9 +105,15 @@ def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None
 
 
 def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserError:
-    have = sorted({(c.topic, report.schemas[c.schema_id].name if c.schema_id in report.schemas else "?")
-                   for c in report.channels.values()})
-    listing = ", ".join(f"{t} ({ty})" for t, ty in have) or "no topics at all"
+    from .info import _decoder_for
+
+    have = set()
+    for c in report.channels.values():
+        sc = report.schemas.get(c.schema_id)
+        dec, why_not = _decoder_for(c, sc)
+        note = f", undecodable: {why_not}" if dec is None else ""
+        have.add((c.topic, f"{sc.name if sc else 'no schema'}{note}"))
+    listing = ", ".join(f"{t} ({ty})" for t, ty in sorted(have)) or "no topics at all"
     t = cfg.topics
     why = "".join(f"; {s['topic']} skipped: {s['reason']}" for s in col.skipped
                   if s["topic"] in (t.sound, t.audio))
