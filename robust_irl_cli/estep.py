@@ -133,7 +133,10 @@ def check_initial(mdp: TabularMDP, initial: np.ndarray | None) -> np.ndarray:
 def _prepare(mdp, policy, log_emissions, initial) -> _Prepared:
     le, batched = support_log_emissions(mdp, log_emissions)
     pi = policy_per_epoch(mdp, policy, le.shape[1])
-    return _Prepared(le, _log(pi), _log(check_initial(mdp, initial)), batched)
+    p0 = check_initial(mdp, initial)
+    # exact distributions (inputs are checked to 1e-8), so forward normalisers are plain sums
+    log_pi = _log(pi) - np.log(pi.sum(axis=-1, keepdims=True))
+    return _Prepared(le, log_pi, _log(p0) - np.log(p0.sum()), batched)
 
 
 class _Support(NamedTuple):
@@ -143,7 +146,9 @@ class _Support(NamedTuple):
     s_next: np.ndarray  # (nnz,)
     log_t: np.ndarray  # (nnz,)
     indptr: np.ndarray  # (S*A+1,)
+    row_len: np.ndarray  # (S*A,) nonzeros per row, all >= 1
     to_next: sp.csr_array  # (nnz, S) indicator of s'[j]
+    to_row: sp.csr_array  # (nnz, S*A) indicator of row[j]
 
 
 def _support(mdp: TabularMDP) -> _Support:
@@ -154,14 +159,25 @@ def _support(mdp: TabularMDP) -> _Support:
     to_next = sp.csr_array(
         (np.ones(nnz), (np.arange(nnz), s_next)), shape=(nnz, mdp.num_states)
     )
-    return _Support(rows, s_next, np.log(t.data), t.indptr, to_next)
+    return _Support(rows, s_next, np.log(t.data), t.indptr, np.diff(t.indptr), to_next,
+                    _row_indicator(t))
 
 
-def _row_logsumexp(values: np.ndarray, indptr: np.ndarray) -> np.ndarray:
-    """``log sum_{j in row r} exp(values[..., j])`` for CSR rows (all rows nonempty)."""
+def _row_indicator(t: sp.csr_array) -> sp.csr_array:
+    """``(nnz, rows)`` indicator of each stored entry's CSR row: ``x @ it`` sums rows
+    (a sparse product is much faster than ``np.add.reduceat`` along axis 1)."""
+    nnz, n_rows = t.nnz, t.shape[0]
+    rows = np.repeat(np.arange(n_rows), np.diff(t.indptr))
+    return sp.csr_array((np.ones(nnz), (np.arange(nnz), rows)), shape=(nnz, n_rows))
+
+
+def _row_logsumexp(values: np.ndarray, to_row: sp.csr_array) -> np.ndarray:
+    """``log sum_{j in row r} exp(values[..., j])`` for the CSR rows of ``to_row``'s
+    indicator ``(nnz, rows)``; ``values (..., nnz) -> (..., rows)``."""
     m = np.max(values, axis=-1, keepdims=True)
     m = np.where(np.isfinite(m), m, 0.0)
-    sums = np.add.reduceat(np.exp(values - m), indptr[:-1], axis=-1)
+    flat = np.exp(values - m).reshape(-1, values.shape[-1])
+    sums = np.asarray(flat @ to_row).reshape(values.shape[:-1] + (to_row.shape[1],))
     return _log(sums) + m
 
 
@@ -169,33 +185,41 @@ def last_epoch_log_factor(mdp: TabularMDP, log_e_last: np.ndarray) -> np.ndarray
     """``log f_{L-1}(s,a) = log sum_s' T(s'|s,a) e_{L-1}(s,a,s')`` as ``(W, S*A)``
     from ``log_e_last (W, nnz)`` (any leading shape: ``(..., nnz) -> (..., S*A)``)."""
     t = mdp.transitions
-    return _row_logsumexp(np.log(t.data) + log_e_last, t.indptr)
+    return _row_logsumexp(np.log(t.data) + log_e_last, _row_indicator(t))
 
 
-def _forward(sup: _Support, prep: _Prepared, mdp: TabularMDP):
-    """Normalised predictive messages ``alpha_i(z) = P(z_i | o_0..o_{i-1})`` ``(W, L, S*A)``
-    and ``log P(o)`` ``(W,)``."""
+def _forward(sup: _Support, prep: _Prepared, mdp: TabularMDP, store: bool = True):
+    """Normalised predictive messages in log space, ``log alpha_i(z) = log P(z_i | o_0..o_{i-1})``
+    ``(W, L, S*A)`` (None unless ``store``), and ``log P(o)`` ``(W,)``."""
     le, log_pi = prep.log_e, prep.log_pi
     w_count, length, _ = le.shape
-    sa = mdp.num_states * mdp.num_actions
-    alpha = np.empty((w_count, length, sa))
-    a0 = np.exp(prep.log_p0[:, None] + log_pi[0]).ravel()
-    alpha[:, 0] = a0  # sums to 1: p0 and pi_0 are distributions
+    s_count, sa = mdp.num_states, mdp.num_states * mdp.num_actions
+    stored = np.empty((w_count, length, sa)) if store else None
+    # alpha_0 = p0 pi_0 sums to 1: p0 and pi_0 are distributions
+    log_alpha = np.repeat((prep.log_p0[:, None] + log_pi[0]).reshape(1, sa), w_count, axis=0)
     loglik = np.zeros(w_count)
     for i in range(length - 1):
-        terms = _log(alpha[:, i])[:, sup.rows] + sup.log_t + le[:, i]  # (W, nnz)
+        if store:
+            stored[:, i] = log_alpha
+        terms = np.repeat(log_alpha, sup.row_len, axis=1)  # log alpha_i(s_j, a_j), (W, nnz)
+        terms += sup.log_t
+        terms += le[:, i]
         shift = _finite_max(terms, i, "forward")
-        pred = np.exp(terms - shift) @ sup.to_next  # (W, S): mass arriving in s'
-        nxt = (pred[:, :, None] * np.exp(log_pi[i + 1])[None]).reshape(w_count, sa)
-        c = nxt.sum(axis=1)
+        terms -= shift
+        np.exp(terms, out=terms)
+        pred = terms @ sup.to_next  # (W, S): mass arriving in s'
+        c = pred.sum(axis=1)  # pi_{i+1}(.|s') sums to 1
         _check_positive(c, i)
-        alpha[:, i + 1] = nxt / c[:, None]
+        log_pred = _log(pred) - np.log(c)[:, None]
+        log_alpha = (log_pred[:, :, None] + log_pi[i + 1][None]).reshape(w_count, sa)
         loglik += np.log(c) + shift[:, 0]
-    last = _log(alpha[:, -1]) + last_epoch_log_factor(mdp, le[:, -1])
+    if store:
+        stored[:, -1] = log_alpha
+    last = log_alpha + last_epoch_log_factor(mdp, le[:, -1])
     shift = _finite_max(last, length - 1, "forward")
     c = np.exp(last - shift).sum(axis=1)
     loglik += np.log(c) + shift[:, 0]
-    return alpha, loglik
+    return stored, loglik
 
 
 def _finite_max(terms: np.ndarray, epoch: int, where: str) -> np.ndarray:
@@ -244,49 +268,58 @@ def smooth(
     """
     prep = _prepare(mdp, policy, log_emissions, initial)
     sup = _support(mdp)
-    alpha, loglik = _forward(sup, prep, mdp)
+    log_alpha, loglik = _forward(sup, prep, mdp)
     le, log_pi = prep.log_e, prep.log_pi
     w_count, length, nnz = le.shape
     s_count, a_count = mdp.num_states, mdp.num_actions
-    marg = alpha  # overwritten epoch by epoch, after alpha_i's last use
+    marg = log_alpha  # overwritten epoch by epoch, after log alpha_i's last use
     counts = np.zeros((w_count, nnz))
-    log_alpha = _log(alpha[:, -1])
-    # last epoch: pairwise terms over (s, a, s_L)
-    pair = log_alpha[:, sup.rows] + sup.log_t + le[:, -1]
+    # last epoch: the pairs (z_{L-1}, s_L) have weight alpha T e_{L-1}
+    pair = np.repeat(log_alpha[:, -1], sup.row_len, axis=1)
+    pair += sup.log_t
+    pair += le[:, -1]
     log_beta = last_epoch_log_factor(mdp, le[:, -1])
-    _accumulate(pair, log_alpha + log_beta, marg, counts, length - 1)
+    _pair_posterior(pair, sup.to_row, marg, counts, length - 1)
     for i in range(length - 2, -1, -1):
         # log u_{i+1}(s') = log sum_a' pi_{i+1}(a'|s') beta_{i+1}(s',a')
-        b = log_beta.reshape(w_count, s_count, a_count) + log_pi[i + 1][None]
-        log_u = _logsumexp_last(b)  # (W, S)
-        msg = sup.log_t + le[:, i] + log_u[:, sup.s_next]  # (W, nnz)
-        log_alpha = _log(alpha[:, i])
-        log_beta = _row_logsumexp(msg, sup.indptr)
-        shift = np.max(log_beta, axis=1, keepdims=True)
-        log_beta = log_beta - np.where(np.isfinite(shift), shift, 0.0)
-        _accumulate(log_alpha[:, sup.rows] + msg, log_alpha + log_beta, marg, counts, i)
+        log_u = _logsumexp_last(log_beta.reshape(w_count, s_count, a_count) + log_pi[i + 1][None])
+        msg = np.take(log_u, sup.s_next, axis=1)  # (W, nnz)
+        msg += sup.log_t
+        msg += le[:, i]
+        pair = np.repeat(log_alpha[:, i], sup.row_len, axis=1)
+        pair += msg
+        log_beta = _row_logsumexp(msg, sup.to_row)
+        _pair_posterior(pair, sup.to_row, marg, counts, i)
     marg = marg.reshape(w_count, length, s_count, a_count)
     if not prep.batched:
         return Posterior(marg[0], float(loglik[0]), counts[0])
     return Posterior(marg, loglik, counts)
 
 
-def _accumulate(pair: np.ndarray, node: np.ndarray, marg, counts, i: int) -> None:
-    """Normalise ``exp(node)`` into ``marg[:, i]`` and add ``exp(pair)`` normalised to counts."""
-    marg[:, i] = _normalise_log(node)
-    counts += _normalise_log(pair)
-
-
-def _normalise_log(x: np.ndarray) -> np.ndarray:
-    m = np.max(x, axis=-1, keepdims=True)
-    p = np.exp(x - m)
-    return p / p.sum(axis=-1, keepdims=True)
+def _pair_posterior(pair: np.ndarray, to_row: sp.csr_array, marg: np.ndarray, counts: np.ndarray,
+                    i: int) -> None:
+    """From unnormalised log ``P(z_i, s_{i+1}, o)`` on the support ``(W, nnz)`` (overwritten):
+    ``marg[:, i] = P(z_i | o)`` (the sum over ``s_{i+1}``) and ``counts += P(z_i, s_{i+1} | o)``."""
+    pair -= np.max(pair, axis=1, keepdims=True)
+    np.exp(pair, out=pair)
+    node = pair @ to_row  # (W, S*A)
+    z = node.sum(axis=1, keepdims=True)
+    marg[:, i] = node / z
+    pair /= z
+    counts += pair
 
 
 def _logsumexp_last(x: np.ndarray) -> np.ndarray:
-    m = np.max(x, axis=-1, keepdims=True)
+    """``log sum_a exp x[..., a]`` over a short last axis (actions), by an explicit loop:
+    numpy's reductions over a length-A contiguous axis are slow."""
+    m = x[..., 0].copy()
+    for k in range(1, x.shape[-1]):
+        np.maximum(m, x[..., k], out=m)
     m = np.where(np.isfinite(m), m, 0.0)
-    return _log(np.exp(x - m).sum(axis=-1)) + m[..., 0]
+    total = np.zeros_like(m)
+    for k in range(x.shape[-1]):
+        total += np.exp(x[..., k] - m)
+    return _log(total) + m
 
 
 def log_likelihood(
@@ -298,7 +331,7 @@ def log_likelihood(
     """``log P(o_0..o_{L-1})`` per window ``(W,)`` (a float for one window): the forward
     pass of ``smooth`` alone (same arguments)."""
     prep = _prepare(mdp, policy, log_emissions, initial)
-    _, loglik = _forward(_support(mdp), prep, mdp)
+    _, loglik = _forward(_support(mdp), prep, mdp, store=False)
     return loglik if prep.batched else float(loglik[0])
 
 
