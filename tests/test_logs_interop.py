@@ -1,0 +1,80 @@
+"""Logs written by a third-party writer (rosbags) ingest to the same table as the simulator's;
+the simulator's logs read back in rosbags and mcap-ros2-support."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from robust_irl_cli.cache import Cache
+from robust_irl_cli.config import load_config
+from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
+from robust_irl_cli.logs.simulate import write_log
+
+rosbags = pytest.importorskip("rosbags")
+from rosbags.highlevel import AnyReader  # noqa: E402
+from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+SENSOR_COLUMNS = ["window", "epoch", "t_start", "n_sound", "a", "b", "c", "cov_aa", "cov_ab", "cov_ac",
+                  "cov_bb", "cov_bc", "cov_cc", "rmse", "n_range", "range_x", "range_y", "range_tau"]
+
+
+def _rewrite_with_rosbags(src, dst_dir, laser=False):
+    """Copy the ROS 2 topics of ``src`` into a rosbag2 bag (MCAP storage) written by rosbags."""
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    with AnyReader([src]) as reader, Writer(dst_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {}
+        for conn, t, raw in reader.messages(connections=reader.connections):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic not in conns:
+                conns[conn.topic] = writer.add_connection(conn.topic, conn.msgtype, typestore=ts)
+            writer.write(conns[conn.topic], t, ts.serialize_cdr(msg, conn.msgtype))
+    mcaps = sorted(dst_dir.glob("*.mcap"))
+    assert len(mcaps) == 1
+    return mcaps[0]
+
+
+@pytest.mark.parametrize("laser", [False, True], ids=["sightings", "laserscan"])
+def test_rosbags_written_log_ingests_to_the_same_table(tmp_path, laser):
+    over = ["topics.ground_truth=", "ingest.start_time=1700000000", "sound.noise_std=0.01"]
+    if laser:
+        over.append("range.laser_scan=true")
+    cfg = load_config("configs/patrol.yaml", over)
+    ours = tmp_path / "ours.mcap"
+    write_log(cfg, 2, ours, epochs=60)
+    theirs = _rewrite_with_rosbags(ours, tmp_path / "bag", laser)
+    a = load_ingest(ingest_logs([ours], cfg, Cache(tmp_path / "c")))
+    b = load_ingest(ingest_logs([theirs], cfg, Cache(tmp_path / "c")))
+    assert a.path != b.path  # different bytes, different entries
+    assert "rosbags" not in a.meta["sources"][0]["header"]["library"]
+    pd.testing.assert_frame_equal(a.epochs[SENSOR_COLUMNS], b.epochs[SENSOR_COLUMNS])
+    assert np.array_equal(a.sound_intensity, b.sound_intensity)
+    assert np.array_equal(a.range_xy, b.range_xy)
+    assert a.epochs["n_range"].sum() > 0
+    assert b.meta["sources"][0]["range_source"] == ("scan" if laser else "sightings")
+
+
+def test_simulated_log_reads_in_rosbags_and_mcap_ros2(tmp_path):
+    cfg = load_config("configs/patrol.yaml", ["topics.ground_truth=", "sound.raw_audio=true"])
+    log = tmp_path / "l.mcap"
+    summary = write_log(cfg, 1, log, epochs=10)
+    with AnyReader([log]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts == summary["messages"]
+        conn = next(c for c in reader.connections if c.topic == "/rirl/range_sighting")
+        for c, t, raw in reader.messages(connections=[conn]):
+            msg = reader.deserialize(raw, c.msgtype)
+            assert msg.header.frame_id == "map" and t == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(log, "rb") as fh:
+        n = 0
+        for _, ch, m, dec in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if ch.topic == "/rirl/audio":
+                pcm = np.asarray(dec.audio.audio_data.int16_data, dtype=np.float64) / 32768
+                assert len(pcm) == cfg.sound.audio_chunk and np.mean(pcm * pcm) >= 0
+            n += 1
+        assert n == sum(summary["messages"].values())
