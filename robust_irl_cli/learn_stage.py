@@ -232,6 +232,7 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "gibbs_threshold": cfg.learn.gibbs_threshold if cfg.learn.estep == "gibbs" else None,
         "l2": cfg.learn.l2,
         "seed": cfg.learn.seed,
+        "log_seeds": _log_seeds(ing.meta),
         "theta": {n: float(t) for n, t in zip(names, outcome.theta)},
         "theta_true": None if data.theta_true is None
         else {n: float(t) for n, t in zip(names, data.theta_true)},
@@ -245,6 +246,15 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "pooled_noise_std": _json_float(data.info["pooled_noise_std"]),
         "details": outcome.details,
     }
+
+
+def _log_seeds(meta: dict) -> list:
+    """The simulator's seed of each source log (None for logs that do not record one)."""
+    seeds = []
+    for src in meta.get("sources", []):
+        seed = (src.get("log_metadata") or {}).get("rirl", {}).get("seed")
+        seeds.append(int(seed) if seed is not None and str(seed).isdigit() else None)
+    return seeds
 
 
 def _json_float(x):

@@ -49,7 +49,8 @@ class LearnConfig:
     )
     max_iter: int = spec(100, help="EM iterations at most", min=1)
     tol: float = spec(
-        1e-4, help="EM stops when the log-likelihood changes by less", min_exclusive=0
+        1e-2, help="EM stops when its objective (log-likelihood minus the ridge) changes by "
+        "less than this between iterations", min_exclusive=0,
     )
     restarts: int = spec(0, help="extra EM runs from random theta; the best likelihood wins", min=0)
     seed: int = spec(0, help="seed for restarts and the Gibbs sampler", min=0)

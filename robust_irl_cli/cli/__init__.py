@@ -13,6 +13,7 @@ import typer
 from .. import __version__
 from . import domain as domain_cmd
 from . import learn as learn_cmd
+from . import report as report_cmd
 from . import info as info_cmd
 from . import ingest as ingest_cmd
 from . import simulate as simulate_cmd
@@ -48,6 +49,7 @@ app.command("simulate")(simulate_cmd.simulate)
 app.command("info")(info_cmd.info)
 app.command("ingest")(ingest_cmd.ingest)
 app.command("learn")(learn_cmd.learn)
+app.command("report")(report_cmd.report)
 
 
 def main() -> None:

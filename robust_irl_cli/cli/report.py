@@ -1,0 +1,44 @@
+"""``rirl report RESULT... --out DIR``: ILE / EVD / agreement tables over seeds, and the plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import JsonOption, QuietOption, print_json, user_errors
+
+
+def report(
+    results: Annotated[
+        list[Path], typer.Argument(help="Learn results: cache entries, result.json files, `rirl learn "
+                                   "--json` outputs, or directories holding any of them.",
+                                   show_default=False)
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Directory for the tables and plots.",
+                                      show_default=False)],
+    fmt: Annotated[str, typer.Option("--format", help="Plot format: png, svg or pdf.")] = "png",
+    json_: JsonOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Aggregate results over seeds into ile_table.csv/.md, evd_table.csv/.md and
+    agreement_table.csv/.md (mean and 95% CI), and draw the report's plots; prints the ILE table."""
+    from ..report import to_markdown, write_report
+
+    with user_errors():
+        if fmt not in ("png", "svg", "pdf"):
+            from ..errors import UserError
+
+            raise UserError(f"--format: expected png, svg or pdf, got {fmt!r}")
+        summary = write_report(results, out, fmt)
+    if not quiet:
+        for f in summary["skipped"]:
+            typer.echo(f"report: skipped {f} (no learn result in it)", err=True)
+        typer.echo(f"report: {summary['results']} results, {len(summary['plots'])} plots in {out}", err=True)
+    if json_:
+        print_json({"results": summary["results"], "skipped": summary["skipped"],
+                    "plots": summary["plots"], "out": summary["out"],
+                    "ile_table": summary["tables"]["ile"].to_dict(orient="records")})
+    else:
+        typer.echo(to_markdown(summary["tables"]["ile"]).rstrip("\n"))

@@ -1,0 +1,171 @@
+"""The report's figures, each readable on its own: titles, labelled axes with units, legends,
+95% confidence bands."""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+NOISE_LABEL = "sound noise std (intensity units; a source of loudness 1 gives 1 at 1 m)"
+STYLE = {"robust": "tab:blue", "mlt": "tab:red", "viterbi": "tab:purple", "oracle": "tab:green"}
+
+
+def _label(row) -> str:
+    if row["method"] == "oracle":
+        return "oracle (true trajectories)"
+    if row["method"] == "robust":
+        return f"robust-IRL ({row['estep']} E-step)"
+    return {"mlt": "most likely trajectory", "viterbi": "Viterbi hard-EM"}.get(row["method"], row["method"])
+
+
+def _band(ax, x, mean, low, high, label, color=None, marker="o"):
+    line, = ax.plot(x, mean, marker=marker, label=label, color=color)
+    ok = np.isfinite(low) & np.isfinite(high)
+    if ok.any():
+        ax.fill_between(np.asarray(x)[ok], np.asarray(low)[ok], np.asarray(high)[ok],
+                        color=line.get_color(), alpha=0.2, lw=0)
+
+
+def _main_observation(t: pd.DataFrame) -> str | None:
+    obs = t.loc[t["method"] != "oracle", "observation"]
+    return None if obs.empty else obs.value_counts().sort_index().idxmax()
+
+
+def _log_x(ax, x) -> None:
+    x = np.asarray(x, dtype=float)
+    if np.all(x > 0) and x.max() / x.min() >= 20:
+        ax.set_xscale("log")
+
+
+def ile_vs_noise(table: pd.DataFrame, domain: str):
+    """ILE (mean, 95% CI) against sound noise per method, for the domain's main observation model."""
+    t = table[(table["domain"] == domain)]
+    main = _main_observation(t)
+    t = t[(t["observation"] == main) | (t["method"] == "oracle")]
+    t = t[~t["estep"].str.startswith("gibbs eps=") | (t["method"] != "robust")
+          | (t["estep"] == _default_gibbs(t))]
+    if t.empty or t["noise"].nunique() < 2:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for label, g in sorted(t.groupby(t.apply(_label, axis=1))):
+        g = g.sort_values("noise")
+        _band(ax, g["noise"], g["ile_mean"], g["ile_ci_low"], g["ile_ci_high"], label,
+              STYLE.get(g["method"].iloc[0]) if g["method"].iloc[0] != "robust" or "exact" in label else None)
+    _log_x(ax, t["noise"])
+    n = int(t["n_seeds"].min())
+    ax.set_xlabel(NOISE_LABEL)
+    ax.set_ylabel("ILE  (sum over states of V* - V^learned)")
+    ax.set_title(f"{domain}: inverse learning error against sound noise\n"
+                 f"(observation: {main}; mean and 95% CI over >= {n} seeds)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _default_gibbs(t: pd.DataFrame) -> str:
+    gibbs = sorted(e for e in t["estep"].unique() if e.startswith("gibbs eps="))
+    return gibbs[0] if gibbs else ""
+
+
+def ile_vs_threshold(table: pd.DataFrame, domain: str):
+    """Robust-IRL's ILE against the Gibbs E-step's convergence threshold, one line per noise level."""
+    t = table[(table["domain"] == domain) & (table["method"] == "robust")
+              & table["estep"].str.startswith("gibbs eps=")].copy()
+    if t["estep"].nunique() < 2:
+        return None
+    t["threshold"] = t["estep"].str.replace("gibbs eps=", "").astype(float)
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for (obs, noise), g in t.groupby(["observation", "noise"]):
+        g = g.sort_values("threshold")
+        _band(ax, g["threshold"], g["ile_mean"], g["ile_ci_low"], g["ile_ci_high"],
+              f"{obs}, noise {noise:g}")
+    ax.set_xscale("log")
+    ax.invert_xaxis()
+    ax.set_xlabel("Gibbs convergence threshold epsilon (relative change of the feature expectation)")
+    ax.set_ylabel("ILE")
+    ax.set_title(f"{domain}: robust-IRL with the Gibbs E-step, ILE against its threshold\n"
+                 "(tighter to the right; mean and 95% CI over seeds)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def observation_models(table: pd.DataFrame, domain: str):
+    """Robust-IRL (exact E-step) with each observation model, ILE against noise."""
+    t = table[(table["domain"] == domain) & (table["method"] == "robust") & (table["estep"] == "exact")]
+    if t["observation"].nunique() < 2 or t["noise"].nunique() < 2:
+        return None
+    names = {"sound": "sound (samples likelihood)", "sound-params": "sound (paper's params likelihood)",
+             "range": "range only", "fused": "fused sound + range",
+             "fused-params": "fused, params likelihood"}
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for obs, g in t.groupby("observation"):
+        g = g.sort_values("noise")
+        _band(ax, g["noise"], g["ile_mean"], g["ile_ci_low"], g["ile_ci_high"], names.get(obs, obs))
+    _log_x(ax, t["noise"])
+    ax.set_xlabel(NOISE_LABEL)
+    ax.set_ylabel("ILE")
+    ax.set_title(f"{domain}: robust-IRL's observation models against sound noise\n"
+                 "(exact E-step; mean and 95% CI over seeds)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def em_traces(results: list[dict], domain: str, limit: int = 12):
+    """EM's objective per iteration for robust-IRL runs, relative to each run's final value."""
+    runs = [r for r in results if r.get("domain") == domain and r["method"] == "robust"
+            and len(r.get("log_likelihood") or []) >= 2]
+    if not runs:
+        return None
+    runs = sorted(runs, key=lambda r: (r.get("noise_std_config") or 0, str(r.get("log_seeds"))))
+    picks = runs[:: max(1, math.ceil(len(runs) / limit))][:limit]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for r in picks:
+        ll = np.asarray(r["log_likelihood"], dtype=float)
+        per_epoch = (ll - ll[-1]) / max(1, r.get("epochs_used") or 1)
+        ax.plot(np.arange(len(ll)), per_epoch, lw=1,
+                label=f"noise {r.get('noise_std_config')}, log seed {r.get('log_seeds')}")
+    ax.set_yscale("symlog", linthresh=1e-4)
+    ax.set_xlabel("EM iteration")
+    ax.set_ylabel("(objective - final objective) / epochs  (nats per epoch)")
+    ax.set_title(f"{domain}: robust-IRL's EM objective per iteration (must not decrease)")
+    ax.legend(fontsize=6, ncol=2)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def weights(results: list[dict], domain: str):
+    """Learned against true reward weights, each scaled to unit norm (ILE is scale-free)."""
+    rows = [r for r in results if r.get("theta_true") and r.get("domain") == domain]
+    if not rows:
+        return None
+    names = list(rows[0]["theta_true"])
+    fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.8), squeeze=False)
+    methods = sorted({r["method"] for r in rows})
+    for j, name in enumerate(names):
+        ax = axes[0, j]
+        for k, m in enumerate(methods):
+            vals = []
+            for r in rows:
+                if r["method"] != m or name not in r["theta"]:
+                    continue
+                th = np.array(list(r["theta"].values()), dtype=float)
+                norm = np.linalg.norm(th)
+                vals.append(r["theta"][name] / norm if norm > 0 else 0.0)
+            true = np.array(list(rows[0]["theta_true"].values()), dtype=float)
+            ax.scatter(np.full(len(vals), k) + np.linspace(-0.2, 0.2, len(vals)), vals, s=10,
+                       color=STYLE.get(m), label=m)
+        t = rows[0]["theta_true"][name] / np.linalg.norm(true)
+        ax.axhline(t, color="black", ls="--", lw=1, label="true (unit norm)")
+        ax.set_xticks(range(len(methods)), methods)
+        ax.set_ylabel(f"{name} weight / |theta|")
+        ax.set_title(name)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{domain}: learned reward weights (unit norm) against the true weights, all runs")
+    fig.tight_layout()
+    return fig

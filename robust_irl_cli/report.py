@@ -1,0 +1,182 @@
+"""The ``report`` stage: gather learn results, aggregate over seeds, write tables and plots.
+
+A result is a ``result.json`` of the learn stage (a cache entry, the file itself, a directory
+holding them at any depth, or the JSON list ``rirl learn --json`` prints). Results are grouped
+by ``domain, observation, estep, method, noise``; each group gives the number of seeds, the
+mean and a 95% Student-t confidence interval of ILE, EVD and policy agreement. Labels:
+``observation`` names the sound likelihood when it is the paper's (``sound-params``,
+``fused-params``); ``estep`` carries the Gibbs threshold (``gibbs eps=0.001``); the oracle
+learns from the truth (``observation = truth``, ``estep = -``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from .errors import UserError
+
+GROUP = ["domain", "observation", "estep", "method", "noise"]
+METRICS = {"ile": "ile", "evd": "evd", "agreement": "policy_agreement"}
+
+
+def _is_result(obj) -> bool:
+    return isinstance(obj, dict) and "method" in obj and "theta" in obj
+
+
+def _load_json(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{path}: not a readable JSON file ({exc.__class__.__name__})") from None
+
+
+def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]:
+    """All results under ``paths``; returns ``(results, skipped)`` where ``skipped`` lists the
+    JSON files that hold no result (said, not silently dropped)."""
+    results, skipped, seen = [], [], set()
+    for raw in paths:
+        p = Path(raw)
+        if not p.exists():
+            raise UserError(f"{p}: no such file or directory")
+        files = sorted(p.rglob("*.json")) if p.is_dir() else [p]
+        for f in files:
+            if f.name == "manifest.json" or f.name == "meta.json":
+                continue
+            obj = _load_json(f)
+            found = [obj] if _is_result(obj) else (
+                [o for o in obj if _is_result(o)] if isinstance(obj, list) else [])
+            if not found:
+                skipped.append(str(f))
+            for r in found:
+                key = _identity(r)
+                if key not in seen:
+                    seen.add(key)
+                    results.append(r)
+    return results, skipped
+
+
+def _identity(r: dict) -> str:
+    """Results are the same if they agree on everything but timing and where they were found."""
+    drop = {"seconds", "entry", "cache_hit", "details"}
+    return json.dumps({k: v for k, v in r.items() if k not in drop}, sort_keys=True)
+
+
+def result_frame(results: list[dict]) -> pd.DataFrame:
+    """One row per result with the grouping labels and the metrics."""
+    rows = []
+    for r in results:
+        obs = r.get("observation", "")
+        if r.get("sound_likelihood") == "params" and obs in ("sound", "fused"):
+            obs = f"{obs}-params"
+        estep = r.get("estep") or "-"
+        if estep == "gibbs" and r.get("gibbs_threshold") is not None:
+            estep = f"gibbs eps={r['gibbs_threshold']:g}"
+        rows.append({
+            "domain": r.get("domain", ""),
+            "observation": obs,
+            "estep": estep,
+            "method": r["method"],
+            "noise": float(r.get("noise_std_config") if r.get("noise_std_config") is not None
+                           else r.get("noise_std_estimated") or math.nan),
+            "gibbs_threshold": r.get("gibbs_threshold") if r.get("estep") == "gibbs" else math.nan,
+            "seed": ",".join(str(s) for s in r.get("log_seeds") or []) or str(r.get("seed")),
+            "ile": _num(r.get("ile")),
+            "evd": _num(r.get("evd")),
+            "policy_agreement": _num(r.get("policy_agreement")),
+            "iterations": r.get("iterations"),
+            "seconds": r.get("seconds"),
+        })
+    return pd.DataFrame(rows)
+
+
+def _num(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+def confidence_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """``(mean, low, high)`` with a Student-t interval; NaN bounds for fewer than 2 values."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(v.mean())
+    if v.size < 2:
+        return mean, math.nan, math.nan
+    half = float(stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+    return mean, mean - half, mean + half
+
+
+def aggregate(frame: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """The table for one metric: ``GROUP + n_seeds, <name>_mean, <name>_ci_low, <name>_ci_high``."""
+    name = next(k for k, v in METRICS.items() if v == metric)
+    rows = []
+    for key, g in frame.groupby(GROUP, sort=True, dropna=False):
+        mean, low, high = confidence_interval(g[metric].to_numpy())
+        rows.append(dict(zip(GROUP, key), n_seeds=int(len(g)), **{
+            f"{name}_mean": mean, f"{name}_ci_low": low, f"{name}_ci_high": high}))
+    cols = GROUP + ["n_seeds", f"{name}_mean", f"{name}_ci_low", f"{name}_ci_high"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def to_markdown(table: pd.DataFrame) -> str:
+    """A GitHub-flavoured Markdown table (numbers to 4 significant digits, NaN as '-')."""
+    def cell(v) -> str:
+        if isinstance(v, float):
+            return "-" if not math.isfinite(v) else f"{v:.4g}"
+        return str(v)
+
+    head = "| " + " | ".join(table.columns) + " |"
+    rule = "|" + "|".join("---" for _ in table.columns) + "|"
+    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in table.itertuples(index=False)]
+    return "\n".join([head, rule, *body]) + "\n"
+
+
+def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
+    """``ile_table``, ``evd_table``, ``agreement_table`` as CSV and Markdown in ``out``."""
+    tables = {}
+    for name, metric in METRICS.items():
+        t = aggregate(frame, metric)
+        t.to_csv(out / f"{name}_table.csv", index=False, float_format="%.6g", lineterminator="\n")
+        (out / f"{name}_table.md").write_text(to_markdown(t))
+        tables[name] = t
+    return tables
+
+
+def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png") -> dict:
+    """Tables and plots for the results under ``paths`` into directory ``out``.
+
+    Returns a summary: the number of results, skipped files, tables and plot paths.
+    """
+    from .plots import save_figure
+    from .plots import report_plots as rp
+
+    results, skipped = collect_results(paths)
+    if not results:
+        raise UserError("no learn results found in " + ", ".join(str(p) for p in paths))
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    frame = result_frame(results)
+    tables = write_tables(frame, out)
+    ile = tables["ile"]
+    plots = []
+    for domain in sorted(frame["domain"].unique()):
+        slug = "".join(c if c.isalnum() else "-" for c in domain)
+        for name, fig in (
+            (f"ile_vs_noise_{slug}", rp.ile_vs_noise(ile, domain)),
+            (f"ile_vs_threshold_{slug}", rp.ile_vs_threshold(ile, domain)),
+            (f"observation_models_{slug}", rp.observation_models(ile, domain)),
+            (f"em_log_likelihood_{slug}", rp.em_traces(results, domain)),
+            (f"weights_{slug}", rp.weights(results, domain)),
+        ):
+            if fig is not None:
+                plots.append(str(save_figure(fig, out / f"{name}.{fmt}")))
+    return {"results": len(results), "skipped": skipped, "tables": tables, "plots": plots, "out": str(out)}
