@@ -1,0 +1,139 @@
+"""The content-addressed stage cache, and `rirl ingest`'s use of it."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from robust_irl_cli.cache import MANIFEST, Cache, default_root, sha256_file, stage_key
+from robust_irl_cli.cli import app
+
+
+def test_key_depends_on_every_part():
+    base = stage_key("ingest", 1, {"a": 1, "b": [1, 2]}, 0, ["x"])
+    assert base == stage_key("ingest", "1", {"b": [1, 2], "a": 1}, 0, ["x"])  # key order irrelevant
+    for other in (stage_key("learn", 1, {"a": 1, "b": [1, 2]}, 0, ["x"]),
+                  stage_key("ingest", 2, {"a": 1, "b": [1, 2]}, 0, ["x"]),
+                  stage_key("ingest", 1, {"a": 2, "b": [1, 2]}, 0, ["x"]),
+                  stage_key("ingest", 1, {"a": 1, "b": [1, 2]}, 1, ["x"]),
+                  stage_key("ingest", 1, {"a": 1, "b": [1, 2]}, 0, ["y"]),
+                  stage_key("ingest", 1, {"a": 1, "b": [1, 2]}, 0, ["x", "x"])):
+        assert other != base
+
+
+def _build(text):
+    def build(d: Path):
+        (d / "out.txt").write_text(text)
+    return build
+
+
+def test_put_lookup_manifest_and_verify(tmp_path):
+    c = Cache(tmp_path)
+    key = stage_key("s", 1, {}, None, [])
+    assert c.lookup("s", key) is None
+    entry = c.put("s", key, _build("hello"), version=1, config={}, seed=None, inputs=[])
+    assert c.lookup("s", key) == entry
+    m = c.manifest(entry)
+    assert m["key"] == key and m["files"]["out.txt"] == sha256_file(entry / "out.txt")
+    assert "numpy" in m["packages"]
+    assert c.verify(entry) == []
+    (entry / "out.txt").write_text("tampered")
+    assert c.verify(entry) == ["out.txt"]
+    # no temporary directories are left behind
+    assert [p.name for p in (tmp_path / "s").iterdir()] == [key]
+
+
+def test_entry_without_manifest_does_not_exist(tmp_path):
+    c = Cache(tmp_path)
+    key = stage_key("s", 1, {}, None, [])
+    half = c.entry_dir("s", key)
+    half.mkdir(parents=True)
+    (half / "out.txt").write_text("half written")
+    assert c.lookup("s", key) is None
+    entry = c.put("s", key, _build("complete"), version=1, config={}, seed=None, inputs=[])
+    assert (entry / "out.txt").read_text() == "complete" and (entry / MANIFEST).is_file()
+
+
+def test_failed_build_leaves_nothing(tmp_path):
+    c = Cache(tmp_path)
+    key = stage_key("s", 1, {}, None, [])
+
+    def boom(d):
+        (d / "partial").write_text("x")
+        raise RuntimeError("stage failed")
+
+    with pytest.raises(RuntimeError):
+        c.put("s", key, boom, version=1, config={}, seed=None, inputs=[])
+    assert c.lookup("s", key) is None and list((tmp_path / "s").iterdir()) == []
+
+
+def test_force_replaces(tmp_path):
+    c = Cache(tmp_path)
+    key = stage_key("s", 1, {}, None, [])
+    c.put("s", key, _build("one"), version=1, config={}, seed=None, inputs=[])
+    e = c.put("s", key, _build("two"), version=1, config={}, seed=None, inputs=[], force=True)
+    assert (e / "out.txt").read_text() == "two"
+
+
+def _racer(root, text, q):
+    import time
+
+    c = Cache(root)
+    key = stage_key("s", 1, {}, None, [])
+
+    def build(d):
+        time.sleep(0.2)
+        (d / "out.txt").write_text(text)
+
+    q.put(str(c.put("s", key, build, version=1, config={}, seed=None, inputs=[])))
+
+
+def test_two_processes_computing_the_same_entry(tmp_path):
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    procs = [ctx.Process(target=_racer, args=(tmp_path, f"writer{i}", q)) for i in range(3)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(10)
+    paths = {q.get(timeout=5) for _ in procs}
+    assert len(paths) == 1
+    entry = Path(paths.pop())
+    c = Cache(tmp_path)
+    assert c.verify(entry) == [] and (entry / "out.txt").read_text().startswith("writer")
+    assert [p.name for p in (tmp_path / "s").iterdir()] == [entry.name]
+
+
+def test_default_root(monkeypatch, tmp_path):
+    monkeypatch.delenv("RIRL_CACHE_DIR", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert default_root() == tmp_path / ".rirl-cache"
+    monkeypatch.setenv("RIRL_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert Cache().root == tmp_path / "elsewhere"
+
+
+def test_cli_ingest_cache_hit_and_out(tmp_path):
+    runner = CliRunner()
+    env = {"COLUMNS": "200", "TERM": "dumb", "RIRL_CACHE_DIR": str(tmp_path / "envcache")}
+    log = tmp_path / "l.mcap"
+    res = runner.invoke(app, ["simulate", "configs/corridor.yaml", "--seed", "1", "--epochs", "20",
+                              "--out", str(log)], env=env)
+    assert res.exit_code == 0 and res.stdout.strip() == str(log)
+    args = ["ingest", str(log), "--config", "configs/corridor.yaml", "--json"]
+    first = runner.invoke(app, args, env=env)
+    assert first.exit_code == 0, first.output
+    d1 = json.loads(first.stdout)
+    assert d1["cache_hit"] is False and "cache hit" not in first.stderr
+    assert Path(d1["entry"]).parent.parent == tmp_path / "envcache"
+    second = runner.invoke(app, args + ["--out", str(tmp_path / "out")], env=env)
+    d2 = json.loads(second.stdout)
+    assert d2["cache_hit"] is True and "cache hit" in second.stderr and d2["entry"] == d1["entry"]
+    for name in ("epochs.csv", "samples.npz", "meta.json", "manifest.json"):
+        assert (tmp_path / "out" / name).read_bytes() == (Path(d1["entry"]) / name).read_bytes()
+    forced = runner.invoke(app, args + ["--force", "--cache-dir", str(tmp_path / "other")], env=env)
+    d3 = json.loads(forced.stdout)
+    assert d3["cache_hit"] is False and Path(d3["entry"]).parent.parent == tmp_path / "other"
