@@ -2,7 +2,7 @@
 
 Default case: S = 10,000 states, A = 4 actions, 3 successors per (s, a)
 (nnz = 120,000), W = 8 windows of L = 50 epochs, random support-form log-emissions.
-Prints wall time, peak traced memory (tracemalloc, numpy allocations included) and
+Prints wall time (best of 3), peak traced memory (tracemalloc, numpy allocations included) and
 the machine. ``--scaling`` also times L and the successor count doubled, to show
 the cost is linear in epochs and in nnz(T).
 
@@ -36,14 +36,19 @@ def random_sparse_mdp(states: int, actions: int, successors: int, features: int,
     return TabularMDP(t, phi, np.full(states, 1.0 / states))
 
 
-def timed(fn, *args, **kwargs):
+def timed(fn, *args, repeat: int = 3, **kwargs):
+    """``(result, best wall seconds of repeat runs, peak traced bytes)``; the peak is taken
+    in a separate run, as tracemalloc slows allocations down."""
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        best = min(best, time.perf_counter() - t0)
     tracemalloc.start()
-    t0 = time.perf_counter()
-    out = fn(*args, **kwargs)
-    seconds = time.perf_counter() - t0
+    fn(*args, **kwargs)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    return out, seconds, peak
+    return out, best, peak
 
 
 def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=None):
@@ -58,7 +63,7 @@ def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=N
             f"{seconds / (windows * epochs * mdp.nnz) * 1e9:5.1f} ns per (window, epoch, nnz)")
     print(line, flush=True)
     if gibbs_threshold is not None:
-        res, gsec, gpeak = timed(gibbs_feature_expectations, mdp, policy, le,
+        res, gsec, gpeak = timed(gibbs_feature_expectations, mdp, policy, le, repeat=1,
                                  threshold=gibbs_threshold, seed=0)
         err = np.abs(res.feature_expectation - exact).max() / np.abs(exact).max()
         print(f"    gibbs (threshold {gibbs_threshold:g}): {gsec:7.3f} s, {res.sweeps} sweeps, "

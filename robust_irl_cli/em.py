@@ -236,20 +236,25 @@ class _EStepOut(NamedTuple):
     features: np.ndarray  # (K,)
     start: np.ndarray  # (S,)
     gamma: np.ndarray  # (L, S, A) mean over windows
+    chain: tuple[np.ndarray, np.ndarray] | None  # Gibbs: the last sample (states, actions)
 
 
-def _estep(mdp, policy, le, p0, settings: EMSettings, seed: int) -> _EStepOut:
+def _estep(mdp, policy, le, p0, settings: EMSettings, seed: int, chain) -> _EStepOut:
+    """One E-step; the Gibbs chain starts from the previous iteration's last sample
+    (``chain``), or from the Viterbi chain on the first iteration."""
     if settings.estep == "exact":
         post: Posterior = smooth(mdp, policy, le, p0)
         return _EStepOut(float(np.sum(post.log_likelihood)), expected_feature_counts(mdp, post),
-                         start_marginal(post), post.marginals.mean(axis=0))
+                         start_marginal(post), post.marginals.mean(axis=0), None)
     res = gibbs_feature_expectations(
         mdp, policy, le, p0, threshold=settings.gibbs_threshold, burn_in=settings.gibbs_burn_in,
         seed=seed, max_sweeps=settings.gibbs_max_sweeps,
+        init="viterbi" if chain is None else chain,
     )
     ll = float(np.sum(log_likelihood(mdp, policy, le, p0)))
     start = res.marginals[:, 0].sum(axis=-1).mean(axis=0)
-    return _EStepOut(ll, res.feature_expectation, start / start.sum(), res.marginals.mean(axis=0))
+    return _EStepOut(ll, res.feature_expectation, start / start.sum(), res.marginals.mean(axis=0),
+                     (res.states, res.actions))
 
 
 def _run(mdp, le, theta, p0, settings: EMSettings, seed: int, restart: int, callback):
@@ -258,12 +263,13 @@ def _run(mdp, le, theta, p0, settings: EMSettings, seed: int, restart: int, call
     seconds = {"planning": 0.0, "estep": 0.0, "mstep": 0.0}
     lls: list[float] = []
     seeds = np.random.default_rng(seed)
-    it = 0
+    it, chain = 0, None
     for it in range(settings.max_iter + 1):
         t0 = time.perf_counter()
         policy = soft_backup(mdp, theta, length).policy
         t1 = time.perf_counter()
-        out = _estep(mdp, policy, le, p0, settings, int(seeds.integers(2**63)))
+        out = _estep(mdp, policy, le, p0, settings, int(seeds.integers(2**63)), chain)
+        chain = out.chain
         t2 = time.perf_counter()
         seconds["planning"] += t1 - t0
         seconds["estep"] += t2 - t1

@@ -93,7 +93,7 @@ def support_log_emissions(mdp: TabularMDP, log_emissions: np.ndarray) -> tuple[n
         le = le[None]
     if le.shape[1] < 1 or le.shape[0] < 1:
         raise ValueError(f"log_emissions: need at least one window and one epoch, got {le.shape}")
-    if np.any(np.isnan(le)) or np.any(le == np.inf):
+    if not np.max(le) < np.inf:  # one pass, no temporary: max is NaN or +inf if any entry is
         raise ValueError("log_emissions: contains NaN or +infinity")
     return le, batched
 

@@ -55,6 +55,8 @@ class GibbsResult(NamedTuple):
         marginals: empirical ``P(s_i=s, a_i=a | o)`` over the kept sweeps,
             ``(W, L, S, A)`` (``(L, S, A)`` for one window).
         sweep_features: ``f_t`` of every kept sweep, ``(T, K)`` (for batch-means errors).
+        states, actions: the last sample of the chain, ``(W, L)`` int (``(L,)`` for one
+            window); pass them as ``init`` to continue the chain (EM does, between iterations).
     """
 
     feature_expectation: np.ndarray
@@ -62,6 +64,8 @@ class GibbsResult(NamedTuple):
     converged: bool
     marginals: np.ndarray
     sweep_features: np.ndarray
+    states: np.ndarray
+    actions: np.ndarray
 
 
 class _Model(NamedTuple):
@@ -77,6 +81,11 @@ class _Model(NamedTuple):
     log_f_last: np.ndarray  # (W, S*A)
     num_states: int
     num_actions: int
+    out_width: int  # max nonzeros of a row (s, a)
+    in_indptr: np.ndarray  # (S+1,) predecessors of s' are in_rows[in_indptr[s']:in_indptr[s'+1]]
+    in_rows: np.ndarray  # (nnz,) predecessor rows s*A+a, grouped by s'
+    in_support: np.ndarray  # (nnz,) their support index j
+    in_width: int  # max number of predecessors of a state
 
 
 def _model(mdp, policy, log_emissions, initial) -> tuple[_Model, bool]:
@@ -87,8 +96,14 @@ def _model(mdp, policy, log_emissions, initial) -> tuple[_Model, bool]:
     t = mdp.transitions
     s, a, s_next = mdp.support()
     keys = (s * mdp.num_actions + a) * mdp.num_states + s_next
+    tt = mdp.transitions_t  # (S, S*A): row s' lists the (s, a) leading to it
+    in_rows = tt.indices.astype(np.int64)
+    in_next = np.repeat(np.arange(mdp.num_states), np.diff(tt.indptr))
+    in_support = np.searchsorted(keys, in_rows * mdp.num_states + in_next)
     model = _Model(le, log_pi, log_p0, np.log(t.data), s_next, t.indptr, keys,
-                   last_epoch_log_factor(mdp, le[:, -1]), mdp.num_states, mdp.num_actions)
+                   last_epoch_log_factor(mdp, le[:, -1]), mdp.num_states, mdp.num_actions,
+                   int(np.max(np.diff(t.indptr))), tt.indptr, in_rows, in_support,
+                   max(1, int(np.max(np.diff(tt.indptr)))))
     return model, batched
 
 
@@ -114,7 +129,9 @@ def _candidates(model: _Model, z: np.ndarray, nodes: np.ndarray) -> tuple[np.nda
     a_count, s_count = model.num_actions, model.num_states
     n = len(nodes)
     w_idx = np.arange(w_count)[:, None, None]
-    if n == 1 and nodes[0] == 0:
+    if n == 1 and nodes[0] == 0 and length > 1:
+        return _first_node(model, z)
+    if n == 1 and nodes[0] == 0:  # L = 1: every (s, a), then the last-epoch factor
         cand_s = np.repeat(np.arange(s_count), a_count)[None, None, :].repeat(w_count, 0)
         cand_a = np.tile(np.arange(a_count), s_count)[None, None, :].repeat(w_count, 0)
         logw = (model.log_p0[:, None] + model.log_pi[0]).ravel()[None, None, :]
@@ -122,7 +139,7 @@ def _candidates(model: _Model, z: np.ndarray, nodes: np.ndarray) -> tuple[np.nda
     else:
         prev = z[:, nodes - 1]  # (W, n) rows of the previous node
         start = model.indptr[prev]
-        width = int(np.max(np.diff(model.indptr)))
+        width = model.out_width
         k = np.arange(width)
         j = start[..., None] + k  # (W, n, m)
         valid = k < (model.indptr[prev + 1] - start)[..., None]
@@ -145,6 +162,24 @@ def _candidates(model: _Model, z: np.ndarray, nodes: np.ndarray) -> tuple[np.nda
         _log_edge(model, cand, nxt_state, w_b, epochs),
     )
     return cand, logw + ahead
+
+
+def _first_node(model: _Model, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Node 0 when L > 1: the candidates are the predecessors ``(s, a)`` of ``s_1``,
+    weighted ``p0(s) pi_0(a|s) T(s_1|s,a) e_0(s,a,s_1)``; returns ``(W, 1, C)`` arrays."""
+    w_count = z.shape[0]
+    a_count = model.num_actions
+    s1 = z[:, 1] // a_count
+    start = model.in_indptr[s1]
+    k = np.arange(model.in_width)
+    valid = k < (model.in_indptr[s1 + 1] - start)[:, None]
+    e = np.minimum(start[:, None] + k, len(model.in_rows) - 1)
+    rows, j = model.in_rows[e], model.in_support[e]
+    s, a = rows // a_count, rows % a_count
+    logw = (model.log_p0[s] + model.log_pi[0][s, a] + model.log_t[j]
+            + model.log_e[np.arange(w_count)[:, None], 0, j])
+    logw = np.where(valid, logw, -np.inf)
+    return rows[:, None, :], logw[:, None, :]
 
 
 def full_conditional(
@@ -276,11 +311,14 @@ def gibbs_feature_expectations(
             if calm >= patience:
                 converged = True
                 break
-    marginals = (counts / len(trace)).reshape(w_count, length, mdp.num_states, a_count)
+    counts /= len(trace)
+    marginals = counts.reshape(w_count, length, mdp.num_states, a_count)
     return GibbsResult(
         feature_expectation=running,
         sweeps=sweep,
         converged=converged,
         marginals=marginals if batched else marginals[0],
         sweep_features=np.array(trace),
+        states=z // a_count if batched else z[0] // a_count,
+        actions=z % a_count if batched else z[0] % a_count,
     )

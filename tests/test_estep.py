@@ -127,3 +127,13 @@ def test_bad_shapes_raise():
         smooth(mdp, random_policy(rng, 2, 2), np.zeros((3, mdp.nnz + 1)))
     with pytest.raises(ValueError, match="policy"):
         smooth(mdp, random_policy(rng, 2, 2, 5), np.zeros((3, mdp.nnz)))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_nan_or_plus_inf_emissions_raise(bad):
+    rng = np.random.default_rng(2)
+    mdp = random_mdp(rng, 2, 2)
+    le = np.zeros((3, mdp.nnz))
+    le[1, 0] = bad
+    with pytest.raises(ValueError, match="NaN"):
+        smooth(mdp, random_policy(rng, 2, 2), le)

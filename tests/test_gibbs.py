@@ -95,3 +95,16 @@ def test_stopping_rule_and_cap():
     capped = gibbs_feature_expectations(mdp, policy, le, threshold=1e-9, burn_in=5, seed=0,
                                         max_sweeps=30)
     assert not capped.converged and capped.sweeps == 30 and len(capped.sweep_features) == 25
+
+
+def test_continuing_the_chain():
+    mdp, policy, le = _problem(3)
+    a = gibbs_feature_expectations(mdp, policy, le, threshold=1e-3, seed=1)
+    assert a.states.shape == a.actions.shape == (3, 5)
+    b = gibbs_feature_expectations(mdp, policy, le, threshold=1e-3, seed=2, burn_in=0,
+                                   init=(a.states, a.actions))
+    exact = expected_feature_counts(mdp, smooth(mdp, policy, le))
+    both = np.vstack([a.sweep_features, b.sweep_features])
+    batches = both[: len(both) // 10 * 10].reshape(10, -1, both.shape[1]).mean(axis=1)
+    se = batches.std(axis=0, ddof=1) / np.sqrt(10)
+    assert np.all(np.abs(both.mean(axis=0) - exact) <= 4 * se + 1e-12)
