@@ -86,3 +86,38 @@ def enumerate_posterior(mdp, policy, dense_log_e, initial):
         w = t[s, a] * np.exp(dense_log_e[-1, s, a])
         trans[s, a] += p * w / w.sum()
     return marg / total, np.log(total), trans / total, best, np.log(best_p)
+
+
+def dense_forward_backward(mdp, policy, dense_log_e, initial):
+    """A textbook scaled forward-backward on the joint chain z = (s, a), with dense
+    ``(S*A, S*A)`` epoch matrices ``M_i[z, z'] = T(s'|z) e_i(z, s') pi_{i+1}(a'|s')`` (each
+    epoch's emissions shifted by their max, added back to the log-likelihood).
+    Returns marginals ``(L, S, A)`` and log P(o)."""
+    t = mdp.dense_transitions()
+    s_count, a_count = mdp.num_states, mdp.num_actions
+    length = dense_log_e.shape[0]
+    pi = np.broadcast_to(policy, (length, s_count, a_count)) if policy.ndim == 2 else policy
+    shifts = dense_log_e.reshape(length, -1).max(axis=1)
+    e = np.exp(dense_log_e - shifts[:, None, None, None]) * t[None]  # (L, S, A, S)
+    mats = [(e[i][:, :, :, None] * pi[i + 1][None, None]).reshape(s_count * a_count, -1)
+            for i in range(length - 1)]
+    last = e[-1].sum(axis=2).ravel()
+    alpha = np.empty((length, s_count * a_count))
+    a = (initial[:, None] * pi[0]).ravel()
+    loglik = float(shifts.sum())
+    for i in range(length):
+        c = a.sum()
+        alpha[i] = a / c
+        loglik += np.log(c)
+        if i + 1 < length:
+            a = alpha[i] @ mats[i]
+    loglik += np.log(alpha[-1] @ last)
+    beta = np.empty_like(alpha)
+    b = last / last.sum()
+    beta[-1] = b
+    for i in range(length - 2, -1, -1):
+        b = mats[i] @ beta[i + 1]
+        beta[i] = b / b.sum()
+    gamma = alpha * beta
+    gamma /= gamma.sum(axis=1, keepdims=True)
+    return gamma.reshape(length, s_count, a_count), loglik

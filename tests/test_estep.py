@@ -137,3 +137,18 @@ def test_nan_or_plus_inf_emissions_raise(bad):
     le[1, 0] = bad
     with pytest.raises(ValueError, match="NaN"):
         smooth(mdp, random_policy(rng, 2, 2), le)
+
+
+@pytest.mark.parametrize("stationary", [False, True])
+def test_long_window_equals_a_dense_textbook_forward_backward(stationary):
+    from brute_force import dense_forward_backward
+
+    rng = np.random.default_rng(21)
+    mdp = random_mdp(rng, 4, 2)
+    length = 300
+    policy = random_policy(rng, 4, 2, None if stationary else length)
+    dense = rng.normal(scale=3.0, size=(length, 4, 2, 4))
+    marg, ll = dense_forward_backward(mdp, policy, dense, mdp.initial)
+    post = smooth(mdp, policy, dense[:, *mdp.support()])
+    np.testing.assert_allclose(post.marginals, marg, atol=1e-10)
+    assert abs(post.log_likelihood - ll) < 1e-8 * abs(ll)
