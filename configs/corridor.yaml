@@ -12,3 +12,12 @@ domain:
   corridor:
     length: 20            # cells
     listener: [-1.0, 1.0] # metres: hidden off the corridor's west end
+
+learn:
+  methods: [robust, mlt]  # what rirl run learns with (also: viterbi, oracle)
+  observation: sound        # sound, range or fused (sound + range)
+  estep: exact            # exact forward-backward, or gibbs (the paper's sampler)
+  l2: 0.01                # ridge on the reward weights
+
+run:
+  logs: [../data/corridor.mcap] # relative to this file; made by the commands in data/README.md

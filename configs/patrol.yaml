@@ -21,3 +21,12 @@ domain:
       #.............H
       ###############
     view_range: 5.0       # metres from H, in line of sight
+
+learn:
+  methods: [robust, mlt]  # what rirl run learns with (also: viterbi, oracle)
+  observation: fused        # sound, range or fused (sound + range)
+  estep: exact            # exact forward-backward, or gibbs (the paper's sampler)
+  l2: 0.01                # ridge on the reward weights
+
+run:
+  logs: [../data/patrol.mcap] # relative to this file; made by the commands in data/README.md

@@ -31,6 +31,7 @@ __all__ = [
     "Geometry",
     "MaxEntResult",
     "TabularMDP",
+    "__version__",
     "build_domain",
     "evd",
     "expected_features",
@@ -44,5 +45,4 @@ __all__ = [
     "score",
     "soft_backup",
     "value_iteration",
-    "__version__",
 ]

@@ -102,7 +102,8 @@ class Config:
     simulate: SimulateConfig = spec(help="rirl simulate: the expert's run")
     topics: TopicsConfig = spec(help="topic names in the logs")
     ingest: IngestConfig = spec(help="rirl ingest: epochs, windows, sources")
-    learn: "LearnConfig" = spec(help="rirl learn: methods, E-step, M-step, observation model")
+    learn: LearnConfig = spec(help="rirl learn: methods, E-step, M-step, observation model")
+    run: RunConfig = spec(help="rirl run: the logs to learn from and the report directory")
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
@@ -176,4 +177,6 @@ def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
         raise ConfigError(f"{path}: {exc}") from None
 
 
-from .learning import LearnConfig  # noqa: E402  (learning imports schema only; placed last to avoid a cycle)
+# Sections defined beside their stages; those modules do not import this one at load time.
+from .learning import LearnConfig  # noqa: E402
+from .run_stage import RunConfig  # noqa: E402

@@ -15,8 +15,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -55,9 +56,13 @@ class LearningData(NamedTuple):
     info: dict
 
 
-def resolve_input(path: str | Path, cfg: Config, cache: Cache, force: bool = False,
+def resolve_input(path, cfg: Config, cache: Cache, force: bool = False,
                   say: Callable[[str], None] = lambda m: None) -> tuple[IngestResult, str]:
-    """Load (ingesting first if ``path`` is a log) and return the entry with its input key."""
+    """Load (ingesting first if ``path`` is a log, or a list of logs) and return the entry with
+    its input key."""
+    if isinstance(path, (list, tuple)):
+        entry = ingest_logs([Path(p) for p in path], cfg, cache, force=force, progress=say)
+        return load_ingest(entry), json.loads((entry / "manifest.json").read_text())["key"]
     p = Path(path)
     if p.is_dir():
         ing = load_ingest(p)
@@ -130,7 +135,7 @@ def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: s
         actions = np.stack([ac[r] for r in full]).astype(np.int64)
         truth = (states, actions)
     theta_true = _true_theta(domain, ing.meta)
-    info = {"windows": w, "window_length": length, "epochs_used": int(len(rows)),
+    info = {"windows": w, "window_length": length, "epochs_used": len(rows),
             "epochs_skipped": skipped, "pooled_noise_std": sigma}
     return LearningData(log_e.reshape(w, length, nnz), truth, theta_true, info)
 
@@ -203,7 +208,8 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
         outcome = run_method(domain.mdp, data.log_emissions, method, cfg.learn, data.truth,
                              progress=(lambda p, m=method: progress(m, p)) if progress else None)
         result = _result(domain, cfg, ing, data, outcome, input_path)
-        entry = cache.put(STAGE, key, lambda tmp: _write(tmp, domain, cfg, data, outcome, result),
+        entry = cache.put(STAGE, key,
+                          lambda tmp, d=data, o=outcome, r=result: _write(tmp, domain, cfg, d, o, r),
                           version=VERSION, config=part, seed=cfg.learn.seed, inputs=[input_key],
                           force=force)
         out.append((result, entry, False))
@@ -222,7 +228,8 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "method": outcome.method,
         "domain": domain.name,
         "kind": domain.kind,
-        "input": str(input_path),
+        "input": [str(p) for p in input_path] if isinstance(input_path, (list, tuple))
+        else str(input_path),
         "observation": cfg.learn.observation if outcome.method != "oracle" else "truth",
         "estep": cfg.learn.estep if outcome.method == "robust" else None,
         "mstep": cfg.learn.mstep if outcome.method == "robust" else None,

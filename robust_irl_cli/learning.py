@@ -12,8 +12,9 @@ Pure functions over arrays; the stage that reads ingest artifacts and writes res
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Literal, NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 

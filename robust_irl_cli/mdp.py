@@ -7,9 +7,9 @@ converted. Rewards are linear in features: ``r(s, a) = theta . phi(s, a)``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -180,7 +180,7 @@ class TabularMDP:
         s, a = self.num_states, self.num_actions
         return self.transitions.toarray().reshape(s, a, s)
 
-    def with_initial(self, initial: np.ndarray) -> "TabularMDP":
+    def with_initial(self, initial: np.ndarray) -> TabularMDP:
         """The same MDP with another start distribution."""
         return TabularMDP(
             self.transitions, self.features, initial,

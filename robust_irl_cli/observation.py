@@ -12,7 +12,8 @@ means "no information". Sensors are conditionally independent given the motion, 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import pandas as pd
@@ -119,7 +119,7 @@ def aggregate(frame: pd.DataFrame, metric: str) -> pd.DataFrame:
     rows = []
     for key, g in frame.groupby(GROUP, sort=True, dropna=False):
         mean, low, high = confidence_interval(g[metric].to_numpy())
-        rows.append(dict(zip(GROUP, key), n_seeds=int(len(g)), **{
+        rows.append(dict(zip(GROUP, key), n_seeds=len(g), **{
             f"{name}_mean": mean, f"{name}_ci_low": low, f"{name}_ci_high": high}))
     cols = GROUP + ["n_seeds", f"{name}_mean", f"{name}_ci_low", f"{name}_ci_high"]
     return pd.DataFrame(rows, columns=cols)
@@ -154,8 +154,8 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
 
     Returns a summary: the number of results, skipped files, tables and plot paths.
     """
-    from .plots import save_figure
     from .plots import report_plots as rp
+    from .plots import save_figure
 
     results, skipped = collect_results(paths)
     if not results:

@@ -105,8 +105,8 @@ def test_dual_gradient_passes_check_grad():
     mdp = random_mdp(rng, 4, 3, k=3)
     target = rng.random(3) * 3
     for l2 in (0.0, 0.3):
-        f = lambda th: dual_and_gradient(mdp, th, target, 5, l2=l2)[0]  # noqa: E731
-        g = lambda th: dual_and_gradient(mdp, th, target, 5, l2=l2)[1]  # noqa: E731
+        f = lambda th, l2=l2: dual_and_gradient(mdp, th, target, 5, l2=l2)[0]  # noqa: E731
+        g = lambda th, l2=l2: dual_and_gradient(mdp, th, target, 5, l2=l2)[1]  # noqa: E731
         for _ in range(3):
             x = rng.normal(size=3)
             assert opt.check_grad(f, g, x, epsilon=1e-6) < 1e-5

@@ -12,10 +12,11 @@ import typer
 
 from .. import __version__
 from . import domain as domain_cmd
-from . import learn as learn_cmd
-from . import report as report_cmd
 from . import info as info_cmd
 from . import ingest as ingest_cmd
+from . import learn as learn_cmd
+from . import report as report_cmd
+from . import run as run_cmd
 from . import simulate as simulate_cmd
 from .common import run_cli
 
@@ -37,7 +38,7 @@ def _version(value: bool) -> None:
 @app.callback()
 def _root(
     version: Annotated[
-        Optional[bool],
+        bool | None,
         typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit."),
     ] = None,
 ) -> None:
@@ -50,6 +51,7 @@ app.command("info")(info_cmd.info)
 app.command("ingest")(ingest_cmd.ingest)
 app.command("learn")(learn_cmd.learn)
 app.command("report")(report_cmd.report)
+app.command("run")(run_cmd.run)
 
 
 def main() -> None:

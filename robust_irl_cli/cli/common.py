@@ -6,7 +6,7 @@ import json
 import sys
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import typer
 
@@ -17,7 +17,7 @@ ConfigArg = Annotated[
     Path, typer.Argument(help="The experiment config (YAML), e.g. configs/patrol.yaml.", show_default=False)
 ]
 SetOption = Annotated[
-    Optional[list[str]],
+    list[str] | None,
     typer.Option("--set", help="Override a config key, e.g. --set domain.slip=0.2 (repeatable)."),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
@@ -57,7 +57,7 @@ def run_cli(app: typer.Typer) -> None:
 
 
 CacheDirOption = Annotated[
-    Optional[Path],
+    Path | None,
     typer.Option("--cache-dir", help="Cache root (default: $RIRL_CACHE_DIR or ./.rirl-cache)."),
 ]
 ForceOption = Annotated[bool, typer.Option("--force", help="Recompute even if the cache has the result.")]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -67,7 +67,7 @@ def domain(
     config: ConfigArg,
     set_: SetOption = None,
     plot: Annotated[
-        Optional[Path],
+        Path | None,
         typer.Option("--plot", help="Draw the map and the optimal route to this file (.png, .svg or .pdf)."),
     ] = None,
     json_: JsonOption = False,

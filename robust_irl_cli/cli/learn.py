@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -45,17 +45,17 @@ def learn(
     ],
     config: ConfigOption,
     method: Annotated[
-        Optional[list[str]],
+        list[str] | None,
         typer.Option("--method", "-m", help="robust, mlt, viterbi or oracle (repeatable; "
                      "default: learn.methods from the config)."),
     ] = None,
     estep: Annotated[
-        Optional[str], typer.Option("--estep", help="Robust-IRL's E-step: exact or gibbs.")
+        str | None, typer.Option("--estep", help="Robust-IRL's E-step: exact or gibbs.")
     ] = None,
     observation: Annotated[
-        Optional[str], typer.Option("--observation", help="sound, range or fused.")
+        str | None, typer.Option("--observation", help="sound, range or fused.")
     ] = None,
-    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed for restarts and Gibbs.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed for restarts and Gibbs.")] = None,
     set_: SetOption = None,
     cache_dir: CacheDirOption = None,
     force: ForceOption = False,
@@ -81,9 +81,14 @@ def learn(
         if not quiet:
             typer.echo(f"learn: {msg}", err=True)
 
-    with user_errors(), _progress(quiet) as progress:
+    import warnings
+
+    with user_errors(), _progress(quiet) as progress, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         results = learn_stage(input_path, cfg, list(cfg.learn.methods), Cache(cache_dir),
                               force=force, say=say, progress=progress)
+    for w in caught:  # one line each, not Python's two-line format with source code
+        say(f"warning: {w.message}")
     for result, entry, hit in results:
         if hit:
             say(f"cache hit: {result['method']}: {entry}")

@@ -7,9 +7,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from ..errors import UserError  # noqa: E402
+from ..errors import UserError
 
 FORMATS = ("png", "svg", "pdf")
 
