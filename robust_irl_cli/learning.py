@@ -43,7 +43,9 @@ class LearnConfig:
         "exact", help="robust-IRL's E-step: exact forward-backward or the paper's Gibbs sampler"
     )
     mstep: Literal["maxent", "exact"] = spec(
-        "maxent", help="robust-IRL's M-step: the paper's MaxEnt dual, or the exact EM M-step"
+        "exact", help="robust-IRL's M-step: exact (maximises the expected complete-data "
+        "log-likelihood, so EM never decreases the likelihood) or maxent (the paper's MaxEnt "
+        "dual, exact only for deterministic transitions)",
     )
     l2: float = spec(
         0.01, help="ridge on theta (keeps it finite for a deterministic expert)", min=0

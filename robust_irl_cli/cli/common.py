@@ -65,3 +65,16 @@ QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Only errors on
 ConfigOption = Annotated[
     Path, typer.Option("--config", help="The experiment config (YAML).", show_default=False)
 ]
+
+
+def report_warnings(caught, say) -> None:
+    """Print caught warnings one line each; EM's per-iteration decrease warnings as one summary."""
+    from ..em import LogLikelihoodDecreaseWarning
+
+    drops = [w for w in caught if issubclass(w.category, LogLikelihoodDecreaseWarning)]
+    for w in caught:
+        if w not in drops:
+            say(f"warning: {w.message}")
+    if drops:
+        say(f"warning: the EM objective decreased at {len(drops)} iterations (first: {drops[0].message}); "
+            "the maxent M-step is approximate with stochastic transitions, learn.mstep=exact is not")

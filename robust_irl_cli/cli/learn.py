@@ -16,6 +16,7 @@ from .common import (
     SetOption,
     load,
     print_json,
+    report_warnings,
     user_errors,
 )
 
@@ -87,8 +88,7 @@ def learn(
         warnings.simplefilter("always")
         results = learn_stage(input_path, cfg, list(cfg.learn.methods), Cache(cache_dir),
                               force=force, say=say, progress=progress)
-    for w in caught:  # one line each, not Python's two-line format with source code
-        say(f"warning: {w.message}")
+    report_warnings(caught, say)
     for result, entry, hit in results:
         if hit:
             say(f"cache hit: {result['method']}: {entry}")

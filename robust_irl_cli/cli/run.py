@@ -16,6 +16,7 @@ from .common import (
     SetOption,
     load,
     print_json,
+    report_warnings,
     user_errors,
 )
 
@@ -52,8 +53,7 @@ def run(
 
             raise UserError(f"--format: expected png, svg or pdf, got {fmt!r}")
         summary = run_stage(config, cfg, Cache(cache_dir), out=out, force=force, fmt=fmt, say=say)
-    for w in caught:
-        say(f"warning: {w.message}")
+    report_warnings(caught, say)
     results = [r for r, _, _ in summary["learn"]]
     if json_:
         print_json({"results": results, "plots": summary["plots"], "out": summary["out"]})
