@@ -276,5 +276,8 @@ def _write(tmp: Path, domain: Domain, cfg: Config, data: LearningData, outcome: 
     soft = soft_backup(domain.mdp, outcome.theta, data.info["window_length"]).policy
     from .logs.ingest import save_npz
 
-    save_npz(tmp / "policy.npz", greedy=greedy.astype(np.int64), soft=soft,
-             theta=np.asarray(outcome.theta, dtype=np.float64))
+    arrays = {"greedy": greedy.astype(np.int64), "soft": soft,
+              "theta": np.asarray(outcome.theta, dtype=np.float64)}
+    if outcome.initial is not None:
+        arrays["initial"] = outcome.initial
+    save_npz(tmp / "policy.npz", **arrays)

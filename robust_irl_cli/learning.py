@@ -84,6 +84,7 @@ class MethodOutcome(NamedTuple):
         converged: whether the method's own stopping rule was met.
         seconds: wall time of the method.
         details: method-specific extras (JSON-ready).
+        initial: the learned start distribution ``(S,)`` (robust), else ``None``.
     """
 
     method: str
@@ -93,6 +94,7 @@ class MethodOutcome(NamedTuple):
     converged: bool
     seconds: float
     details: dict
+    initial: np.ndarray | None = None
 
 
 def run_method(
@@ -120,6 +122,7 @@ def run_method(
             bool(res.converged), time.perf_counter() - start,
             {"phase_seconds": {k: float(v) for k, v in res.seconds.items()},
              "best_restart": int(res.best_restart)},
+            np.asarray(res.initial, dtype=np.float64),
         )
     if method == "mlt":
         res = baselines.most_likely_trajectory(mdp, log_emissions, l2=cfg.l2)

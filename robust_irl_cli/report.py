@@ -58,13 +58,14 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
                 key = _identity(r)
                 if key not in seen:
                     seen.add(key)
-                    results.append(r)
+                    where = r.get("entry") or (str(f.parent) if f.name == "result.json" else None)
+                    results.append({**r, "entry": where})
     return results, skipped
 
 
 def _identity(r: dict) -> str:
     """Results are the same if they agree on everything but timing and where they were found."""
-    drop = {"seconds", "entry", "cache_hit", "details"}
+    drop = {"seconds", "entry", "cache_hit", "details", "input"}
     return json.dumps({k: v for k, v in r.items() if k not in drop}, sort_keys=True)
 
 
@@ -176,7 +177,29 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
             (f"observation_models_{slug}", rp.observation_models(ile, domain)),
             (f"em_log_likelihood_{slug}", rp.em_traces(results, domain)),
             (f"weights_{slug}", rp.weights(results, domain)),
+            (f"posterior_{slug}", _posterior_figure(results, domain)),
         ):
             if fig is not None:
                 plots.append(str(save_figure(fig, out / f"{name}.{fmt}")))
     return {"results": len(results), "skipped": skipped, "tables": tables, "plots": plots, "out": str(out)}
+
+
+def _posterior_figure(results: list[dict], domain: str):
+    """The position posterior of a robust-IRL result at the median noise, if its cache entry
+    (and that entry's ingest input) can be found."""
+    from .plots import report_plots as rp
+    from .posterior import position_posterior
+
+    runs = [r for r in results if r.get("domain") == domain and r["method"] == "robust"
+            and r.get("entry") and (Path(r["entry"]) / "manifest.json").is_file()]
+    if not runs:
+        return None
+    noises = sorted({r.get("noise_std_config") or 0.0 for r in runs})
+    mid = noises[len(noises) // 2]
+    pick = sorted((r for r in runs if (r.get("noise_std_config") or 0.0) == mid),
+                  key=lambda r: (str(r.get("estep")), str(r.get("log_seeds")), str(r["entry"])))[0]
+    try:
+        post = position_posterior(pick["entry"])
+    except UserError:
+        return None
+    return rp.position_posterior(post, mid)

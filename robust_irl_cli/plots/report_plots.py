@@ -35,9 +35,12 @@ def _main_observation(t: pd.DataFrame) -> str | None:
 
 
 def _log_x(ax, x) -> None:
-    x = np.asarray(x, dtype=float)
+    """Log scale for wide positive ranges, with the measured values as the ticks."""
+    x = np.unique(np.asarray(x, dtype=float))
     if np.all(x > 0) and x.max() / x.min() >= 20:
         ax.set_xscale("log")
+    ax.set_xticks(x, [f"{v:g}" for v in x])
+    ax.minorticks_off()
 
 
 def ile_vs_noise(table: pd.DataFrame, domain: str):
@@ -52,8 +55,10 @@ def ile_vs_noise(table: pd.DataFrame, domain: str):
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, g in sorted(t.groupby(t.apply(_label, axis=1))):
         g = g.sort_values("noise")
+        method = g["method"].iloc[0]
+        gibbs = method == "robust" and "gibbs" in label
         _band(ax, g["noise"], g["ile_mean"], g["ile_ci_low"], g["ile_ci_high"], label,
-              STYLE.get(g["method"].iloc[0]) if g["method"].iloc[0] != "robust" or "exact" in label else None)
+              "tab:cyan" if gibbs else STYLE.get(method), marker="s" if gibbs else "o")
     _log_x(ax, t["noise"])
     n = int(t["n_seeds"].min())
     ax.set_xlabel(NOISE_LABEL)
@@ -168,4 +173,24 @@ def weights(results: list[dict], domain: str):
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"{domain}: learned reward weights (unit norm) against the true weights, all runs")
     fig.tight_layout()
+    return fig
+
+
+def position_posterior(post, noise=None):
+    """Heatmap of P(place | observations) over epochs with the true path drawn over it."""
+    t, c = post.probs.shape
+    fig, ax = plt.subplots(figsize=(min(14, 4 + t * 0.08), max(3.5, c * 0.12 + 1.5)))
+    im = ax.imshow(post.probs.T, aspect="auto", origin="lower", cmap="magma", vmin=0, vmax=1,
+                   extent=(-0.5, t - 0.5, -0.5, c - 0.5), interpolation="nearest")
+    ok = post.true_place >= 0
+    if ok.any():
+        ax.plot(np.flatnonzero(ok), post.true_place[ok], ".", color="cyan", ms=3, label="true position")
+        ax.legend(loc="upper right", fontsize=8)
+    step = max(1, c // 12)
+    ax.set_yticks(range(0, c, step), post.place_labels[::step], fontsize=7)
+    ax.set_xlabel("decision epoch")
+    ax.set_ylabel("cell, in patrol-route order" if "x=" not in post.place_labels[0] else "corridor cell")
+    where = f", sound noise {noise:g}" if noise is not None else ""
+    ax.set_title(f"{post.domain}: posterior over the expert's position ({post.method} policy{where})")
+    fig.colorbar(im, ax=ax, label="posterior probability")
     return fig
