@@ -38,8 +38,9 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Literal, NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 import scipy.optimize as opt
@@ -330,6 +331,9 @@ def robust_irl(
         seed: seeds the restarts and the Gibbs sampler.
         l2: ridge (MAP prior) on theta, per window; see ``baselines.DEFAULT_L2``.
         max_iter: maximum M-steps per run; tol: the monitor's absolute tolerance on J.
+            With ``estep="gibbs"`` the M-step input is noisy, so J jitters by the Monte Carlo
+            error and a tight ``tol`` is rarely met: expect ``max_iter`` iterations
+            (decreases do not warn then). The sampler continues its chain across iterations.
         callback: called with an ``EMProgress`` after every E-step.
         options: further ``EMSettings`` fields (``learn_initial``, ``mstep_tol``,
             ``gibbs_threshold``, ``gibbs_burn_in``, ``gibbs_max_sweeps``, ...).

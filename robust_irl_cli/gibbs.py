@@ -34,7 +34,8 @@ same result.
 
 from __future__ import annotations
 
-from typing import Callable, Literal, NamedTuple
+from collections.abc import Callable
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -123,7 +124,8 @@ def _candidates(model: _Model, z: np.ndarray, nodes: np.ndarray) -> tuple[np.nda
     """Candidate values and unnormalised log full conditionals of ``z[:, nodes]``.
 
     Returns ``(cand (W, n, C) int values s*A+a, logw (W, n, C))``, padded with -inf.
-    ``nodes`` must not contain 0 together with others (node 0 has all S*A candidates).
+    ``nodes`` must not contain 0 together with others: node 0 has its own candidate set
+    (the predecessors of ``s_1``; every ``(s, a)`` when L = 1).
     """
     w_count, length = z.shape
     a_count, s_count = model.num_actions, model.num_states
