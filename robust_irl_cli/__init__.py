@@ -6,43 +6,40 @@ The Python API, math first (pure functions over numpy arrays):
 * planning: ``value_iteration``, ``policy_evaluation``, ``soft_backup``, ``occupancy``,
   ``expected_features``.
 * ``maxent_irl``: the M-step (maximum causal entropy IRL).
+* E-step and EM: ``smooth`` (exact forward-backward), ``gibbs_feature_expectations``,
+  ``robust_irl``.
 * ``metrics``: ``ile``, ``normalized_ile``, ``evd``, ``policy_agreement``, ``score``.
 * domains: ``load_config`` then ``build_domain(config.domain)``.
+
+Names are imported on first use, so that ``rirl`` starts quickly.
 """
 
-from .config import Config, load_config
-from .domains import Domain, Geometry, build_domain
-from .maxent import MaxEntResult, maxent_irl
-from .mdp import TabularMDP
-from .metrics import evd, ile, normalized_ile, policy_agreement, score
-from .planning import (
-    expected_features,
-    occupancy,
-    policy_evaluation,
-    soft_backup,
-    value_iteration,
-)
+from importlib import import_module
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "Config",
-    "Domain",
-    "Geometry",
-    "MaxEntResult",
-    "TabularMDP",
-    "__version__",
-    "build_domain",
-    "evd",
-    "expected_features",
-    "ile",
-    "load_config",
-    "maxent_irl",
-    "normalized_ile",
-    "occupancy",
-    "policy_agreement",
-    "policy_evaluation",
-    "score",
-    "soft_backup",
-    "value_iteration",
-]
+_EXPORTS = {
+    "Config": "config", "load_config": "config",
+    "Domain": "domains", "Geometry": "domains", "build_domain": "domains",
+    "MaxEntResult": "maxent", "maxent_irl": "maxent",
+    "TabularMDP": "mdp",
+    "evd": "metrics", "ile": "metrics", "normalized_ile": "metrics",
+    "policy_agreement": "metrics", "score": "metrics",
+    "expected_features": "planning", "occupancy": "planning", "policy_evaluation": "planning",
+    "soft_backup": "planning", "value_iteration": "planning",
+    "smooth": "estep", "gibbs_feature_expectations": "gibbs", "robust_irl": "em",
+}
+
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__

@@ -178,5 +178,5 @@ def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
 
 
 # Sections defined beside their stages; those modules do not import this one at load time.
-from .learning import LearnConfig  # noqa: E402
+from .learn_settings import LearnConfig  # noqa: E402
 from .run_stage import RunConfig  # noqa: E402

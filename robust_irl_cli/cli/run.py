@@ -54,6 +54,9 @@ def run(
             raise UserError(f"--format: expected png, svg or pdf, got {fmt!r}")
         summary = run_stage(config, cfg, Cache(cache_dir), out=out, force=force, fmt=fmt, say=say)
     report_warnings(caught, say)
+    for r, entry, hit in summary["learn"]:
+        if hit:
+            say(f"cache hit: {r['method']}: {entry}")
     results = [r for r, _, _ in summary["learn"]]
     if json_:
         print_json({"results": results, "plots": summary["plots"], "out": summary["out"]})

@@ -1,0 +1,54 @@
+"""The ``learn`` config section (kept apart from the learning code so configs load fast)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from .schema import spec
+
+METHODS = ("robust", "mlt", "viterbi", "oracle")
+
+
+@dataclass(frozen=True)
+class LearnConfig:
+    """``learn``: how rewards are learned from the epochs table."""
+
+    methods: tuple[str, ...] = spec(
+        ("robust", "mlt"), help="methods `rirl run` learns with (robust, mlt, viterbi, oracle)"
+    )
+    observation: Literal["sound", "range", "fused"] = spec(
+        "fused", help="which sensors the emissions use: sound, range, or both (fused)"
+    )
+    estep: Literal["exact", "gibbs"] = spec(
+        "exact", help="robust-IRL's E-step: exact forward-backward or the paper's Gibbs sampler"
+    )
+    mstep: Literal["maxent", "exact"] = spec(
+        "exact", help="robust-IRL's M-step: exact (maximises the expected complete-data "
+        "log-likelihood, so EM never decreases the likelihood) or maxent (the paper's MaxEnt "
+        "dual, exact only for deterministic transitions)",
+    )
+    l2: float = spec(
+        0.01, help="ridge on theta (keeps it finite for a deterministic expert)", min=0
+    )
+    max_iter: int = spec(100, help="EM iterations at most", min=1)
+    tol: float = spec(
+        1e-2, help="EM stops when its objective (log-likelihood minus the ridge) changes by "
+        "less than this between iterations", min_exclusive=0,
+    )
+    restarts: int = spec(0, help="extra EM runs from random theta; the best likelihood wins", min=0)
+    seed: int = spec(0, help="seed for restarts and the Gibbs sampler", min=0)
+    gibbs_threshold: float = spec(
+        1e-3, help="Gibbs stops when the running feature expectation moves less (relative)",
+        min_exclusive=0,
+    )
+    gibbs_burn_in: int = spec(20, help="Gibbs sweeps discarded before averaging", min=0)
+    gibbs_max_sweeps: int = spec(20_000, help="Gibbs sweeps at most", min=1)
+
+    def check(self, path: str) -> None:
+        from .errors import ConfigError
+
+        p = f"{path}." if path else ""
+        for m in self.methods:
+            if m not in METHODS:
+                raise ConfigError(f"{p}methods: unknown method {m!r} (methods: {', '.join(METHODS)})")

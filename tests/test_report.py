@@ -1,0 +1,71 @@
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+from typer.testing import CliRunner
+
+from robust_irl_cli.cli import app
+from robust_irl_cli.report import aggregate, collect_results, confidence_interval, result_frame
+
+runner = CliRunner()
+
+
+def _result(method, noise, seed, ile, estep="exact", obs="fused"):
+    return {"method": method, "domain": "d", "observation": obs if method != "oracle" else "truth",
+            "estep": estep if method == "robust" else None, "sound_likelihood": "samples",
+            "noise_std_config": noise, "log_seeds": [seed], "theta": {"f": 1.0},
+            "theta_true": {"f": 1.0}, "ile": ile, "evd": ile / 10, "policy_agreement": 1 - ile / 100,
+            "log_likelihood": [-3.0, -2.0, -1.5], "iterations": 3, "seconds": 0.1 * seed,
+            "gibbs_threshold": None, "epochs_used": 40}
+
+
+def test_confidence_interval_is_the_student_t_interval():
+    x = np.array([1.0, 2.0, 4.0, 7.0])
+    mean, lo, hi = confidence_interval(x)
+    half = stats.t.ppf(0.975, 3) * x.std(ddof=1) / 2
+    assert mean == pytest.approx(3.5) and lo == pytest.approx(3.5 - half) and hi == pytest.approx(3.5 + half)
+    assert np.isnan(confidence_interval(np.array([2.0]))[1])
+
+
+def test_tables_group_over_seeds(tmp_path):
+    results = [_result(m, n, s, ile) for m, base in (("robust", 0.0), ("mlt", 10.0))
+               for n in (0.1, 1.0) for s, ile in enumerate([base * n + k for k in (0, 1, 2)])]
+    t = aggregate(result_frame(results), "ile")
+    assert list(t.columns) == ["domain", "observation", "estep", "method", "noise", "n_seeds",
+                               "ile_mean", "ile_ci_low", "ile_ci_high"]
+    row = t[(t.method == "mlt") & (t.noise == 1.0)].iloc[0]
+    assert row.n_seeds == 3 and row.ile_mean == pytest.approx(11.0)
+    assert row.ile_ci_low < 11.0 < row.ile_ci_high
+
+
+def test_report_cli_writes_tables_and_plots_and_dedupes(tmp_path):
+    results = [_result(m, n, s, float(s + (m == "mlt") * n * 5)) for m in ("robust", "mlt", "oracle")
+               for n in (0.01, 0.5) for s in range(3)]
+    d = tmp_path / "res"
+    d.mkdir()
+    for i, r in enumerate(results):
+        (d / f"r{i}.json").write_text(json.dumps(r))
+    (d / "all.json").write_text(json.dumps(results))  # the same results again, as a list
+    (d / "other.json").write_text(json.dumps({"hello": 1}))
+    res = runner.invoke(app, ["report", str(d), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    assert "skipped" in res.stderr and "other.json" in res.stderr
+    table = pd.read_csv(tmp_path / "out" / "ile_table.csv")
+    assert table["n_seeds"].tolist() == [3] * len(table)  # duplicates counted once
+    for name in ("ile_table.md", "evd_table.csv", "agreement_table.md", "ile_vs_noise_d.png",
+                 "em_log_likelihood_d.png", "weights_d.png"):
+        assert (tmp_path / "out" / name).is_file(), name
+    first = (tmp_path / "out" / "ile_table.csv").read_bytes()
+    runner.invoke(app, ["report", str(d), "--out", str(tmp_path / "out")])
+    assert (tmp_path / "out" / "ile_table.csv").read_bytes() == first
+
+
+def test_report_bad_input_is_one_line(tmp_path):
+    res = runner.invoke(app, ["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "no such file" in res.stderr
+    (tmp_path / "empty").mkdir()
+    res = runner.invoke(app, ["report", str(tmp_path / "empty"), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "no learn results" in res.stderr
+    assert collect_results([tmp_path / "empty"]) == ([], [])
