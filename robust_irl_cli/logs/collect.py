@@ -12,9 +12,10 @@ with the number of samples, not with the raw data.
 from __future__ import annotations
 
 import json
+import math
 import struct
 from array import array
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 
@@ -48,7 +49,7 @@ def _find(obj, keys: tuple[str, ...]):
 class LogCollector:
     """Collects the configured streams of one log (see the module docstring)."""
 
-    def __init__(self, cfg: Config, domain: Domain):
+    def __init__(self, cfg: Config, domain: Domain, executor=None, jobs: int = 1):
         self.cfg = cfg
         self.domain = domain
         t = cfg.topics
@@ -68,7 +69,7 @@ class LogCollector:
         self.out_of_order: Counter = Counter()
         self.audio_kind = ""  # "typed" (mgonzs13) or "raw" (ros-drivers)
         self._last: dict[str, int] = {}
-        self.scans = _ScanSightings(cfg, domain, self.scan_t, self.scan_xy)
+        self.scans = _ScanSightings(cfg, domain, self.scan_t, self.scan_xy, executor, jobs)
         self.notes: list[str] = []
 
     # -- channel selection ------------------------------------------------------------
@@ -82,7 +83,6 @@ class LogCollector:
         def skip(reason: str):
             self.skipped.append({"topic": ch.topic, "type": full, "encoding": ch.message_encoding,
                                  "reason": reason})
-            return None
 
         if role == "ground_truth":
             if ch.message_encoding != "json":
@@ -115,6 +115,10 @@ class LogCollector:
             return skip(f"ingest.range_source is {self.cfg.ingest.range_source}")
         if role == "range" and self.cfg.ingest.range_source in ("none", "scan"):
             return skip(f"ingest.range_source is {self.cfg.ingest.range_source}")
+        if role == "scan" and ros2.same_layout(mt, ros2.LASER_SCAN):
+            return self._counted(role, ch.topic, full, lambda t, pt, data: self._on_scan_fast(ch.topic, t, data))
+        if role == "audio" and tname == "audio_common_msgs/AudioStamped" and ros2.same_layout(mt, ros2.AUDIO_STAMPED):
+            return self._counted(role, ch.topic, full, lambda t, pt, data: self._on_audio_fast(ch.topic, t, data))
         handler = {"range": self._on_point, "scan": self._on_scan, "audio": self._on_audio,
                    "audio_info": self._on_audio_info}[role]
         return self._counted(role, ch.topic, full, lambda t, pt, data: handler(mt, ch.topic, t, data))
@@ -191,22 +195,57 @@ class LogCollector:
         stamp = ros2.stamp_ns(msg)
         self.scans.add(stamp if stamp is not None else t, msg)
 
+    def _on_scan_fast(self, topic, t, data):
+        if self.scans.disabled:
+            return
+        try:
+            stamp, angle_min, angle_inc, ranges = ros2.decode_laser_scan_fast(data)
+        except ros2.DecodeError:
+            self.undecodable[topic] += 1
+            return
+        self.scans.add_raw(stamp if stamp > 0 else t, ranges, angle_min, angle_inc)
+
     def _on_audio_info(self, mt, topic, t, data):
         msg = self._decode(mt, topic, data)
         if msg is not None and not self.audio_infos:
             self.audio_infos.append(msg)
 
+    def _audio_wanted(self) -> bool:
+        src = self.cfg.ingest.sound_source
+        return not (src == "intensity" or (src == "auto" and "sound" in self.used))
+
+    def _on_audio_fast(self, topic, t, data):
+        if not self._audio_wanted():
+            return
+        try:
+            stamp, name, x, channels, rate = ros2.decode_audio_stamped_fast(data)
+        except ros2.DecodeError:
+            self.undecodable[topic] += 1
+            return
+        if not x.size:
+            self.notes.append("empty audio chunk")
+            return
+        self.audio_kind = "typed"
+        if name == "uint8_data":
+            xf = (x.astype(np.float64) - 128.0) / 128.0
+        else:
+            xf = x.astype(np.float64) / dict(TYPED_AUDIO)[name]
+        self._add_chunk(stamp if stamp > 0 else None, t, xf, max(channels, 1), rate or self.cfg.sound.audio_rate_hz)
+
+    def _add_chunk(self, stamp, t, x, channels, rate):
+        dur = int(round(x.size / channels / rate * 1e9))
+        centre = (stamp + dur // 2) if stamp is not None else (t - dur // 2)
+        self.audio_t.append(centre)
+        self.audio_v.append(self.cfg.sound.audio_reference * float(np.dot(x, x) / x.size))
+
     def _on_audio(self, mt, topic, t, data):
-        if self.cfg.ingest.sound_source == "intensity" or (
-            self.cfg.ingest.sound_source == "auto" and "sound" in self.used
-        ):
+        if not self._audio_wanted():
             return  # the Float32 topic is there and preferred
         msg = self._decode(mt, topic, data)
         if msg is None:
             return
         stamp = ros2.stamp_ns(msg)
         typed = _find(msg, tuple(k for k, _ in TYPED_AUDIO) + ("uint8_data",))
-        ref = self.cfg.sound.audio_reference
         if typed is not None:
             self.audio_kind = "typed"
             info = _find(msg, ("rate", "sample_rate")) or {}
@@ -223,10 +262,7 @@ class LogCollector:
             if x is None:
                 self.notes.append("empty audio chunk")
                 return
-            dur = int(round(x.size / channels / rate * 1e9))
-            centre = (stamp + dur // 2) if stamp is not None else (t - dur // 2)
-            self.audio_t.append(centre)
-            self.audio_v.append(ref * float(np.mean(x * x)))
+            self._add_chunk(stamp, t, x, channels, rate)
             return
         raw = _find(msg, ("data",))
         if raw is None or not isinstance(raw.get("data"), bytes):
@@ -271,12 +307,30 @@ class LogCollector:
         return np.asarray(times, dtype=np.int64), np.asarray(vals, dtype=np.float64)
 
 
+BATCH = 256  # foreground scans per extraction task
+
+
+def extract_batch(batch, background, origin, yaw, params) -> list[tuple[int, float, float]]:
+    """Sightings ``(t, x, y)`` of a batch of ``(t, ranges, angle_min, angle_increment)`` scans
+    (a module-level function so that a process pool can run it)."""
+    from ..rangefinder import extract_sightings
+
+    out = []
+    for t, ranges, angle_min, angle_inc in batch:
+        for x, y in extract_sightings(ranges, background, angle_min, angle_inc, origin, yaw, **params):
+            out.append((t, float(x), float(y)))
+    return out
+
+
 class _ScanSightings:
     """LaserScan -> sightings, streaming: the background is the high quantile of the first
     ``range.background_scans`` scans (buffered), then each scan is compared with it. The
-    scanner is taken to sit at the listener facing ``range.scan_yaw_deg``."""
+    scanner is taken to sit at the listener facing ``range.scan_yaw_deg``. Scans with fewer
+    foreground beams than a sighting needs are dropped at once; the others go in batches to
+    ``extract_sightings``, in a process pool when one is given (results kept in order, at
+    most a few batches in flight, so memory stays bounded)."""
 
-    def __init__(self, cfg: Config, domain: Domain, out_t: array, out_xy: array):
+    def __init__(self, cfg: Config, domain: Domain, out_t: array, out_xy: array, executor=None, jobs=1):
         self.r = cfg.range
         self.origin = np.asarray(domain.geometry.listener, dtype=np.float64)
         self.yaw = float(np.deg2rad(cfg.range.scan_yaw_deg))
@@ -286,11 +340,19 @@ class _ScanSightings:
         self.scans = 0
         self.mismatched = 0
         self.disabled = False
+        self.batch: list = []
+        self.executor = executor
+        self.jobs = max(int(jobs), 1)
+        self.futures: deque = deque()
+        self.params = dict(min_gap=self.r.scan_min_gap, min_beams=self.r.scan_min_beams,
+                           max_cluster_gap=self.r.scan_cluster_gap, body_radius=self.r.body_radius)
 
     def add(self, t: int, msg: dict) -> None:
+        self.add_raw(t, msg["ranges"], float(msg["angle_min"]), float(msg["angle_increment"]))
+
+    def add_raw(self, t: int, ranges, angle_min: float, angle_inc: float) -> None:
         self.scans += 1
-        ranges = np.asarray(msg["ranges"], dtype=np.float64)
-        item = (t, ranges, float(msg["angle_min"]), float(msg["angle_increment"]))
+        item = (t, np.asarray(ranges, dtype=np.float64), angle_min, angle_inc)
         if self.background is None:
             self.buffer.append(item)
             if len(self.buffer) >= self.r.background_scans:
@@ -306,31 +368,50 @@ class _ScanSightings:
         n = self.buffer[0][1].size
         same = [b for b in self.buffer if b[1].size == n]
         self.background = background_ranges(np.stack([b[1] for b in same]))
+        self._threshold = self.background - self.r.scan_min_gap
         items, self.buffer = self.buffer, []
         for item in items:
             self._extract(*item)
 
     def _extract(self, t, ranges, angle_min, angle_inc) -> None:
-        from ..rangefinder import extract_sightings
-
         bg = self.background
         if ranges.size != bg.size:
             self.mismatched += 1
             return
         with np.errstate(invalid="ignore"):
-            fg = np.isfinite(ranges) & (ranges < bg - self.r.scan_min_gap)
-        if int(fg.sum()) < self.r.scan_min_beams:
+            n_fg = int(np.count_nonzero(ranges < self._threshold))  # inf and NaN compare False
+        if n_fg < self.r.scan_min_beams:
             return
-        pts = extract_sightings(
-            ranges, bg, angle_min, angle_inc, self.origin, self.yaw, min_gap=self.r.scan_min_gap,
-            min_beams=self.r.scan_min_beams, max_cluster_gap=self.r.scan_cluster_gap,
-            body_radius=self.r.body_radius,
-        )
-        for x, y in pts:
+        n = ranges.size
+        if n and abs(abs(angle_inc) * n - 2 * math.pi) < 1e-4:
+            # A full circle whose increment was rounded to float32 in the message: restore it,
+            # or a body on the seam (last beam -> first) would be split in two sightings.
+            angle_inc = math.copysign(2 * math.pi / n, angle_inc)
+        self.batch.append((t, ranges, angle_min, angle_inc))
+        if len(self.batch) >= BATCH:
+            self._submit()
+
+    def _submit(self) -> None:
+        if not self.batch:
+            return
+        batch, self.batch = self.batch, []
+        if self.executor is None:
+            self._collect(extract_batch(batch, self.background, self.origin, self.yaw, self.params))
+            return
+        self.futures.append(self.executor.submit(
+            extract_batch, batch, self.background, self.origin, self.yaw, self.params))
+        while len(self.futures) > 2 * self.jobs:
+            self._collect(self.futures.popleft().result())
+
+    def _collect(self, found) -> None:
+        for t, x, y in found:
             self.out_t.append(t)
-            self.out_xy.append(float(x))
-            self.out_xy.append(float(y))
+            self.out_xy.append(x)
+            self.out_xy.append(y)
 
     def finish(self) -> None:
         if self.background is None:
             self._flush()
+        self._submit()
+        while self.futures:
+            self._collect(self.futures.popleft().result())

@@ -38,25 +38,38 @@ def clean_stream(times: np.ndarray, values: np.ndarray, t0: int, d_ns: int, n_ep
         values = values[:, None]
     counts = {"received": int(times.size)}
     finite = np.all(np.isfinite(values), axis=1)
-    counts["non_finite"] = int((~finite).sum())
-    times, values = times[finite], values[finite]
-    order = np.lexsort(tuple(values.T[::-1]) + (times,))
-    times, values = times[order], values[order]
-    if times.size:
-        same_t = np.diff(times) == 0
-        same_v = np.all(np.diff(values, axis=0) == 0, axis=1)
-        dup = np.concatenate([[False], same_t & same_v])
-        counts["duplicates"] = int(dup.sum())
-        times, values = times[~dup], values[~dup]
-        counts["duplicate_times"] = int((np.diff(times) == 0).sum())
-    else:
-        counts["duplicates"] = counts["duplicate_times"] = 0
+    counts["non_finite"] = int(times.size - np.count_nonzero(finite))
+    if counts["non_finite"]:
+        times, values = times[finite], values[finite]
+    del finite
+    if times.size > 1 and np.any(times[1:] < times[:-1]):
+        order = np.argsort(times, kind="stable")
+        times, values = times[order], values[order]
+        del order
+    counts["duplicates"] = counts["duplicate_times"] = 0
+    if times.size > 1:
+        tie = times[1:] == times[:-1]
+        if tie.any():
+            # order tied times by value so that exact repeats are neighbours
+            order = np.lexsort(tuple(values.T[::-1]) + (times,))
+            times, values = times[order], values[order]
+            tie = times[1:] == times[:-1]
+            dup = np.concatenate([[False], tie & np.all(values[1:] == values[:-1], axis=1)])
+            counts["duplicates"] = int(dup.sum())
+            if counts["duplicates"]:
+                times, values = times[~dup], values[~dup]
+            counts["duplicate_times"] = int(np.count_nonzero(times[1:] == times[:-1]))
     rel = times - int(t0)
+    del times
     epoch = np.floor_divide(rel, int(d_ns))
     inside = (rel >= 0) & (epoch < n_epochs)
-    counts["outside_run"] = int((~inside).sum())
-    epoch, rel, values = epoch[inside], rel[inside], values[inside]
-    tau = (rel - epoch * int(d_ns)) / float(d_ns)
+    counts["outside_run"] = int(inside.size - np.count_nonzero(inside))
+    if counts["outside_run"]:
+        epoch, rel, values = epoch[inside], rel[inside], values[inside]
+    del inside
+    rel -= epoch * int(d_ns)  # in place: nanoseconds into the epoch
+    tau = rel / float(d_ns)
+    del rel
     counts["kept"] = int(epoch.size)
     return Stream(epoch.astype(np.int64), tau, values, counts)
 
@@ -66,17 +79,34 @@ def offsets_of(epoch: np.ndarray, n_epochs: int) -> np.ndarray:
     return np.searchsorted(epoch, np.arange(n_epochs + 1), side="left").astype(np.int64)
 
 
-def fit_epochs(stream: Stream, n_epochs: int, k: float, min_samples: int) -> tuple[list[SoundFit], Counter]:
-    """One :class:`SoundFit` per epoch (epochs without samples get a ``too few samples`` no-fit)."""
+def fit_range(tau: np.ndarray, y: np.ndarray, off: np.ndarray, k: float, min_samples: int) -> list[SoundFit]:
+    """Fits of consecutive epochs whose samples are ``tau[off[i]:off[i+1]]`` (rebased offsets)."""
+    return [fit_sound_curve(tau[off[i]:off[i + 1]], y[off[i]:off[i + 1]], k, min_samples=min_samples)
+            for i in range(len(off) - 1)]
+
+
+def fit_epochs(stream: Stream, n_epochs: int, k: float, min_samples: int, executor=None,
+               jobs: int = 1) -> tuple[list[SoundFit], Counter]:
+    """One :class:`SoundFit` per epoch (epochs without samples get a ``too few samples`` no-fit).
+
+    With a process pool the epochs are fitted in contiguous blocks; each fit depends only on
+    its epoch's samples, so the result is the same whatever ``jobs`` is."""
     off = offsets_of(stream.epoch, n_epochs)
     y = stream.values[:, 0]
-    fits, reasons = [], Counter()
-    for i in range(n_epochs):
-        lo, hi = off[i], off[i + 1]
-        f = fit_sound_curve(stream.tau[lo:hi], y[lo:hi], k, min_samples=min_samples)
-        fits.append(f)
+    if executor is None or n_epochs < 64:
+        fits = fit_range(stream.tau, y, off, k, min_samples)
+    else:
+        step = max(16, -(-n_epochs // (4 * max(jobs, 1))))
+        futures = []
+        for b in range(0, n_epochs, step):
+            e = min(n_epochs, b + step)
+            lo, hi = off[b], off[e]
+            futures.append(executor.submit(fit_range, stream.tau[lo:hi], y[lo:hi], off[b:e + 1] - lo, k, min_samples))
+        fits = [f for fut in futures for f in fut.result()]
+    reasons = Counter()
+    for i, f in enumerate(fits):
         if not f.ok:
-            reasons["no samples" if hi == lo else f.reason] += 1
+            reasons["no samples" if off[i + 1] == off[i] else f.reason] += 1
     return fits, reasons
 
 

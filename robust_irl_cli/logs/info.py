@@ -131,7 +131,7 @@ def _ts(ns) -> str:
         return "-"
     import datetime as _dt
 
-    return _dt.datetime.fromtimestamp(ns / 1e9, tz=_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f UTC")
+    return _dt.datetime.fromtimestamp(ns / 1e9, tz=_dt.UTC).strftime("%Y-%m-%d %H:%M:%S.%f UTC")
 
 
 def format_text(d: dict) -> str:

@@ -31,9 +31,9 @@ from __future__ import annotations
 
 import json
 from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -76,8 +76,11 @@ def config_part(cfg: Config) -> dict:
 
 
 def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None = None, *,
-                force: bool = False, progress: Callable[[str], None] | None = None) -> Path:
-    """Ingest ``paths`` under ``config`` into the cache; returns the entry's directory."""
+                force: bool = False, progress: Callable[[str], None] | None = None, jobs: int = 1) -> Path:
+    """Ingest ``paths`` under ``config`` into the cache; returns the entry's directory.
+
+    ``jobs > 1`` fits epochs and extracts LaserScan sightings in that many worker processes;
+    the artifacts are byte-identical whatever ``jobs`` is (it is not part of the key)."""
     say = progress or (lambda msg: None)
     if not paths:
         raise UserError("no logs given")
@@ -97,7 +100,15 @@ def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None
         return hit
 
     def build(tmp: Path) -> None:
-        _run(sources, config, tmp, say)
+        if jobs > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+                _run(sources, config, tmp, say, pool, jobs)
+        else:
+            _run(sources, config, tmp, say)
 
     entry = cache.put(STAGE, key, build, version=VERSION, config=part, seed=None, inputs=inputs, force=force)
     _last_status.update(hit=False, path=str(entry))
@@ -123,9 +134,9 @@ def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserErr
     )
 
 
-def _read_one(index: int, src: dict, cfg: Config, domain, say) -> tuple[pd.DataFrame, dict, dict]:
+def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1) -> tuple[pd.DataFrame, dict, dict]:
     path = src["path"]
-    col = LogCollector(cfg, domain)
+    col = LogCollector(cfg, domain, pool, jobs)
     report = scan_log(path, col.on_channel)
     col.finish()
     if report.problems():
@@ -192,8 +203,10 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say) -> tuple[pd.DataF
         raise UserError(f"{path}: every sensor message lies before the run's start")
 
     sound = ep.clean_stream(st, sv, t0, d_ns, n_epochs)
+    del st, sv
+    col.sound_t = col.sound_v = col.audio_t = col.audio_v = None  # free the raw streams early
     rng = ep.clean_stream(rt, rxy, t0, d_ns, n_epochs)
-    fits, reasons = ep.fit_epochs(sound, n_epochs, cfg.sound.k_move, cfg.ingest.min_samples)
+    fits, reasons = ep.fit_epochs(sound, n_epochs, cfg.sound.k_move, cfg.ingest.min_samples, pool, jobs)
     off = ep.offsets_of(sound.epoch, n_epochs)
     table = {
         "log": np.full(n_epochs, index), "window": np.arange(n_epochs) // cfg.ingest.window,
@@ -255,12 +268,12 @@ def _true_reward(metas: list[dict]):
     return None
 
 
-def _run(sources: list[dict], cfg: Config, out: Path, say) -> None:
+def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int = 1) -> None:
     domain = build_domain(cfg.domain)
     frames, metas, all_fits = [], [], []
     s_tau, s_val, s_n, r_tau, r_xy, r_n = [], [], [], [], [], []
     for i, src in enumerate(sources):
-        df, meta, extra = _read_one(i, src, cfg, domain, say)
+        df, meta, extra = _read_one(i, src, cfg, domain, say, pool, jobs)
         frames.append(df)
         metas.append(meta)
         all_fits.extend(extra["fits"])
@@ -277,10 +290,13 @@ def _run(sources: list[dict], cfg: Config, out: Path, say) -> None:
         for c in ("true_state", "true_action", "true_next_state"):
             table[c] = table[c].fillna(-1).astype(np.int64)
     table.to_csv(out / "epochs.csv", index=False)
+    def cat(parts):  # one log: no copy
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
     save_npz(
         out / "samples.npz",
         sound_offsets=np.concatenate([[0], np.cumsum(np.concatenate(s_n))]).astype(np.int64),
-        sound_tau=np.concatenate(s_tau), sound_intensity=np.concatenate(s_val),
+        sound_tau=cat(s_tau), sound_intensity=cat(s_val),
         range_offsets=np.concatenate([[0], np.cumsum(np.concatenate(r_n))]).astype(np.int64),
         range_tau=np.concatenate(r_tau), range_xy=np.concatenate(r_xy).reshape(-1, 2),
     )
@@ -288,7 +304,7 @@ def _run(sources: list[dict], cfg: Config, out: Path, say) -> None:
     meta = {
         "stage": STAGE, "version": VERSION, "rirl_version": __version__,
         "sources": metas,
-        "epochs": int(len(table)), "windows": int(table.groupby(["log", "window"]).ngroups) if len(table) else 0,
+        "epochs": len(table), "windows": int(table.groupby(["log", "window"]).ngroups) if len(table) else 0,
         "epoch_seconds": epoch_seconds(cfg), "window": cfg.ingest.window,
         "pooled_noise_std": _finite(pooled),
         "fit_loudness": cfg.sound.k_move,

@@ -20,9 +20,9 @@ import io
 import struct
 import zlib
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Optional
 
 from mcap.exceptions import McapError
 from mcap.records import (
@@ -44,7 +44,7 @@ from ..errors import UserError
 
 MAGIC = b"\x89MCAP0\r\n"
 Handler = Callable[[int, int, bytes], None]
-OnChannel = Callable[[Channel, Optional[Schema]], Optional[Handler]]
+OnChannel = Callable[[Channel, Schema | None], Handler | None]
 
 # Anything the mcap package or a decompressor raises on a damaged file.
 READ_ERRORS = (McapError, struct.error, OverflowError, RuntimeError, KeyError, ValueError,
@@ -73,9 +73,9 @@ class ReadReport:
     lost_messages: int = 0  # known from message indexes of bad chunks
     truncated: bool = False
     stop_reason: str = ""  # why the pass ended early ("" if it reached the footer)
-    data_crc_ok: Optional[bool] = None
+    data_crc_ok: bool | None = None
     summary_present: bool = False
-    statistics: Optional[dict] = None
+    statistics: dict | None = None
     metadata: list = field(default_factory=list)  # [{"name", "data"}]
     attachments: list = field(default_factory=list)  # [{"name", "media_type", "size", "data"?}]
     channels: dict = field(default_factory=dict)  # id -> Channel
@@ -148,10 +148,10 @@ def scan_log(path: str | Path, on_channel: OnChannel | None = None, keep_attachm
     that are not MCAP at all; damage is recorded in the returned report."""
     p = check_file(path)
     report = ReadReport(path=str(p), size=p.stat().st_size)
-    handlers: dict[int, Optional[Handler]] = {}
+    handlers: dict[int, Handler | None] = {}
     counts = report.messages_by_channel
     t_lo, t_hi = None, None
-    pending_bad: Optional[dict] = None  # the last bad chunk, to count its lost messages
+    pending_bad: dict | None = None  # the last bad chunk, to count its lost messages
     unpack_msg = struct.Struct("<HIQQ").unpack_from
     unpack_rec = struct.Struct("<BQ").unpack_from
 

@@ -136,7 +136,7 @@ class MessageType:
         self._check(self.name, set())
 
     @classmethod
-    def from_definition(cls, name: str, text: str) -> "MessageType":
+    def from_definition(cls, name: str, text: str) -> MessageType:
         return cls(name, parse_definition(name, text))
 
     def _check(self, name: str, seen: set) -> None:
@@ -370,3 +370,77 @@ def stamp_ns(msg: dict) -> int | None:
     st = header["stamp"]
     ns = int(st.get("sec", 0)) * 1_000_000_000 + int(st.get("nanosec", st.get("nsec", 0)))
     return ns if ns > 0 else None
+
+
+def same_layout(mt: MessageType, type_name: str) -> bool:
+    """Whether ``mt`` has exactly the wire layout of our definition of ``type_name``."""
+    ours = MessageType.from_definition(type_name, DEFINITIONS[type_name])
+
+    def layout(m: MessageType, name: str):
+        return [(f.name, f.array, f.length, f.type if f.type in PRIMITIVES or f.type == "string"
+                 else layout(m, f.type)) for f in m.types[name]]
+
+    try:
+        return layout(mt, mt.name) == layout(ours, ours.name)
+    except KeyError:
+        return False
+
+
+_SCAN_HEAD = struct.Struct("<iII")
+_SCAN_FLOATS = struct.Struct("<7f")
+
+
+def decode_laser_scan_fast(payload) -> tuple[int, float, float, np.ndarray]:
+    """``(stamp_ns, angle_min, angle_increment, ranges)`` of a little-endian LaserScan payload
+    (the layout of ``DEFINITIONS[LASER_SCAN]``, checked with :func:`same_layout`)."""
+    if len(payload) < 16 or payload[0] != 0 or payload[1] != 1:
+        raise DecodeError("not a little-endian CDR LaserScan")
+    try:
+        sec, nsec, n = _SCAN_HEAD.unpack_from(payload, 4)
+        pos = 16 + n
+        pos += (-(pos - 4)) % 4
+        floats = _SCAN_FLOATS.unpack_from(payload, pos)
+        pos += 28
+        (count,) = struct.unpack_from("<I", payload, pos)
+        pos += 4
+        if pos + 4 * count > len(payload):
+            raise DecodeError("ranges run past the payload")
+        ranges = np.frombuffer(payload, dtype="<f4", count=count, offset=pos)
+    except struct.error as exc:
+        raise DecodeError(f"payload does not match LaserScan: {exc}") from None
+    return sec * 1_000_000_000 + nsec, floats[0], floats[2], ranges
+
+
+_AUDIO_ARRAYS = (("float32_data", "<f4", 4), ("int32_data", "<i4", 4), ("int24_data", "<i4", 4),
+                 ("int16_data", "<i2", 2), ("int8_data", "i1", 1))
+
+
+def decode_audio_stamped_fast(payload) -> tuple[int, str, np.ndarray, int, int]:
+    """``(stamp_ns, array name, samples, channels, rate)`` of a little-endian AudioStamped payload
+    with the layout of ``DEFINITIONS[AUDIO_STAMPED]`` (checked with :func:`same_layout`); the
+    samples are the first non-empty typed array (``uint8_data`` as ``"uint8_data"``)."""
+    if len(payload) < 16 or payload[0] != 0 or payload[1] != 1:
+        raise DecodeError("not a little-endian CDR AudioStamped")
+    try:
+        sec, nsec, n = _SCAN_HEAD.unpack_from(payload, 4)
+        pos = 16 + n
+        found = None
+        for name, dt, size in _AUDIO_ARRAYS + (("uint8_data", "u1", 1),):
+            pos += (-(pos - 4)) % 4
+            (count,) = struct.unpack_from("<I", payload, pos)
+            pos += 4
+            if count:
+                pos += (-(pos - 4)) % size
+            end = pos + count * size
+            if end > len(payload):
+                raise DecodeError("audio array runs past the payload")
+            if count and found is None:
+                found = (name, np.frombuffer(payload, dtype=dt, count=count, offset=pos))
+            pos = end
+        pos += (-(pos - 4)) % 4
+        _fmt, channels, rate, _chunk = struct.unpack_from("<iiii", payload, pos)
+    except struct.error as exc:
+        raise DecodeError(f"payload does not match AudioStamped: {exc}") from None
+    if found is None:
+        return sec * 1_000_000_000 + nsec, "", np.zeros(0), channels, rate
+    return sec * 1_000_000_000 + nsec, found[0], found[1], channels, rate

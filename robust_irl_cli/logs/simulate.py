@@ -176,8 +176,8 @@ class _Channels:
 
 def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None) -> dict:
     """Simulate the expert and write its log to ``out``; returns a summary (counts, times)."""
-    from mcap.writer import CompressionType, Writer
     import mcap
+    from mcap.writer import CompressionType, Writer
 
     domain = build_domain(cfg.domain)
     n_epochs = cfg.simulate.epochs if epochs is None else int(epochs)

@@ -1,0 +1,154 @@
+"""Benchmark: `rirl ingest` against bare iteration with the `mcap` library, and its peak memory.
+
+A patrol log of N minutes (default 30 and 120) with sound intensity (std_msgs/Float32) at
+100 Hz, raw audio (int16 PCM, 16 kHz, 512-sample chunks) and LaserScan (360 beams) at 30 Hz
+is simulated once into --workdir (reused when present). Then, each in a fresh process
+(so that the peak RSS is the measurement's own):
+
+* ``bare-stream``: the mcap package's non-seeking StreamReader in file order, CRCs on,
+  counting message records (what our reader builds on);
+* ``bare-seeking``: ``make_reader(...).iter_messages()`` (the indexed reader, log-time
+  order, the library's default way to iterate);
+* ``ingest-intensity``: the whole ingest (decode, epochs, per-epoch fits, LaserScan
+  background subtraction and clustering, artifacts) from the Float32 topic;
+* ``ingest-audio``: the same from the raw audio chunks.
+
+Printed: wall time, messages/s, peak RSS, and the ratios ingest / bare, plus the machine.
+
+    python benchmarks/bench_ingest.py [--minutes 30 120] [--jobs 1] [--workdir DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+OVERRIDES = [
+    "sound.sample_rate_hz=100", "sound.coverage=1.0", "sound.raw_audio=true",
+    "range.laser_scan=true", "range.rate_hz=30", "simulate.epoch_seconds=2.0",
+]
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
+    t0 = time.perf_counter()
+    if kind == "bare-stream":
+        from mcap.records import Message
+        from mcap.stream_reader import StreamReader
+
+        with open(log, "rb") as fh:
+            n = sum(1 for r in StreamReader(fh, validate_crcs=True).records if isinstance(r, Message))
+    elif kind == "bare-seeking":
+        from mcap.reader import make_reader
+
+        with open(log, "rb") as fh:
+            n = sum(1 for _ in make_reader(fh, validate_crcs=True).iter_messages())
+    else:
+        from robust_irl_cli.cache import Cache
+        from robust_irl_cli.config import load_config
+        from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
+
+        source = "audio" if kind == "ingest-audio" else "intensity"
+        cfg = load_config(ROOT / "configs" / "patrol.yaml", OVERRIDES + [f"ingest.sound_source={source}"])
+        entry = ingest_logs([log], cfg, Cache(cache), force=True, jobs=jobs)
+        res = load_ingest(entry)
+        n = res.meta["sources"][0]["health"]["messages_read"]
+        table_bytes = (Path(entry) / "epochs.csv").stat().st_size
+        samples_bytes = (Path(entry) / "samples.npz").stat().st_size
+    wall = time.perf_counter() - t0
+    out = {"kind": kind, "seconds": wall, "messages": n,
+           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    if kind.startswith("ingest"):
+        out.update(table_bytes=table_bytes, samples_bytes=samples_bytes)
+    return out
+
+
+def _measure(kind: str, log: Path, cache: Path, jobs: int) -> dict:
+    res = subprocess.run(
+        [sys.executable, __file__, "--child", kind, str(log), str(cache), str(jobs)],
+        capture_output=True, text=True, check=True, cwd=ROOT,
+    )
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _machine() -> str:
+    import mcap
+    import numpy
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError):
+        mem = float("nan")
+    return (f"{cpu}, {os.cpu_count()} CPUs, {mem:.1f} GiB RAM, {platform.system()} {platform.release()}, "
+            f"Python {platform.python_version()}, numpy {numpy.__version__}, mcap {mcap.__version__}")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--minutes", type=int, nargs="+", default=[30, 120])
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "rirl-bench-ingest")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per measurement (the best is kept)")
+    args = ap.parse_args(argv)
+    args.workdir.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {_machine()}")
+    print(f"log: patrol, Float32 intensity 100 Hz + int16 audio 16 kHz/512 + LaserScan 360 beams 30 Hz; "
+          f"ingest --jobs {args.jobs}")
+    rows = []
+    for minutes in args.minutes:
+        epochs = int(minutes * 60 / 2.0)
+        log = args.workdir / f"patrol_{minutes}min.mcap"
+        if not log.exists():
+            from robust_irl_cli.config import load_config
+            from robust_irl_cli.logs.simulate import write_log
+
+            t = time.perf_counter()
+            write_log(load_config(ROOT / "configs" / "patrol.yaml", OVERRIDES), 0, log, epochs=epochs)
+            print(f"simulated {log} ({log.stat().st_size / 2**20:.0f} MiB) in {time.perf_counter() - t:.1f} s")
+        results = {}
+        for kind in ("bare-stream", "bare-seeking", "ingest-intensity", "ingest-audio"):
+            best = min((_measure(kind, log, args.workdir / "cache", args.jobs) for _ in range(args.repeat)),
+                       key=lambda r: r["seconds"])
+            results[kind] = best
+        rows.append((minutes, log.stat().st_size, results))
+        print(f"\n{minutes} min ({epochs} epochs, {log.stat().st_size / 2**20:.0f} MiB, "
+              f"{results['bare-stream']['messages']} messages)")
+        print(f"  {'measurement':<18}{'seconds':>9}{'msg/s':>11}{'peak RSS MiB':>14}")
+        for kind, r in results.items():
+            print(f"  {kind:<18}{r['seconds']:>9.2f}{r['messages'] / r['seconds']:>11.0f}{r['peak_rss_mb']:>14.0f}")
+        for kind in ("ingest-intensity", "ingest-audio"):
+            r = results[kind]
+            print(f"  {kind}: {r['seconds'] / results['bare-stream']['seconds']:.2f}x bare-stream, "
+                  f"{r['seconds'] / results['bare-seeking']['seconds']:.2f}x bare-seeking; "
+                  f"epochs.csv {r['table_bytes'] / 2**20:.2f} MiB, samples.npz {r['samples_bytes'] / 2**20:.1f} MiB")
+    if len(rows) >= 2:
+        (m0, _, r0), (m1, _, r1) = rows[0], rows[-1]
+        for kind in ("ingest-intensity", "ingest-audio"):
+            grow = r1[kind]["peak_rss_mb"] - r0[kind]["peak_rss_mb"]
+            art = (r1[kind]["table_bytes"] + r1[kind]["samples_bytes"]
+                   - r0[kind]["table_bytes"] - r0[kind]["samples_bytes"]) / 2**20
+            print(f"\npeak RSS growth {m0} -> {m1} min, {kind}: {grow:+.0f} MiB "
+                  f"(the artifacts themselves grow by {art:.0f} MiB)")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 6 and sys.argv[1] == "--child":
+        print(json.dumps(_child(sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5]))))
+    else:
+        main()
