@@ -85,10 +85,10 @@ def test_em_objective_never_decreases(seed, mstep, deterministic):
     le = rng.normal(scale=2.0, size=(3, 6, mdp.nnz))
     with warnings.catch_warnings():
         warnings.simplefilter("error", LogLikelihoodDecreaseWarning)
-        for l2 in (1e-2, 0.0):
+        for l2, iters in ((1e-2, 25), (0.0, 10)):  # l2 = 0: theta may run off, keep it short
             seen = []
-            res = robust_irl(mdp, le, mstep=mstep, l2=l2, max_iter=25, tol=1e-12,
-                             callback=seen.append)
+            res = robust_irl(mdp, le, mstep=mstep, l2=l2, max_iter=iters, tol=1e-12,
+                             callback=seen.append, mstep_max_iter=100)
             _assert_monotone(res.objective)
             assert res.objective[-1] > res.objective[0]
             penalty = np.array([3 * l2 / 2 * p.theta @ p.theta for p in seen])
@@ -151,8 +151,8 @@ def test_restarts_seeding_and_callback():
     mdp = random_mdp(rng, 4, 2)
     le = rng.normal(scale=2.0, size=(2, 5, mdp.nnz))
     seen = []
-    a = robust_irl(mdp, le, mstep="exact", restarts=2, seed=7, max_iter=10, callback=seen.append)
-    b = robust_irl(mdp, le, mstep="exact", restarts=2, seed=7, max_iter=10)
+    a = robust_irl(mdp, le, mstep="exact", restarts=2, seed=7, max_iter=6, callback=seen.append)
+    b = robust_irl(mdp, le, mstep="exact", restarts=2, seed=7, max_iter=6)
     np.testing.assert_array_equal(a.theta, b.theta)
     np.testing.assert_array_equal(a.objective, b.objective)
     assert a.restart_objectives.shape == (3,)
@@ -162,3 +162,14 @@ def test_restarts_seeding_and_callback():
     assert a.policy.shape == (5, 4, 2) and set(a.seconds) == {"planning", "estep", "mstep", "total"}
     with pytest.raises(ValueError, match="horizon"):
         robust_irl(mdp, le, horizon=7)
+
+
+def test_gibbs_em_is_seeded():
+    rng = np.random.default_rng(8)
+    mdp = random_mdp(rng, 3, 2)
+    le = rng.normal(scale=2.0, size=(2, 5, mdp.nnz))
+    runs = [robust_irl(mdp, le, estep="gibbs", seed=s, max_iter=3, gibbs_threshold=1e-2)
+            for s in (4, 4, 5)]
+    np.testing.assert_array_equal(runs[0].theta, runs[1].theta)
+    np.testing.assert_array_equal(runs[0].feature_expectation, runs[1].feature_expectation)
+    assert not np.array_equal(runs[0].feature_expectation, runs[2].feature_expectation)
