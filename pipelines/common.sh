@@ -42,6 +42,8 @@ parse_args() {
   mkdir -p "$OUT/logs" "$OUT/results"
   OUT=$(cd "$OUT" && pwd)
   [ -n "$CACHE" ] || CACHE="$OUT/cache"
+  # files a killed run was still writing (complete ones were renamed into place)
+  find "$OUT/logs" "$OUT/results" -name '*.tmp.*' -delete
   export OUT CACHE FAST ROOT
 }
 

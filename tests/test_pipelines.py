@@ -1,0 +1,69 @@
+"""The sweeps in pipelines/: the --fast noise sweep runs, is the same with --jobs 1 and 2,
+and resumes after a kill, recomputing only what is missing."""
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SWEEP = ROOT / "pipelines" / "noise_sweep.sh"
+
+
+def _run(out: Path, jobs: int) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", str(SWEEP), "--fast", "--jobs", str(jobs), "--out", str(out)],
+                          capture_output=True, text=True, timeout=900, cwd=ROOT)
+
+
+def _done(stderr: str) -> list[str]:
+    return [ln.split()[1] for ln in stderr.splitlines() if ln.startswith("done ")]
+
+
+@pytest.fixture(scope="module")
+def two_jobs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep2")
+    res = _run(out, 2)
+    assert res.returncode == 0, res.stderr[-2000:]
+    return out, res
+
+
+def test_fast_noise_sweep_reports_every_point(two_jobs):
+    out, res = two_jobs
+    points = (out / "noise_sweep.points").read_text().splitlines()
+    assert len(points) == len(set(_done(res.stderr))) == len(list((out / "results").glob("*.json")))
+    table = (out / "report" / "ile_table.csv").read_text()
+    assert table.startswith("domain,observation,estep,method,noise,n_seeds,ile_mean")
+    assert "hallway-patrol" in table and "drone-corridor" in table
+
+
+def test_one_job_gives_the_same_table_as_two(two_jobs, tmp_path):
+    out, _ = two_jobs
+    res = _run(tmp_path, 1)
+    assert res.returncode == 0, res.stderr[-2000:]
+    for name in ("ile_table.csv", "evd_table.csv", "agreement_table.csv"):
+        assert (tmp_path / "report" / name).read_bytes() == (out / "report" / name).read_bytes()
+
+
+def test_a_killed_sweep_resumes_and_recomputes_only_what_is_missing(two_jobs, tmp_path):
+    out, _ = two_jobs
+    proc = subprocess.Popen(["bash", str(SWEEP), "--fast", "--jobs", "1", "--out", str(tmp_path)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            start_new_session=True)
+    deadline = time.time() + 600
+    while time.time() < deadline and len(list((tmp_path / "results").glob("*.json"))) < 3:
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate()
+    finished = {p.stem for p in (tmp_path / "results").glob("*.json")}
+    assert finished, "the sweep finished no point before the kill"
+    res = _run(tmp_path, 1)
+    assert res.returncode == 0, res.stderr[-2000:]
+    again = set(_done(res.stderr))
+    points = (tmp_path / "noise_sweep.points").read_text().splitlines()
+    assert not (again & finished)  # nothing finished before the kill was recomputed
+    assert len(again | finished) == len(points)
+    assert not list((tmp_path / "results").glob("*.tmp.*"))
+    assert (tmp_path / "report" / "ile_table.csv").read_bytes() == (out / "report" / "ile_table.csv").read_bytes()
