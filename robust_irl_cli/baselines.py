@@ -144,9 +144,9 @@ def most_likely_trajectory(
 
     Ties go to the lowest ``s * A + a``. An epoch whose log-emission row is all zeros
     ("no observation") is *skipped*: its pair is ``(-1, -1)`` and it does not enter
-    the counts. The target is then ``L *`` the mean of ``phi`` over the observed
-    epochs of all windows (so it stays a count over L epochs, as the M-step with
-    horizon L expects). The start distribution is the empirical one over the windows
+    the counts. The target is then ``H *`` the mean of ``phi`` over the observed
+    epochs of all windows (a count over H epochs, as the M-step with horizon H
+    expects; ``horizon`` H defaults to the window length L). The start distribution is the empirical one over the windows
     whose epoch 0 was observed (``mdp.initial`` if none was).
     """
     le, _ = support_log_emissions(mdp, log_emissions)
@@ -160,7 +160,7 @@ def most_likely_trajectory(
     states = np.where(observed, best // mdp.num_actions, -1)
     actions = np.where(observed, best % mdp.num_actions, -1)
     phi = mdp.features[best // mdp.num_actions, best % mdp.num_actions]  # (W, L, K)
-    target = length * phi[observed].mean(axis=0)
+    target = horizon * phi[observed].mean(axis=0)
     starts = states[observed[:, 0], 0]
     p0 = empirical_start(mdp, starts) if starts.size else mdp.initial
     fit = maxent_irl(mdp, target, horizon, l2=l2, start_distribution=p0, **maxent_kwargs)
