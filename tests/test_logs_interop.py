@@ -72,7 +72,7 @@ def test_simulated_log_reads_in_rosbags_and_mcap_ros2(tmp_path):
 
     with open(log, "rb") as fh:
         n = 0
-        for _, ch, m, dec in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        for _, ch, _m, dec in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             if ch.topic == "/rirl/audio":
                 pcm = np.asarray(dec.audio.audio_data.int16_data, dtype=np.float64) / 32768
                 assert len(pcm) == cfg.sound.audio_chunk and np.mean(pcm * pcm) >= 0

@@ -13,7 +13,13 @@ from robust_irl_cli.cache import Cache
 from robust_irl_cli.config import load_config
 from robust_irl_cli.domains import build_domain
 from robust_irl_cli.logs.ingest import ingest_logs, last_status, load_ingest
-from robust_irl_cli.logs.simulate import expert_policy, expert_run, motion_loudness, motion_types, write_log
+from robust_irl_cli.logs.simulate import (
+    expert_policy,
+    expert_run,
+    motion_loudness,
+    motion_types,
+    write_log,
+)
 from robust_irl_cli.sound import expected_fit_params
 
 
@@ -125,13 +131,10 @@ def test_same_seed_same_bytes_and_cache_hit(tmp_path):
 
 def test_seed_changes_only_what_it_should(tmp_path):
     """Turning raw audio on does not change the trajectory or the intensity samples."""
-    cfg1 = load_config("configs/corridor.yaml")
-    cfg2 = load_config("configs/corridor.yaml", ["sound.raw_audio=true"])
     _, _, _, r1 = _run(tmp_path, "corridor", [], 40, seed=9, name="x.mcap")
     cfg = load_config("configs/corridor.yaml", ["sound.raw_audio=true"])
     log = tmp_path / "y.mcap"
     write_log(cfg, 9, log, epochs=40)
     r2 = load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "c2")))
-    assert cfg1 != cfg2
     assert (r1.epochs["true_state"] == r2.epochs["true_state"]).all()
     assert np.array_equal(r1.sound_intensity, r2.sound_intensity)

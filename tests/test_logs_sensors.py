@@ -40,6 +40,10 @@ def test_laser_scan_sightings_track_the_body(tmp_path):
     truth = _true_positions(cfg, res, _flat_rows(res.range_offsets), res.range_tau)
     err = np.hypot(*(res.range_xy - truth).T)
     assert np.median(err) < 0.05 and np.quantile(err, 0.95) < 0.15
+    # one body, one sighting per scan (also when it stands on the scan's seam, due west)
+    rows = _flat_rows(res.range_offsets)
+    scan_index = rows * 1000 + np.rint(res.range_tau * cfg.simulate.epoch_seconds * cfg.range.rate_hz)
+    assert np.unique(scan_index).size == n
     # the per-epoch summary is the mean sighting and its mean time
     df = res.epochs
     i = int(np.flatnonzero(df["n_range"].to_numpy() > 1)[0])
@@ -83,3 +87,47 @@ def test_raw_audio_encodes_the_intensity(tmp_path):
     pa = res_a.epochs[["a", "b", "c"]].to_numpy()
     pf = res_f.epochs[["a", "b", "c"]].to_numpy()
     assert np.allclose(pa, pf, rtol=0.05, atol=0.05 * np.abs(pf[:, 2:3]))
+
+
+def test_audio_with_another_definition_goes_through_the_generic_decoder(tmp_path):
+    """Same wire layout, other field names (an older Audio.msg): decoded from the file's own
+    definition, to the same intensities as the fast path."""
+    from mcap.writer import Writer
+
+    from robust_irl_cli.logs import ros2
+    from robust_irl_cli.logs.mcap_read import scan_log
+
+    cfg = load_config("configs/corridor.yaml", ["sound.raw_audio=true", "ingest.sound_source=audio"])
+    log = tmp_path / "a.mcap"
+    write_log(cfg, 1, log, epochs=10)
+    variant = ros2.DEFINITIONS[ros2.AUDIO_STAMPED].replace("AudioData audio_data", "AudioData samples")
+    assert variant != ros2.DEFINITIONS[ros2.AUDIO_STAMPED]
+    copy = tmp_path / "variant.mcap"
+    with open(copy, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        ids = {}
+
+        def on_channel(ch, schema):
+            data = variant.encode() if ch.topic == "/rirl/audio" else schema.data
+            sid = w.register_schema(schema.name, schema.encoding, data)
+            ids[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sid)
+            return lambda t, pt, payload: w.add_message(ids[ch.id], t, bytes(payload), pt)
+
+        scan_log(log, on_channel)
+        w.finish()
+    a = load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "c")))
+    b = load_ingest(ingest_logs([copy], cfg, Cache(tmp_path / "c")))
+    assert a.path != b.path and len(a.sound_intensity) > 100
+    assert np.array_equal(a.sound_intensity, b.sound_intensity)
+    assert np.array_equal(a.sound_tau, b.sound_tau)
+
+
+def test_jobs_do_not_change_the_artifacts(tmp_path):
+    cfg = load_config("configs/patrol.yaml", ["range.laser_scan=true"])
+    log = tmp_path / "l.mcap"
+    write_log(cfg, 4, log, epochs=120)
+    e1 = ingest_logs([log], cfg, Cache(tmp_path / "c1"), jobs=1)
+    e2 = ingest_logs([log], cfg, Cache(tmp_path / "c2"), jobs=2)
+    for name in ("epochs.csv", "samples.npz", "meta.json"):
+        assert (e1 / name).read_bytes() == (e2 / name).read_bytes(), name

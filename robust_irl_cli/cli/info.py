@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -14,7 +14,7 @@ from .common import JsonOption, SetOption, load, print_json
 def info(
     logs: Annotated[list[Path], typer.Argument(help="MCAP log files.", show_default=False)],
     config: Annotated[
-        Optional[Path], typer.Option("--config", help="Config whose topic names to check (default: the simulator's).")
+        Path | None, typer.Option("--config", help="Config whose topic names to check (default: the simulator's).")
     ] = None,
     set_: SetOption = None,
     json_: JsonOption = False,

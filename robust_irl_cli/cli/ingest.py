@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -15,12 +15,16 @@ def ingest(
     config: Annotated[Path, typer.Option("--config", help="The experiment config (YAML).", show_default=False)],
     set_: SetOption = None,
     out: Annotated[
-        Optional[Path], typer.Option("--out", "-o", help="Also copy the artifacts into this directory.")
+        Path | None, typer.Option("--out", "-o", help="Also copy the artifacts into this directory.")
     ] = None,
     cache_dir: Annotated[
-        Optional[Path], typer.Option("--cache-dir", help="Cache root (default: $RIRL_CACHE_DIR or ./.rirl-cache).")
+        Path | None, typer.Option("--cache-dir", help="Cache root (default: $RIRL_CACHE_DIR or ./.rirl-cache).")
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Recompute even if the cache has the result.")] = False,
+    jobs: Annotated[
+        int, typer.Option("--jobs", "-j", min=1, help="Worker processes for the fits and scan extraction "
+                          "(results are identical whatever this is).")
+    ] = 1,
     json_: JsonOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only errors on stderr.")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Per-log details on stderr.")] = False,
@@ -37,7 +41,8 @@ def ingest(
             typer.echo(f"ingest: {msg}", err=True)
 
     with user_errors():
-        entry = ingest_logs(logs, cfg, Cache(cache_dir), force=force, progress=say if verbose or not quiet else None)
+        entry = ingest_logs(logs, cfg, Cache(cache_dir), force=force, progress=say if verbose or not quiet else None,
+                             jobs=jobs)
         status = last_status()
         result = load_ingest(entry)
         meta = result.meta

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -13,9 +13,9 @@ from .common import ConfigArg, JsonOption, SetOption, load, print_json, user_err
 def simulate(
     config: ConfigArg,
     out: Annotated[Path, typer.Option("--out", "-o", help="Where to write the log (.mcap).")],
-    seed: Annotated[Optional[int], typer.Option("--seed", help="Random seed (default: simulate.seed).", min=0)] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Random seed (default: simulate.seed).", min=0)] = None,
     epochs: Annotated[
-        Optional[int], typer.Option("--epochs", help="Decision epochs (default: simulate.epochs).", min=1)
+        int | None, typer.Option("--epochs", help="Decision epochs (default: simulate.epochs).", min=1)
     ] = None,
     set_: SetOption = None,
     json_: JsonOption = False,

@@ -175,9 +175,10 @@ class _Channels:
 
 
 def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None) -> dict:
-    """Simulate the expert and write its log to ``out``; returns a summary (counts, times)."""
-    import mcap
-    from mcap.writer import CompressionType, Writer
+    """Simulate the expert and write its log to ``out``; returns a summary (counts, times).
+
+    The log is written to ``out.part`` and renamed into place when complete."""
+    import yaml
 
     domain = build_domain(cfg.domain)
     n_epochs = cfg.simulate.epochs if epochs is None else int(epochs)
@@ -190,27 +191,38 @@ def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None
             raise ConfigError(f"simulate.start_state: no state {cfg.simulate.start_state!r} "
                               f"(e.g. {', '.join(names[:4])}, ...)")
         start = names.index(cfg.simulate.start_state)
-    streams = np.random.SeedSequence(int(seed)).spawn(5)
-    rng_traj, rng_sound, rng_audio, rng_range, rng_scan = (np.random.default_rng(s) for s in streams)
+    rng_traj = np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(5)[0])
     policy = expert_policy(domain, cfg)
     states, actions = expert_run(domain, policy, n_epochs, start, rng_traj)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    resolved = to_mapping(cfg)
+    resolved["simulate"]["seed"] = int(seed)
+    resolved["simulate"]["epochs"] = n_epochs
+    config_text = yaml.safe_dump(resolved, sort_keys=False)
+    tmp = out.with_name(out.name + ".part")
+    try:
+        summary = _write(tmp, cfg, seed, domain, states, actions, n_epochs, config_text)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    tmp.replace(out)
+    return {"path": str(out), "domain": domain.name, **summary}
+
+
+def _write(tmp: Path, cfg: Config, seed: int, domain: Domain, states: np.ndarray, actions: np.ndarray,
+           n_epochs: int, config_text: str) -> dict:
+    counts: dict[str, int] = {}
+    import mcap
+    from mcap.writer import CompressionType, Writer
 
     d = cfg.simulate.epoch_seconds
     d_ns = int(round(d * NS))
     t0 = int(round(cfg.simulate.start_time * NS))
     mdp, g = domain.mdp, domain.geometry
     frame = cfg.simulate.frame_id
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    counts: dict[str, int] = {}
-
-    resolved = to_mapping(cfg)
-    resolved["simulate"]["seed"] = int(seed)
-    resolved["simulate"]["epochs"] = n_epochs
-    import yaml
-
-    config_text = yaml.safe_dump(resolved, sort_keys=False)
-    tmp = out.with_name(out.name + ".part")
+    rng_sound, rng_audio, rng_range, rng_scan = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(5)[1:])
     with open(tmp, "wb") as fh:
         writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library=f"rirl {__version__} (python mcap {mcap.__version__})")
@@ -319,9 +331,7 @@ def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None
         writer.add_attachment(t0, t0, "config.yaml", "application/yaml", config_text.encode())
         writer.finish()
         counts = {topic: ch.seq[cid] for topic, cid in ch.ids.items()}
-    tmp.replace(out)
-    return {"path": str(out), "epochs": n_epochs, "seed": int(seed), "messages": counts,
-            "duration_s": n_epochs * d, "domain": domain.name}
+    return {"epochs": n_epochs, "seed": int(seed), "messages": counts, "duration_s": n_epochs * d}
 
 
 class _ScanSetup:
