@@ -49,6 +49,7 @@ parse_args() {
 
 # run_point DOMAIN NOISE SEED ESTEP OBSERVATION LIKELIHOOD THRESHOLD EPOCHS WINDOW METHODS...
 run_point() {
+  set -euo pipefail  # exported functions run in a fresh bash, without the caller's options
   local domain=$1 noise=$2 seed=$3 estep=$4 obs=$5 lik=$6 thr=$7 epochs=$8 window=$9
   shift 9
   local config="$ROOT/configs/$domain.yaml"
@@ -59,13 +60,21 @@ run_point() {
   local result="$OUT/results/$name.json"
   [ -s "$result" ] && return 0
   if [ ! -s "$log" ]; then
-    rirl simulate "$config" --seed "$seed" --out "$log.tmp.$$" "${sets[@]}" -q >/dev/null
+    if ! rirl simulate "$config" --seed "$seed" --out "$log.tmp.$$" "${sets[@]}" -q >/dev/null; then
+      rm -f "$log.tmp.$$"
+      echo "failed $name (simulate)" >&2
+      return 1
+    fi
     mv -f "$log.tmp.$$" "$log"
   fi
   local methods=()
   for m in "$@"; do methods+=(--method "$m"); done
-  rirl learn "$log" --config "$config" "${sets[@]}" --estep "$estep" --observation "$obs" \
-    "${methods[@]}" --cache-dir "$CACHE" --json -q > "$result.tmp.$$"
+  if ! rirl learn "$log" --config "$config" "${sets[@]}" --estep "$estep" --observation "$obs" \
+      "${methods[@]}" --cache-dir "$CACHE" --json -q > "$result.tmp.$$"; then
+    rm -f "$result.tmp.$$"
+    echo "failed $name (learn)" >&2
+    return 1
+  fi
   mv -f "$result.tmp.$$" "$result"
   echo "done $name" >&2
 }

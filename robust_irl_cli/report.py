@@ -31,15 +31,16 @@ def _is_result(obj) -> bool:
 
 
 def _load_json(path: Path):
+    """The parsed file, or ``None`` if it is not readable JSON (the caller says so)."""
     try:
         return json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{path}: not a readable JSON file ({exc.__class__.__name__})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
 
 
 def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]:
     """All results under ``paths``; returns ``(results, skipped)`` where ``skipped`` lists the
-    JSON files that hold no result (said, not silently dropped)."""
+    JSON files that hold no result, and why (said, not silently dropped)."""
     results, skipped, seen = [], [], set()
     for raw in paths:
         p = Path(raw)
@@ -52,8 +53,10 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
             obj = _load_json(f)
             found = [obj] if _is_result(obj) else (
                 [o for o in obj if _is_result(o)] if isinstance(obj, list) else [])
-            if not found:
-                skipped.append(str(f))
+            if obj is None:
+                skipped.append(f"{f} (not readable JSON)")
+            elif not found:
+                skipped.append(f"{f} (no learn result in it)")
             for r in found:
                 key = _identity(r)
                 if key not in seen:

@@ -34,7 +34,7 @@ def report(
         summary = write_report(results, out, fmt)
     if not quiet:
         for f in summary["skipped"]:
-            typer.echo(f"report: skipped {f} (no learn result in it)", err=True)
+            typer.echo(f"report: skipped {f}", err=True)
         typer.echo(f"report: {summary['results']} results, {len(summary['plots'])} plots in {out}", err=True)
     if json_:
         print_json({"results": summary["results"], "skipped": summary["skipped"],
