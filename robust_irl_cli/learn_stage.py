@@ -212,7 +212,8 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
                           lambda tmp, d=data, o=outcome, r=result: _write(tmp, domain, cfg, d, o, r),
                           version=VERSION, config=part, seed=cfg.learn.seed, inputs=[input_key],
                           force=force)
-        out.append((result, entry, False))
+        # another process may have published the entry first: report what the cache holds
+        out.append((json.loads((entry / "result.json").read_text()), entry, False))
     return out
 
 
@@ -236,7 +237,8 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "sound_likelihood": cfg.sound.likelihood,
         "noise_std_config": cfg.sound.noise_std,
         "noise_std_estimated": _json_float(data.info["pooled_noise_std"]),
-        "gibbs_threshold": cfg.learn.gibbs_threshold if cfg.learn.estep == "gibbs" else None,
+        "gibbs_threshold": cfg.learn.gibbs_threshold
+        if outcome.method == "robust" and cfg.learn.estep == "gibbs" else None,
         "l2": cfg.learn.l2,
         "seed": cfg.learn.seed,
         "log_seeds": _log_seeds(ing.meta),
