@@ -37,7 +37,23 @@ from .observation import (
 from .planning import soft_backup, value_iteration
 from .schema import to_mapping
 
-STAGE, VERSION = "learn", "1"
+STAGE = "learn"
+# The code that computes a result is part of its cache key: a changed algorithm must not be
+# answered from the cache. The version is "2-" and a hash of these modules' source.
+_CODE = ("mdp", "planning", "maxent", "estep", "gibbs", "em", "baselines", "observation",
+         "sound", "metrics", "learning", "learn_stage")
+
+
+def _code_version() -> str:
+    import importlib
+
+    h = hashlib.sha256()
+    for name in _CODE:
+        h.update(Path(importlib.import_module(f"robust_irl_cli.{name}").__file__).read_bytes())
+    return "2-" + h.hexdigest()[:16]
+
+
+VERSION = _code_version()
 
 
 class LearningData(NamedTuple):
