@@ -140,7 +140,7 @@ def _prepare(mdp, policy, log_emissions, initial) -> _Prepared:
 
 
 class _Support(NamedTuple):
-    """Flat support arrays and the scatter matrix onto next states (internal)."""
+    """Flat support arrays and the sums over them (internal)."""
 
     rows: np.ndarray  # (nnz,) row s*A+a
     s_next: np.ndarray  # (nnz,)
@@ -149,6 +149,15 @@ class _Support(NamedTuple):
     row_len: np.ndarray  # (S*A,) nonzeros per row, all >= 1
     to_next: sp.csr_array  # (nnz, S) indicator of s'[j]
     to_row: sp.csr_array  # (nnz, S*A) indicator of row[j]
+    by_next: np.ndarray  # support indices sorted by s' (stable)
+    next_starts: np.ndarray  # where each nonempty s' segment starts in ``by_next``
+    next_states: np.ndarray  # the s' of each nonempty segment
+
+
+# Below this many elements a (W, nnz) array is summed with np.add.reduceat, above it with
+# a sparse product (scipy's per-call overhead is ~30 us; reduceat along axis 1 is slower
+# per element). Both give the same sums up to rounding.
+_SMALL = 16_384
 
 
 def _support(mdp: TabularMDP) -> _Support:
@@ -159,33 +168,51 @@ def _support(mdp: TabularMDP) -> _Support:
     to_next = sp.csr_array(
         (np.ones(nnz), (np.arange(nnz), s_next)), shape=(nnz, mdp.num_states)
     )
+    order = np.argsort(s_next, kind="stable")
+    sorted_next = s_next[order]
+    first = np.flatnonzero(np.r_[True, sorted_next[1:] != sorted_next[:-1]])
     return _Support(rows, s_next, np.log(t.data), t.indptr, np.diff(t.indptr), to_next,
-                    _row_indicator(t))
+                    _row_indicator(t), order, first, sorted_next[first])
+
+
+def _sum_rows(sup: _Support, x: np.ndarray) -> np.ndarray:
+    """``out[w, r] = sum_{j in CSR row r} x[w, j]``: ``(W, nnz) -> (W, S*A)``."""
+    if x.size <= _SMALL:
+        return np.add.reduceat(x, sup.indptr[:-1], axis=1)
+    return x @ sup.to_row
+
+
+def _sum_next(sup: _Support, x: np.ndarray) -> np.ndarray:
+    """``out[w, s'] = sum_{j: s'[j] = s'} x[w, j]``: ``(W, nnz) -> (W, S)``."""
+    if x.size <= _SMALL:
+        out = np.zeros((x.shape[0], sup.to_next.shape[1]))
+        out[:, sup.next_states] = np.add.reduceat(x[:, sup.by_next], sup.next_starts, axis=1)
+        return out
+    return x @ sup.to_next
 
 
 def _row_indicator(t: sp.csr_array) -> sp.csr_array:
     """``(nnz, rows)`` indicator of each stored entry's CSR row: ``x @ it`` sums rows
-    (a sparse product is much faster than ``np.add.reduceat`` along axis 1)."""
+    (for large arrays a sparse product is faster than ``np.add.reduceat`` along axis 1)."""
     nnz, n_rows = t.nnz, t.shape[0]
     rows = np.repeat(np.arange(n_rows), np.diff(t.indptr))
     return sp.csr_array((np.ones(nnz), (np.arange(nnz), rows)), shape=(nnz, n_rows))
 
 
-def _row_logsumexp(values: np.ndarray, to_row: sp.csr_array) -> np.ndarray:
-    """``log sum_{j in row r} exp(values[..., j])`` for the CSR rows of ``to_row``'s
-    indicator ``(nnz, rows)``; ``values (..., nnz) -> (..., rows)``."""
+def _row_logsumexp(sup: _Support, values: np.ndarray) -> np.ndarray:
+    """``log sum_{j in CSR row r} exp(values[..., j])``: ``(..., nnz) -> (..., S*A)``."""
     m = np.max(values, axis=-1, keepdims=True)
     m = np.where(np.isfinite(m), m, 0.0)
     flat = np.exp(values - m).reshape(-1, values.shape[-1])
-    sums = np.asarray(flat @ to_row).reshape(values.shape[:-1] + (to_row.shape[1],))
+    sums = _sum_rows(sup, flat).reshape(values.shape[:-1] + (len(sup.row_len),))
     return _log(sums) + m
 
 
 def last_epoch_log_factor(mdp: TabularMDP, log_e_last: np.ndarray) -> np.ndarray:
     """``log f_{L-1}(s,a) = log sum_s' T(s'|s,a) e_{L-1}(s,a,s')`` as ``(W, S*A)``
     from ``log_e_last (W, nnz)`` (any leading shape: ``(..., nnz) -> (..., S*A)``)."""
-    t = mdp.transitions
-    return _row_logsumexp(np.log(t.data) + log_e_last, _row_indicator(t))
+    sup = _support(mdp)
+    return _row_logsumexp(sup, sup.log_t + log_e_last)
 
 
 def _forward(sup: _Support, prep: _Prepared, mdp: TabularMDP, store: bool = True):
@@ -207,7 +234,7 @@ def _forward(sup: _Support, prep: _Prepared, mdp: TabularMDP, store: bool = True
         shift = _finite_max(terms, i, "forward")
         terms -= shift
         np.exp(terms, out=terms)
-        pred = terms @ sup.to_next  # (W, S): mass arriving in s'
+        pred = _sum_next(sup, terms)  # (W, S): mass arriving in s'
         c = pred.sum(axis=1)  # pi_{i+1}(.|s') sums to 1
         _check_positive(c, i)
         log_pred = _log(pred) - np.log(c)[:, None]
@@ -215,7 +242,7 @@ def _forward(sup: _Support, prep: _Prepared, mdp: TabularMDP, store: bool = True
         loglik += np.log(c) + shift[:, 0]
     if store:
         stored[:, -1] = log_alpha
-    last = log_alpha + last_epoch_log_factor(mdp, le[:, -1])
+    last = log_alpha + _row_logsumexp(sup, sup.log_t + le[:, -1])
     shift = _finite_max(last, length - 1, "forward")
     c = np.exp(last - shift).sum(axis=1)
     loglik += np.log(c) + shift[:, 0]
@@ -278,8 +305,8 @@ def smooth(
     pair = np.repeat(log_alpha[:, -1], sup.row_len, axis=1)
     pair += sup.log_t
     pair += le[:, -1]
-    log_beta = last_epoch_log_factor(mdp, le[:, -1])
-    _pair_posterior(pair, sup.to_row, marg, counts, length - 1)
+    log_beta = _row_logsumexp(sup, sup.log_t + le[:, -1])
+    _pair_posterior(pair, sup, marg, counts, length - 1)
     for i in range(length - 2, -1, -1):
         # log u_{i+1}(s') = log sum_a' pi_{i+1}(a'|s') beta_{i+1}(s',a')
         log_u = _logsumexp_last(log_beta.reshape(w_count, s_count, a_count) + log_pi[i + 1][None])
@@ -288,21 +315,21 @@ def smooth(
         msg += le[:, i]
         pair = np.repeat(log_alpha[:, i], sup.row_len, axis=1)
         pair += msg
-        log_beta = _row_logsumexp(msg, sup.to_row)
-        _pair_posterior(pair, sup.to_row, marg, counts, i)
+        log_beta = _row_logsumexp(sup, msg)
+        _pair_posterior(pair, sup, marg, counts, i)
     marg = marg.reshape(w_count, length, s_count, a_count)
     if not prep.batched:
         return Posterior(marg[0], float(loglik[0]), counts[0])
     return Posterior(marg, loglik, counts)
 
 
-def _pair_posterior(pair: np.ndarray, to_row: sp.csr_array, marg: np.ndarray, counts: np.ndarray,
+def _pair_posterior(pair: np.ndarray, sup: _Support, marg: np.ndarray, counts: np.ndarray,
                     i: int) -> None:
     """From unnormalised log ``P(z_i, s_{i+1}, o)`` on the support ``(W, nnz)`` (overwritten):
     ``marg[:, i] = P(z_i | o)`` (the sum over ``s_{i+1}``) and ``counts += P(z_i, s_{i+1} | o)``."""
     pair -= np.max(pair, axis=1, keepdims=True)
     np.exp(pair, out=pair)
-    node = pair @ to_row  # (W, S*A)
+    node = _sum_rows(sup, pair)  # (W, S*A)
     z = node.sum(axis=1, keepdims=True)
     marg[:, i] = node / z
     pair /= z

@@ -27,8 +27,17 @@ CASES = [(seed, s, a, length, stat)
          for stat in (False, True)]
 
 
+@pytest.fixture(params=["reduceat", "sparse"])
+def summation(request, monkeypatch):
+    """Run a test with each way of summing over the support (small / large arrays)."""
+    import robust_irl_cli.estep as estep
+
+    monkeypatch.setattr(estep, "_SMALL", 10**12 if request.param == "reduceat" else -1)
+    return request.param
+
+
 @pytest.mark.parametrize("seed,s,a,length,stationary", CASES)
-def test_smooth_equals_brute_force(seed, s, a, length, stationary):
+def test_smooth_equals_brute_force(seed, s, a, length, stationary, summation):
     mdp, policy, dense, p0 = _case(seed, s, a, length, stationary)
     marg, ll, trans, _, _ = enumerate_posterior(mdp, policy, dense, p0)
     ss, aa, nn = mdp.support()
@@ -41,7 +50,7 @@ def test_smooth_equals_brute_force(seed, s, a, length, stationary):
         assert abs(log_likelihood(mdp, policy, le, p0) - ll) < 1e-10
 
 
-def test_batched_equals_per_window():
+def test_batched_equals_per_window(summation):
     rng = np.random.default_rng(7)
     mdp = random_mdp(rng, 3, 2)
     policy = random_policy(rng, 3, 2, 4)
