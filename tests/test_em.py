@@ -173,3 +173,16 @@ def test_gibbs_em_is_seeded():
     np.testing.assert_array_equal(runs[0].theta, runs[1].theta)
     np.testing.assert_array_equal(runs[0].feature_expectation, runs[1].feature_expectation)
     assert not np.array_equal(runs[0].feature_expectation, runs[2].feature_expectation)
+
+
+def test_maxent_mstep_can_decrease_the_likelihood_with_stochastic_transitions():
+    # the finding behind mstep="exact": on this random MDP the first MaxEnt M-step
+    # already lowers J, and the monitor says so
+    rng = np.random.default_rng(51)
+    mdp = random_mdp(rng, 4, 2)
+    le = rng.normal(scale=2.0, size=(3, 6, mdp.nnz))
+    with pytest.warns(LogLikelihoodDecreaseWarning):
+        res = robust_irl(mdp, le, mstep="maxent", max_iter=3, tol=1e-12)
+    assert res.objective[1] < res.objective[0]
+    exact = robust_irl(mdp, le, mstep="exact", max_iter=3, tol=1e-12)
+    assert exact.objective[1] >= exact.objective[0]
