@@ -4,9 +4,16 @@ Default case: S = 10,000 states, A = 4 actions, 3 successors per (s, a)
 (nnz = 120,000), W = 8 windows of L = 50 epochs, random support-form log-emissions.
 Prints wall time (best of 3), peak traced memory (tracemalloc, numpy allocations included) and
 the machine. ``--scaling`` also times L and the successor count doubled, to show
-the cost is linear in epochs and in nnz(T).
+the cost is linear in epochs and in nnz(T). ``--patrol`` compares, on the patrol
+domain (configs/patrol.yaml) with 1,800 epochs (45 windows of 40), the exact E-step
+against the Gibbs E-step run with ever tighter thresholds until its feature
+expectation is within 1e-2 (relative, max-norm) of the exact one, and times a whole
+``robust_irl`` fit. Its emissions are synthetic: the true motion of each epoch has
+log-emission 0, every other motion -1, plus N(0, 0.5^2) noise (a low signal-to-noise
+stand-in for the sound model, which needs a log).
 
     python benchmarks/bench_estep.py [--states 10000] [--epochs 50] [--windows 8] [--scaling]
+    python benchmarks/bench_estep.py --patrol
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import os
 import platform
 import time
 import tracemalloc
+import warnings
 
 import numpy as np
 import scipy.sparse as sp
@@ -70,6 +78,57 @@ def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=N
               f"peak {gpeak / 2**20:.1f} MiB, relative max error vs exact {err:.2e}", flush=True)
 
 
+def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
+    from pathlib import Path
+
+    from robust_irl_cli.config import load_config
+    from robust_irl_cli.domains import build_domain
+    from robust_irl_cli.em import robust_irl
+    from robust_irl_cli.metrics import ile
+    from robust_irl_cli.planning import soft_backup, value_iteration
+    from robust_irl_cli.rollout import sample_trajectories
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "patrol.yaml")
+    dom = build_domain(cfg.domain)
+    mdp = dom.mdp
+    greedy = np.eye(mdp.num_actions)[value_iteration(mdp, dom.theta_true, dom.discount).policy]
+    traj = sample_trajectories(mdp, greedy, windows, np.random.default_rng(seed), horizon=epochs)
+    s, a, n = mdp.support()
+    key = (s * mdp.num_actions + a) * mdp.num_states + n
+    true = ((traj.states[:, :-1] * mdp.num_actions + traj.actions) * mdp.num_states
+            + traj.states[:, 1:])
+    rng = np.random.default_rng(seed + 1)
+    le = np.where(true[..., None] == key, 0.0, -1.0) + rng.normal(scale=0.5, size=true.shape + (mdp.nnz,))
+    policy = soft_backup(mdp, dom.theta_true, epochs).policy
+    print(f"patrol: S={mdp.num_states} A={mdp.num_actions} nnz={mdp.nnz}, W={windows} x L={epochs}")
+    post, exact_s, peak = timed(smooth, mdp, policy, le)
+    exact = expected_feature_counts(mdp, post)
+    print(f"  exact smooth: {exact_s:.4f} s, peak {peak / 2**20:.1f} MiB")
+    for threshold in (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5):
+        res, gsec, _ = timed(gibbs_feature_expectations, mdp, policy, le, repeat=1,
+                             threshold=threshold, seed=seed)
+        err = np.abs(res.feature_expectation - exact).max() / np.abs(exact).max()
+        print(f"  gibbs threshold {threshold:g}: {gsec:.3f} s, {res.sweeps} sweeps, "
+              f"relative error {err:.2e}, exact is {gsec / exact_s:.0f}x faster", flush=True)
+        if err <= 1e-2:
+            break
+    else:
+        print("  gibbs never reached 1e-2: single-site Gibbs mixes poorly on this domain "
+              "(see robust_irl_cli/gibbs.py)")
+    for mstep in ("maxent", "exact"):
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # mstep="maxent" is not monotone here; reported below
+            fit = robust_irl(mdp, le, mstep=mstep, max_iter=200, tol=1e-3)
+        drops = int(np.sum(np.diff(fit.objective) < -1e-9 * np.abs(fit.objective[:-1])))
+        total = time.perf_counter() - t0
+        print(f"  robust_irl (exact E-step, mstep={mstep}): {total:.2f} s, {fit.iterations} "
+              f"iterations, converged {fit.converged}, phases "
+              f"{ {k: round(v, 2) for k, v in fit.seconds.items()} }, "
+              f"ILE {ile(mdp, dom.theta_true, fit.theta, dom.discount):.3g}, J {fit.objective[0]:.1f} -> "
+              f"max {fit.objective.max():.1f} -> final {fit.objective[-1]:.1f}, {drops} decreasing steps")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--states", type=int, default=10_000)
@@ -79,9 +138,13 @@ def main() -> None:
     ap.add_argument("--windows", type=int, default=8)
     ap.add_argument("--gibbs-threshold", type=float, default=1e-2)
     ap.add_argument("--scaling", action="store_true", help="also double L, then nnz")
+    ap.add_argument("--patrol", action="store_true", help="exact vs Gibbs on the patrol domain")
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs, python {platform.python_version()}, numpy {np.__version__}")
+    if args.patrol:
+        patrol()
+        return
     case(args.states, args.actions, args.successors, args.epochs, args.windows,
          gibbs_threshold=args.gibbs_threshold)
     if args.scaling:

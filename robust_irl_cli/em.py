@@ -83,19 +83,24 @@ class ConvergenceMonitor:
             raise ValueError(f"tol must be > 0 and drop_tol >= 0, got {tol}, {drop_tol}")
         self.tol, self.drop_tol, self.warn = float(tol), float(drop_tol), warn
         self.history: list[float] = []
+        self.drops: list[int] = []  # iterations whose J dropped (beyond drop_tol)
 
     def report(self, value: float) -> None:
-        """Record ``J_t``; warn if it dropped."""
+        """Record ``J_t``; on the first drop of this run, warn (later drops are only
+        recorded in ``drops``, so a drifting run does not flood the output)."""
         value = float(value)
         if self.history:
             prev = self.history[-1]
-            if self.warn and value < prev - self.drop_tol * max(1.0, abs(prev)):
-                warnings.warn(
-                    f"EM objective decreased at iteration {len(self.history)}: "
-                    f"{prev:.12g} -> {value:.12g} (by {prev - value:.3g})",
-                    LogLikelihoodDecreaseWarning,
-                    stacklevel=3,
-                )
+            if value < prev - self.drop_tol * max(1.0, abs(prev)):
+                self.drops.append(len(self.history))
+                if self.warn and len(self.drops) == 1:
+                    warnings.warn(
+                        f"EM objective decreased at iteration {len(self.history)}: "
+                        f"{prev:.12g} -> {value:.12g} (by {prev - value:.3g}); "
+                        "further decreases in this run are not reported",
+                        LogLikelihoodDecreaseWarning,
+                        stacklevel=3,
+                    )
         self.history.append(value)
 
     @property

@@ -30,6 +30,16 @@ sweeps grows like ``1 / threshold``.
 
 Randomness comes only from ``np.random.default_rng(seed)``: same inputs and seed,
 same result.
+
+Limitation (inherent to single-site Gibbs, not to this implementation): with
+near-deterministic, sparse transitions such as the patrol domain's, a node's
+neighbours often leave it one or two admissible values, so the chain moves between
+trajectories that differ in several consecutive states only very slowly, if at all.
+The estimate then depends on the initial chain and the stopping rule cannot notice
+(on patrol, 4 windows x 10 epochs, 20,000 sweeps from the Viterbi chain and from a
+prior draw disagreed by about 30% in feature expectation, with batch-means standard
+errors of 2-4%). On small, well-connected MDPs it converges to the exact
+expectation (tests/test_gibbs.py). ``estep.smooth`` has no such problem.
 """
 
 from __future__ import annotations

@@ -106,6 +106,10 @@ def test_monitor_warns_on_a_drop_and_converges():
         mon.report(-10.5)
     mon.report(-10.4995)
     assert mon.converged
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        mon.report(-11.0)  # a second drop is recorded, not warned about
+    assert mon.drops == [1, 3]
     quiet = ConvergenceMonitor(tol=1e-3, warn=False)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
