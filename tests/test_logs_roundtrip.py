@@ -138,3 +138,23 @@ def test_seed_changes_only_what_it_should(tmp_path):
     r2 = load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "c2")))
     assert (r1.epochs["true_state"] == r2.epochs["true_state"]).all()
     assert np.array_equal(r1.sound_intensity, r2.sound_intensity)
+
+
+def test_several_logs_and_mismatched_domain(tmp_path):
+    from robust_irl_cli.errors import UserError
+
+    cfg = load_config("configs/corridor.yaml")
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    write_log(cfg, 1, a, epochs=50)
+    write_log(cfg, 2, b, epochs=30)
+    res = load_ingest(ingest_logs([a, b], cfg, Cache(tmp_path / "c"), jobs=1))
+    df = res.epochs
+    assert list(df["log"].value_counts().sort_index()) == [50, 30]
+    assert [s["path"] for s in res.meta["sources"]] == [str(a), str(b)]
+    assert df[df["log"] == 1]["epoch"].tolist() == list(range(30))
+    assert len(res.windows()) == 2 + 1  # 50 epochs -> windows 0, 1; 30 -> window 0
+    assert res.sound_offsets[-1] == len(res.sound_tau) == df["n_sound"].sum()
+    with pytest.raises(UserError, match="simulated in a corridor domain"):
+        ingest_logs([a], load_config("configs/patrol.yaml"), Cache(tmp_path / "c"))
+    with pytest.raises(UserError, match="ground-truth states do not match"):
+        ingest_logs([a], load_config("configs/corridor.yaml", ["domain.corridor.length=5"]), Cache(tmp_path / "c"))

@@ -41,7 +41,7 @@ def ingest(
             typer.echo(f"ingest: {msg}", err=True)
 
     with user_errors():
-        entry = ingest_logs(logs, cfg, Cache(cache_dir), force=force, progress=say if verbose or not quiet else None,
+        entry = ingest_logs(logs, cfg, Cache(cache_dir), force=force, progress=say if verbose and not quiet else None,
                              jobs=jobs)
         status = last_status()
         result = load_ingest(entry)
@@ -52,8 +52,8 @@ def ingest(
         if status["hit"]:
             typer.echo(f"ingest: cache hit: {entry}", err=True)
         skipped = [f"{s['topic']} ({s['reason']})" for src in meta["sources"] for s in src["skipped_channels"]]
-        damaged = [f"{src['path']}: " + "; ".join(src["health"]["problems"]) for src in meta["sources"]
-                   if not src["health"]["healthy"]]
+        damaged = [f"{src['health']['messages_read']} messages from {src['path']}: "
+                   + "; ".join(src["health"]["problems"]) for src in meta["sources"] if not src["health"]["healthy"]]
         noise = meta["pooled_noise_std"]
         typer.echo(
             f"ingest: {meta['epochs']} epochs in {meta['windows']} windows from {len(meta['sources'])} log(s); "

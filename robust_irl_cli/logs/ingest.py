@@ -217,13 +217,22 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
     table.update(ep.sighting_columns(rng, n_epochs))
     mismatch = 0
     if gt:
+        rirl_meta = next((m["data"] for m in report.metadata if m["name"] == "rirl"), {})
+        kind = rirl_meta.get("kind")
+        if kind and kind != cfg.domain.kind:
+            raise UserError(f"{path}: the log was simulated in a {kind} domain, the config describes "
+                            f"a {cfg.domain.kind} domain (domain.kind)")
         names = domain.mdp.state_names
+        bad = [g for g in gt.values() if g["state_name"] is not None and
+               (not 0 <= g["state"] < len(names) or names[g["state"]] != g["state_name"])]
+        mismatch = len(bad)
+        if mismatch:
+            raise UserError(
+                f"{path}: {mismatch} ground-truth states do not match the config's domain (e.g. state "
+                f"{bad[0]['state']} is {bad[0]['state_name']!r} in the log); ingest with the config it was simulated with"
+            )
         for k, key in (("true_state", "state"), ("true_action", "action"), ("true_next_state", "next_state")):
             table[k] = np.array([gt[e][key] if e in gt else -1 for e in range(n_epochs)])
-        mismatch = sum(1 for g in gt.values() if g["state_name"] is not None and
-                       (g["state"] >= len(names) or names[g["state"]] != g["state_name"]))
-        if mismatch:
-            say(f"{path}: {mismatch} ground-truth states do not match the config's domain")
     df = pd.DataFrame(table)
     samples = {"sound": (sound, off), "range": (rng, ep.offsets_of(rng.epoch, n_epochs))}
     ok = sum(f.ok for f in fits)
