@@ -78,3 +78,45 @@ def test_simulated_log_reads_in_rosbags_and_mcap_ros2(tmp_path):
                 assert len(pcm) == cfg.sound.audio_chunk and np.mean(pcm * pcm) >= 0
             n += 1
         assert n == sum(summary["messages"].values())
+
+
+@pytest.mark.parametrize("variant", ["lz4", "unchunked", "no_summary", "big_chunks_zstd"])
+def test_writer_variants_ingest_to_the_same_table(tmp_path, variant):
+    """The same messages written with other MCAP writer options (compression, chunking,
+    summary and indexes) give the same table: the reader streams records in file order."""
+    from mcap.writer import CompressionType, IndexType
+    from mcap.writer import Writer as McapWriter
+
+    from robust_irl_cli.logs.mcap_read import scan_log
+
+    cfg = load_config("configs/patrol.yaml", ["sound.noise_std=0.01"])
+    ours = tmp_path / "ours.mcap"
+    write_log(cfg, 6, ours, epochs=40)
+    opts = {
+        "lz4": dict(compression=CompressionType.LZ4, chunk_size=2048),
+        "unchunked": dict(use_chunking=False),
+        "no_summary": dict(index_types=IndexType.NONE, repeat_channels=False, repeat_schemas=False,
+                           use_statistics=False, use_summary_offsets=False, chunk_size=4096),
+        "big_chunks_zstd": dict(chunk_size=64 * 1024 * 1024),
+    }[variant]
+    copy = tmp_path / f"{variant}.mcap"
+    with open(copy, "wb") as fh:
+        w = McapWriter(fh, **opts)
+        w.start(profile="ros2", library=f"test {variant}")
+        ids = {}
+
+        def on_channel(ch, schema):
+            sid = w.register_schema(schema.name, schema.encoding, schema.data)
+            ids[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sid, dict(ch.metadata))
+            return lambda t, pt, payload: w.add_message(ids[ch.id], t, bytes(payload), pt)
+
+        rep = scan_log(ours, on_channel, keep_attachments=True)
+        for m in rep.metadata:
+            w.add_metadata(m["name"], m["data"])
+        w.finish()
+    a = load_ingest(ingest_logs([ours], cfg, Cache(tmp_path / "c")))
+    b = load_ingest(ingest_logs([copy], cfg, Cache(tmp_path / "c")))
+    cols = SENSOR_COLUMNS + ["true_state", "true_action", "true_next_state"]
+    pd.testing.assert_frame_equal(a.epochs[cols], b.epochs[cols])
+    assert b.meta["true_reward"] == a.meta["true_reward"]
+    assert b.meta["sources"][0]["health"]["healthy"]
