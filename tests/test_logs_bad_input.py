@@ -213,3 +213,19 @@ def test_start_ground_truth_without_ground_truth(tmp_path):
     res = load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "c")))
     assert res.meta["sources"][0]["start_rule"] == "first_message" and "true_state" not in res.epochs
     assert len(res.epochs) == 2  # 3 s of samples at D = 2 s
+
+
+def test_chunks_without_crc_are_reported(tmp_path):
+    path = tmp_path / "nocrc.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, enable_crcs=False, chunk_size=1024)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema(ros2.FLOAT32, "ros2msg", ros2.DEFINITIONS[ros2.FLOAT32].encode())
+        cid = w.register_channel("/rirl/sound_intensity", "cdr", sid)
+        for j in range(500):
+            w.add_message(cid, T0 + j * NS // 20, ros2.encode_float32(0.5), T0 + j * NS // 20)
+        w.finish()
+    rep = scan_log(path)
+    assert rep.chunks > 1 and rep.chunks_without_crc == rep.chunks and rep.messages == 500
+    res = _invoke("info", path)
+    assert "CRCs absent (damage would go unnoticed)" in res.stdout

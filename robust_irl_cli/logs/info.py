@@ -116,6 +116,7 @@ def describe_log(path: str | Path, topics: TopicsConfig | None = None) -> dict:
         "attachments": report.attachments,
         "health": {
             "healthy": report.healthy, "chunks": report.chunks, "bad_chunks": len(report.bad_chunks),
+            "chunks_without_crc": report.chunks_without_crc,
             "messages_lost": report.lost_messages, "truncated": report.truncated,
             "summary_present": report.summary_present, "data_crc_ok": report.data_crc_ok,
             "statistics_message_count": stats["message_count"] if stats else None,
@@ -134,6 +135,16 @@ def _ts(ns) -> str:
     return _dt.datetime.fromtimestamp(ns / 1e9, tz=_dt.UTC).strftime("%Y-%m-%d %H:%M:%S.%f UTC")
 
 
+def _crc_text(h: dict) -> str:
+    if h["bad_chunks"] or h["data_crc_ok"] is False:
+        return "FAILED"
+    if h["chunks"] and h["chunks_without_crc"] == h["chunks"]:
+        return "absent (damage would go unnoticed)"
+    if h["chunks_without_crc"]:
+        return f"ok ({h['chunks_without_crc']} chunks without CRC)"
+    return "ok"
+
+
 def format_text(d: dict) -> str:
     h = d["health"]
     health = "healthy" if h["healthy"] else "DAMAGED: " + "; ".join(h["problems"])
@@ -144,7 +155,7 @@ def format_text(d: dict) -> str:
         f"start:       {_ts(d['start_ns'])}",
         f"end:         {_ts(d['end_ns'])}",
         f"duration:    {d['duration_s']:.3f} s",
-        f"health:      {health}; CRCs {'ok' if h['data_crc_ok'] is not False and not h['bad_chunks'] else 'FAILED'}, "
+        f"health:      {health}; CRCs {_crc_text(h)}, "
         f"summary {'present' if h['summary_present'] else 'absent'}{', truncated' if h['truncated'] else ''}",
         "channels:",
     ]

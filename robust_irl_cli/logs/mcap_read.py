@@ -69,6 +69,7 @@ class ReadReport:
     messages: int = 0  # message records read intact
     messages_by_channel: Counter = field(default_factory=Counter)
     chunks: int = 0
+    chunks_without_crc: int = 0  # chunks whose writer stored no CRC (damage there is undetectable)
     bad_chunks: list = field(default_factory=list)  # {"offset", "reason", "messages_lost"}
     lost_messages: int = 0  # known from message indexes of bad chunks
     truncated: bool = False
@@ -187,7 +188,9 @@ def scan_log(path: str | Path, on_channel: OnChannel | None = None, keep_attachm
                            "messages_lost": None}
             report.bad_chunks.append(pending_bad)
             return
-        if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        if chunk.uncompressed_crc == 0:
+            report.chunks_without_crc += 1
+        elif zlib.crc32(data) != chunk.uncompressed_crc:
             pending_bad = {"offset": offset, "reason": "CRC mismatch (corrupted)", "messages_lost": None}
             report.bad_chunks.append(pending_bad)
             return
