@@ -81,7 +81,7 @@ topics:                   # defaults match the simulator; an empty ground_truth 
   scan: /scan
   ground_truth: /rirl/ground_truth
 ingest:
-  epoch_seconds: null     # null: simulate.epoch_seconds
+  epoch_seconds: null     # null: the log's own (rirl metadata), else simulate.epoch_seconds
   window: 40              # epochs per learning window (H)
   start: auto             # auto: ground truth's epoch 0, else the first sensor message
   start_time: null        # seconds; overrides start

@@ -158,3 +158,17 @@ def test_several_logs_and_mismatched_domain(tmp_path):
         ingest_logs([a], load_config("configs/patrol.yaml"), Cache(tmp_path / "c"))
     with pytest.raises(UserError, match="ground-truth states do not match"):
         ingest_logs([a], load_config("configs/corridor.yaml", ["domain.corridor.length=5"]), Cache(tmp_path / "c"))
+
+
+def test_epoch_duration_comes_from_the_log(tmp_path):
+    from robust_irl_cli.errors import UserError
+
+    cfg1 = load_config("configs/corridor.yaml", ["simulate.epoch_seconds=1.0"])
+    log = tmp_path / "d1.mcap"
+    write_log(cfg1, 1, log, epochs=20)
+    plain = load_config("configs/corridor.yaml")  # simulate.epoch_seconds is 2 here
+    res = load_ingest(ingest_logs([log], plain, Cache(tmp_path / "c")))
+    assert res.meta["epoch_seconds"] == 1.0 and len(res.epochs) == 20
+    assert (res.epochs["n_sound"] == 10).all()  # 1 s * 20 Hz * coverage 0.5
+    with pytest.raises(UserError, match="ground truth is per 1 s epoch"):
+        ingest_logs([log], load_config("configs/corridor.yaml", ["ingest.epoch_seconds=2"]), Cache(tmp_path / "c"))

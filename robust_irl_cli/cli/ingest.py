@@ -61,6 +61,9 @@ def ingest(
             f"ingest: {meta['epochs']} epochs in {meta['windows']} windows; no sound fit",
             err=True,
         )
+        for src in meta["sources"]:
+            for note in src.get("notes", []):
+                typer.echo(f"ingest: warning: {src['path']}: {note}", err=True)
         for s in skipped:
             typer.echo(f"ingest: warning: skipped channel {s}", err=True)
         for d in damaged:

@@ -59,8 +59,9 @@ def last_status() -> dict:
     return dict(_last_status)
 
 
-def epoch_seconds(cfg: Config) -> float:
-    return cfg.ingest.epoch_seconds if cfg.ingest.epoch_seconds is not None else cfg.simulate.epoch_seconds
+def epoch_seconds(cfg: Config) -> float | None:
+    """The configured epoch duration (None: the log's own, else ``simulate.epoch_seconds``)."""
+    return cfg.ingest.epoch_seconds
 
 
 def config_part(cfg: Config) -> dict:
@@ -69,7 +70,8 @@ def config_part(cfg: Config) -> dict:
     return {
         "domain": to_mapping(cfg.domain),
         "topics": to_mapping(cfg.topics),
-        "ingest": {**to_mapping(cfg.ingest), "epoch_seconds": epoch_seconds(cfg)},
+        "ingest": to_mapping(cfg.ingest),
+        "simulate_epoch_seconds": cfg.simulate.epoch_seconds,
         "sound": {k: getattr(cfg.sound, k) for k in ("k_move", "audio_reference", "audio_rate_hz")},
         "range": {k: v for k, v in r.items() if k.startswith("scan_") or k in ("body_radius", "background_scans")},
     }
@@ -141,7 +143,15 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
     col.finish()
     if report.problems():
         say(f"{path}: damaged log, salvaged {report.messages} messages; " + "; ".join(report.problems()))
-    d = epoch_seconds(cfg)
+    rirl_meta = next((m["data"] for m in report.metadata if m["name"] == "rirl"), {})
+    try:
+        logged_d = float(rirl_meta["epoch_seconds"]) if "epoch_seconds" in rirl_meta else None
+    except ValueError:
+        logged_d = None
+    if cfg.ingest.epoch_seconds is not None:
+        d = cfg.ingest.epoch_seconds
+    else:  # the log's own epoch duration (a simulated log says it), else the simulator's setting
+        d = logged_d if logged_d is not None and logged_d > 0 else cfg.simulate.epoch_seconds
     d_ns = int(round(d * NS))
 
     # sound source
@@ -216,8 +226,14 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
     table.update(ep.fit_columns(fits))
     table.update(ep.sighting_columns(rng, n_epochs))
     mismatch = 0
+    notes = []
+    if logged_d is not None and abs(logged_d - d) > 1e-9:
+        if gt:
+            raise UserError(f"{path}: its ground truth is per {logged_d:g} s epoch but ingest.epoch_seconds "
+                            f"is {d:g}; leave ingest.epoch_seconds empty to use the log's")
+        notes.append(f"the log was simulated with epochs of {logged_d:g} s; cutting it into {d:g} s epochs")
+        say(f"{path}: warning: {notes[-1]}")
     if gt:
-        rirl_meta = next((m["data"] for m in report.metadata if m["name"] == "rirl"), {})
         kind = rirl_meta.get("kind")
         if kind and kind != cfg.domain.kind:
             raise UserError(f"{path}: the log was simulated in a {kind} domain, the config describes "
@@ -250,11 +266,12 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
         "sound_samples": {**sound.counts, "non_positive_kept": ep.nonpositive(sound)},
         "range_sightings": rng.counts,
         "scans": {"read": col.scans.scans, "beam_count_mismatch": col.scans.mismatched} if rsrc == "scan" else None,
-        "epochs": n_epochs, "start_rule": rule, "t0_ns": t0,
+        "epochs": n_epochs, "start_rule": rule, "t0_ns": t0, "epoch_seconds": d,
         "fits": {"ok": ok, "no_fit": dict(sorted(reasons.items()))},
         "epochs_without_sound": int((np.diff(off) == 0).sum()),
         "ground_truth_epochs": len(gt), "ground_truth_state_mismatches": mismatch,
         "log_metadata": {m["name"]: m["data"] for m in report.metadata},
+        "notes": notes,
         "pooled_noise_std_log": _finite(pooled_noise_std(fits)),
     }
     say(f"{path}: {n_epochs} epochs, {ok} fitted, {sound.counts['kept']} sound samples ({source}), "
@@ -294,6 +311,10 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
         r_tau.append(rng.tau)
         r_xy.append(rng.values[:, :2].reshape(-1, 2))
         r_n.append(np.diff(roff))
+    durations = sorted({m["epoch_seconds"] for m in metas})
+    if len(durations) > 1:
+        raise UserError("the logs have different epoch durations "
+                        f"({', '.join(f'{x:g} s' for x in durations)}); ingest them separately")
     table = pd.concat(frames, ignore_index=True)
     if any("true_state" in f for f in frames):
         for c in ("true_state", "true_action", "true_next_state"):
@@ -314,7 +335,7 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
         "stage": STAGE, "version": VERSION, "rirl_version": __version__,
         "sources": metas,
         "epochs": len(table), "windows": int(table.groupby(["log", "window"]).ngroups) if len(table) else 0,
-        "epoch_seconds": epoch_seconds(cfg), "window": cfg.ingest.window,
+        "epoch_seconds": durations[0], "window": cfg.ingest.window,
         "pooled_noise_std": _finite(pooled),
         "fit_loudness": cfg.sound.k_move,
         "true_reward": _true_reward(metas),

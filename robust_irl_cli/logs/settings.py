@@ -154,7 +154,8 @@ class IngestConfig:
     """
 
     epoch_seconds: float | None = spec(
-        None, help="epoch duration D in seconds; empty: simulate.epoch_seconds", min_exclusive=0
+        None, help="epoch duration D in seconds; empty: the log's own (a simulated log records it "
+        "in its rirl metadata), else simulate.epoch_seconds", min_exclusive=0
     )
     window: int = spec(40, help="epochs per learning window (H)", min=1)
     start: Literal["auto", "ground_truth", "first_message"] = spec(
