@@ -70,6 +70,8 @@ def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=N
             f"{seconds:7.3f} s, peak {peak / 2**20:8.1f} MiB, "
             f"{seconds / (windows * epochs * mdp.nnz) * 1e9:5.1f} ns per (window, epoch, nnz)")
     print(line, flush=True)
+    _, lean, _ = timed(smooth, mdp, policy, le, transition_counts=False)
+    print(f"    without transition counts (as EM calls it): {lean:7.3f} s", flush=True)
     if gibbs_threshold is not None:
         res, gsec, gpeak = timed(gibbs_feature_expectations, mdp, policy, le, repeat=1,
                                  threshold=gibbs_threshold, seed=0)
@@ -101,7 +103,7 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
     le = np.where(true[..., None] == key, 0.0, -1.0) + rng.normal(scale=0.5, size=true.shape + (mdp.nnz,))
     policy = soft_backup(mdp, dom.theta_true, epochs).policy
     print(f"patrol: S={mdp.num_states} A={mdp.num_actions} nnz={mdp.nnz}, W={windows} x L={epochs}")
-    post, exact_s, peak = timed(smooth, mdp, policy, le)
+    post, exact_s, peak = timed(smooth, mdp, policy, le, transition_counts=False)
     exact = expected_feature_counts(mdp, post)
     print(f"  exact smooth: {exact_s:.4f} s, peak {peak / 2**20:.1f} MiB")
     for threshold in (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5):

@@ -249,7 +249,7 @@ def _estep(mdp, policy, le, p0, settings: EMSettings, seed: int, chain) -> _ESte
     """One E-step; the Gibbs chain starts from the previous iteration's last sample
     (``chain``), or from the Viterbi chain on the first iteration."""
     if settings.estep == "exact":
-        post: Posterior = smooth(mdp, policy, le, p0)
+        post: Posterior = smooth(mdp, policy, le, p0, transition_counts=False)
         return _EStepOut(float(np.sum(post.log_likelihood)), expected_feature_counts(mdp, post),
                          start_marginal(post), post.marginals.mean(axis=0), None)
     res = gibbs_feature_expectations(

@@ -50,7 +50,8 @@ class Posterior(NamedTuple):
             window), the sum of the log scaling factors of the forward pass.
         transition_counts: expected transition counts on the support,
             ``sum_{i<L} P(s_i=s[j], a_i=a[j], s_{i+1}=s'[j] | o)``, ``(W, nnz)``
-            (the last epoch's ``s_L`` included); each row sums to L.
+            (the last epoch's ``s_L`` included); each row sums to L. None when
+            ``smooth(..., transition_counts=False)``.
     """
 
     marginals: np.ndarray
@@ -274,6 +275,8 @@ def smooth(
     policy: np.ndarray,
     log_emissions: np.ndarray,
     initial: np.ndarray | None = None,
+    *,
+    transition_counts: bool = True,
 ) -> Posterior:
     """Exact posterior marginals and log-likelihood of the hidden chain (forward-backward).
 
@@ -283,6 +286,9 @@ def smooth(
         log_emissions: ``log e_i`` in support form ``(L, nnz)`` / ``(W, L, nnz)`` or dense
             ``(L, S, A, S)`` / ``(W, L, S, A, S)``; see the module docstring.
         initial: ``p0 (S,)``; defaults to ``mdp.initial``.
+        transition_counts: also compute ``Posterior.transition_counts`` (else None). The
+            marginals then come from the pairwise posteriors on the support; without,
+            from ``alpha_i beta_i`` directly, which saves about a third of the backward pass.
     Returns:
         ``Posterior`` (batched if the input was batched).
 
@@ -300,26 +306,30 @@ def smooth(
     w_count, length, nnz = le.shape
     s_count, a_count = mdp.num_states, mdp.num_actions
     marg = log_alpha  # overwritten epoch by epoch, after log alpha_i's last use
-    counts = np.zeros((w_count, nnz))
+    counts = np.zeros((w_count, nnz)) if transition_counts else None
     # last epoch: the pairs (z_{L-1}, s_L) have weight alpha T e_{L-1}
-    pair = np.repeat(log_alpha[:, -1], sup.row_len, axis=1)
-    pair += sup.log_t
-    pair += le[:, -1]
-    log_beta = _row_logsumexp(sup, sup.log_t + le[:, -1])
-    _pair_posterior(pair, sup, marg, counts, length - 1)
+    last = sup.log_t + le[:, -1]
+    log_beta = _row_logsumexp(sup, last)
+    if transition_counts:
+        last += np.repeat(log_alpha[:, -1], sup.row_len, axis=1)
+        _pair_posterior(last, sup, marg, counts, length - 1)
+    else:
+        marg[:, -1] = _normalise_log(log_alpha[:, -1] + log_beta)
     for i in range(length - 2, -1, -1):
         # log u_{i+1}(s') = log sum_a' pi_{i+1}(a'|s') beta_{i+1}(s',a')
         log_u = _logsumexp_last(log_beta.reshape(w_count, s_count, a_count) + log_pi[i + 1][None])
         msg = np.take(log_u, sup.s_next, axis=1)  # (W, nnz)
         msg += sup.log_t
         msg += le[:, i]
-        pair = np.repeat(log_alpha[:, i], sup.row_len, axis=1)
-        pair += msg
         log_beta = _row_logsumexp(sup, msg)
-        _pair_posterior(pair, sup, marg, counts, i)
+        if transition_counts:
+            msg += np.repeat(log_alpha[:, i], sup.row_len, axis=1)
+            _pair_posterior(msg, sup, marg, counts, i)
+        else:
+            marg[:, i] = _normalise_log(log_alpha[:, i] + log_beta)
     marg = marg.reshape(w_count, length, s_count, a_count)
     if not prep.batched:
-        return Posterior(marg[0], float(loglik[0]), counts[0])
+        return Posterior(marg[0], float(loglik[0]), None if counts is None else counts[0])
     return Posterior(marg, loglik, counts)
 
 
@@ -334,6 +344,12 @@ def _pair_posterior(pair: np.ndarray, sup: _Support, marg: np.ndarray, counts: n
     marg[:, i] = node / z
     pair /= z
     counts += pair
+
+
+def _normalise_log(x: np.ndarray) -> np.ndarray:
+    """``exp(x)`` normalised over the last axis (``(W, n)``)."""
+    p = np.exp(x - np.max(x, axis=-1, keepdims=True))
+    return p / p.sum(axis=-1, keepdims=True)
 
 
 def _logsumexp_last(x: np.ndarray) -> np.ndarray:

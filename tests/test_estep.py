@@ -48,6 +48,10 @@ def test_smooth_equals_brute_force(seed, s, a, length, stationary, summation):
         assert abs(post.log_likelihood - ll) < 1e-10
         np.testing.assert_allclose(post.transition_counts, trans[ss, aa, nn], atol=1e-10)
         assert abs(log_likelihood(mdp, policy, le, p0) - ll) < 1e-10
+        lean = smooth(mdp, policy, le, p0, transition_counts=False)
+        assert lean.transition_counts is None
+        np.testing.assert_allclose(lean.marginals, marg, rtol=0, atol=1e-10)
+        assert abs(lean.log_likelihood - ll) < 1e-10
 
 
 def test_batched_equals_per_window(summation):
