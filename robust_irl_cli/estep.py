@@ -221,7 +221,7 @@ def _forward(sup: _Support, prep: _Prepared, mdp: TabularMDP, store: bool = True
     ``(W, L, S*A)`` (None unless ``store``), and ``log P(o)`` ``(W,)``."""
     le, log_pi = prep.log_e, prep.log_pi
     w_count, length, _ = le.shape
-    s_count, sa = mdp.num_states, mdp.num_states * mdp.num_actions
+    sa = mdp.num_states * mdp.num_actions
     stored = np.empty((w_count, length, sa)) if store else None
     # alpha_0 = p0 pi_0 sums to 1: p0 and pi_0 are distributions
     log_alpha = np.repeat((prep.log_p0[:, None] + log_pi[0]).reshape(1, sa), w_count, axis=0)

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from brute_force import enumerate_posterior, random_mdp, random_policy
+
 from robust_irl_cli.baselines import (
     feature_counts,
     most_likely_trajectory,

@@ -4,9 +4,9 @@ import warnings
 
 import numpy as np
 import pytest
+from brute_force import random_mdp
 from scipy.optimize import check_grad
 
-from brute_force import random_mdp
 from robust_irl_cli.baselines import oracle
 from robust_irl_cli.config import config_from_mapping
 from robust_irl_cli.domains import build_domain

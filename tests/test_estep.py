@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from brute_force import enumerate_posterior, random_mdp, random_policy
+
 from robust_irl_cli.estep import (
     expected_feature_counts,
     log_likelihood,

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from brute_force import joint, random_mdp, random_policy
+
 from robust_irl_cli.estep import expected_feature_counts, smooth
 from robust_irl_cli.gibbs import full_conditional, gibbs_feature_expectations
 
