@@ -146,8 +146,9 @@ def most_likely_trajectory(
     ("no observation") is *skipped*: its pair is ``(-1, -1)`` and it does not enter
     the counts. The target is then ``H *`` the mean of ``phi`` over the observed
     epochs of all windows (a count over H epochs, as the M-step with horizon H
-    expects; ``horizon`` H defaults to the window length L). The start distribution is the empirical one over the windows
-    whose epoch 0 was observed (``mdp.initial`` if none was).
+    expects; ``horizon`` H defaults to the window length L). The start distribution
+    is the empirical one over the windows whose epoch 0 was observed (``mdp.initial``
+    if none was).
     """
     le, _ = support_log_emissions(mdp, log_emissions)
     w_count, length, _ = le.shape
