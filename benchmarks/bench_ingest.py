@@ -13,7 +13,9 @@ is simulated once into --workdir (reused when present). Then, each in a fresh pr
   background subtraction and clustering, artifacts) from the Float32 topic;
 * ``ingest-audio``: the same from the raw audio chunks.
 
-Printed: wall time, messages/s, peak RSS, and the ratios ingest / bare, plus the machine.
+Printed: wall time (after the imports, which are timed apart: pandas and scipy take most of a
+second), messages/s, peak RSS, and the ratios ingest / bare, plus the machine. Timings on a
+shared machine vary; ``--repeat`` keeps the best of several runs.
 
     python benchmarks/bench_ingest.py [--minutes 30 120] [--jobs 1] [--workdir DIR]
 """
@@ -39,6 +41,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
+    t_import = time.perf_counter()
+    if kind.startswith("ingest"):  # imports (pandas, scipy, ...) are timed apart
+        import robust_irl_cli.logs.ingest  # noqa: F401
+    else:
+        import mcap.reader  # noqa: F401
+    import_s = time.perf_counter() - t_import
     t0 = time.perf_counter()
     if kind == "bare-stream":
         from mcap.records import Message
@@ -52,10 +60,28 @@ def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
         with open(log, "rb") as fh:
             n = sum(1 for _ in make_reader(fh, validate_crcs=True).iter_messages())
     else:
+        import robust_irl_cli.logs.collect as collect_mod
+        import robust_irl_cli.logs.epochs as epochs_mod
         from robust_irl_cli.cache import Cache
         from robust_irl_cli.config import load_config
         from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
 
+        parts = {"fits": 0.0, "scan_extraction": 0.0}
+
+        def timed(mod, name, key):
+            fn = getattr(mod, name)
+
+            def wrapper(*a, **k):
+                t = time.perf_counter()
+                try:
+                    return fn(*a, **k)
+                finally:
+                    parts[key] += time.perf_counter() - t
+
+            setattr(mod, name, wrapper)
+
+        timed(epochs_mod, "fit_range", "fits")  # sound.fit_sound_curve over the epochs
+        timed(collect_mod, "extract_batch", "scan_extraction")  # rangefinder.extract_sightings
         source = "audio" if kind == "ingest-audio" else "intensity"
         cfg = load_config(ROOT / "configs" / "patrol.yaml", OVERRIDES + [f"ingest.sound_source={source}"])
         entry = ingest_logs([log], cfg, Cache(cache), force=True, jobs=jobs)
@@ -64,10 +90,10 @@ def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
         table_bytes = (Path(entry) / "epochs.csv").stat().st_size
         samples_bytes = (Path(entry) / "samples.npz").stat().st_size
     wall = time.perf_counter() - t0
-    out = {"kind": kind, "seconds": wall, "messages": n,
+    out = {"kind": kind, "seconds": wall, "import_seconds": import_s, "messages": n,
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
     if kind.startswith("ingest"):
-        out.update(table_bytes=table_bytes, samples_bytes=samples_bytes)
+        out.update(table_bytes=table_bytes, samples_bytes=samples_bytes, **parts)
     return out
 
 
@@ -129,13 +155,16 @@ def main(argv=None) -> None:
         rows.append((minutes, log.stat().st_size, results))
         print(f"\n{minutes} min ({epochs} epochs, {log.stat().st_size / 2**20:.0f} MiB, "
               f"{results['bare-stream']['messages']} messages)")
-        print(f"  {'measurement':<18}{'seconds':>9}{'msg/s':>11}{'peak RSS MiB':>14}")
+        print(f"  {'measurement':<18}{'seconds':>9}{'msg/s':>11}{'peak RSS MiB':>14}{'imports s':>11}")
         for kind, r in results.items():
-            print(f"  {kind:<18}{r['seconds']:>9.2f}{r['messages'] / r['seconds']:>11.0f}{r['peak_rss_mb']:>14.0f}")
+            print(f"  {kind:<18}{r['seconds']:>9.2f}{r['messages'] / r['seconds']:>11.0f}"
+                  f"{r['peak_rss_mb']:>14.0f}{r['import_seconds']:>11.2f}")
         for kind in ("ingest-intensity", "ingest-audio"):
             r = results[kind]
             print(f"  {kind}: {r['seconds'] / results['bare-stream']['seconds']:.2f}x bare-stream, "
-                  f"{r['seconds'] / results['bare-seeking']['seconds']:.2f}x bare-seeking; "
+                  f"{r['seconds'] / results['bare-seeking']['seconds']:.2f}x bare-seeking "
+                  f"(of which sound fits {r['fits']:.2f} s, LaserScan extraction {r['scan_extraction']:.2f} s, "
+                  f"the rest {r['seconds'] - r['fits'] - r['scan_extraction']:.2f} s); "
                   f"epochs.csv {r['table_bytes'] / 2**20:.2f} MiB, samples.npz {r['samples_bytes'] / 2**20:.1f} MiB")
     if len(rows) >= 2:
         (m0, _, r0), (m1, _, r1) = rows[0], rows[-1]
