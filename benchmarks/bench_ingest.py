@@ -80,8 +80,11 @@ def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
 
             setattr(mod, name, wrapper)
 
-        timed(epochs_mod, "fit_range", "fits")  # sound.fit_sound_curve over the epochs
-        timed(collect_mod, "extract_batch", "scan_extraction")  # rangefinder.extract_sightings
+        if jobs == 1:  # in-process only: a pool cannot pickle the timing wrappers
+            timed(epochs_mod, "fit_range", "fits")  # sound.fit_sound_curve over the epochs
+            timed(collect_mod, "extract_batch", "scan_extraction")  # rangefinder.extract_sightings
+        else:
+            parts = {"fits": float("nan"), "scan_extraction": float("nan")}
         source = "audio" if kind == "ingest-audio" else "intensity"
         cfg = load_config(ROOT / "configs" / "patrol.yaml", OVERRIDES + [f"ingest.sound_source={source}"])
         entry = ingest_logs([log], cfg, Cache(cache), force=True, jobs=jobs)
