@@ -229,3 +229,18 @@ def test_chunks_without_crc_are_reported(tmp_path):
     assert rep.chunks > 1 and rep.chunks_without_crc == rep.chunks and rep.messages == 500
     res = _invoke("info", path)
     assert "CRCs absent (damage would go unnoticed)" in res.stdout
+
+
+def test_unwritable_outputs_one_line(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    log = write_custom(tmp_path / "l.mcap", [_sound(T0 + j * NS // 10, 0.5) for j in range(30)])
+    cases = [
+        ["ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", blocker / "sub"],
+        ["ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c", "--out", blocker],
+        ["simulate", "configs/corridor.yaml", "--epochs", 2, "--out", blocker / "x.mcap"],
+    ]
+    for args in cases:
+        res = _invoke(*args)
+        assert res.exit_code == 2, (args, res.output)
+        assert "cannot write" in res.stderr and len(res.stderr.strip().splitlines()) == 1

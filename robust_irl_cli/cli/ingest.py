@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from ..errors import UserError
 from .common import JsonOption, SetOption, load, print_json, user_errors
+
+
+@contextmanager
+def _os_errors(cache_dir, out):
+    """A cache or output directory that cannot be written: one line, exit 2."""
+    try:
+        yield
+    except OSError as exc:
+        where = exc.filename or out or cache_dir or "the cache"
+        raise UserError(f"{where}: cannot write ({exc.strerror or exc}); check --cache-dir / --out") from None
 
 
 def ingest(
@@ -40,7 +52,7 @@ def ingest(
         if not quiet:
             typer.echo(f"ingest: {msg}", err=True)
 
-    with user_errors():
+    with user_errors(), _os_errors(cache_dir, out):
         entry = ingest_logs(logs, cfg, Cache(cache_dir), force=force, progress=say if verbose and not quiet else None,
                              jobs=jobs)
         status = last_status()

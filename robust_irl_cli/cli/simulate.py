@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from ..errors import UserError
 from .common import ConfigArg, JsonOption, SetOption, load, print_json, user_errors
 
 
@@ -32,10 +33,11 @@ def simulate(
         from ..logs.simulate import write_log
 
         if out.exists() and out.is_dir():
-            from ..errors import UserError
-
             raise UserError(f"{out}: is a directory; --out needs a file name")
-        summary = write_log(cfg, cfg.simulate.seed if seed is None else seed, out, epochs)
+        try:
+            summary = write_log(cfg, cfg.simulate.seed if seed is None else seed, out, epochs)
+        except OSError as exc:
+            raise UserError(f"{out}: cannot write the log ({exc.strerror or exc})") from None
     if not quiet:
         msgs = ", ".join(f"{t} {n}" for t, n in summary["messages"].items())
         typer.echo(f"simulate: {summary['domain']}, {summary['epochs']} epochs "
