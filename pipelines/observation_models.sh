@@ -9,7 +9,7 @@ parse_args observation_models "$@"
 if [ "$FAST" = 1 ]; then
   NOISES=(0.001 0.5); SEEDS=2; EPOCHS=60; WINDOW=20
 else
-  NOISES=(0.001 0.05 0.1 0.2 0.5 1.0); SEEDS=10; EPOCHS=400; WINDOW=40
+  NOISES=(0.001 0.1 0.2 0.5 1.0); SEEDS=10; EPOCHS=400; WINDOW=40
 fi
 points="$OUT/observation_models.points"
 : > "$points"

@@ -8,7 +8,7 @@ parse_args threshold_sweep "$@"
 if [ "$FAST" = 1 ]; then
   THRESHOLDS=(0.1 0.01); SEEDS=2; EPOCHS=60; WINDOW=20; NOISE=0.2
 else
-  THRESHOLDS=(0.3 0.1 0.03 0.01 0.003 0.001); SEEDS=10; EPOCHS=400; WINDOW=40; NOISE=0.2
+  THRESHOLDS=(0.1 0.03 0.01 0.003 0.001); SEEDS=10; EPOCHS=400; WINDOW=40; NOISE=0.5
 fi
 points="$OUT/threshold_sweep.points"
 : > "$points"
