@@ -93,3 +93,21 @@ def test_start_state_and_soft_policy(tmp_path):
     df = load_ingest(json.loads(ing.stdout)["entry"]).epochs
     assert df.loc[0, "true_state"] == 6  # c3+ is cell 3, heading +x
     assert df["true_action"].nunique() == 3  # a hot soft policy tries every action
+
+
+def test_attachment_is_a_config_that_reproduces_the_log(tmp_path):
+    from robust_irl_cli.config import load_config
+    from robust_irl_cli.logs.simulate import write_log
+
+    log = tmp_path / "a.mcap"
+    res = _invoke("simulate", "configs/corridor.yaml", "--seed", 4, "--epochs", 12, "--out", log,
+                  "--set", "sound.coverage=0.7", "--set", "learn.l2=0.5")
+    assert res.exit_code == 0, res.output
+    (att,) = scan_log(log, keep_attachments=True).attachments
+    cfg_file = tmp_path / "config.yaml"
+    cfg_file.write_bytes(att["data"])
+    assert set(yaml.safe_load(att["data"])) == {"domain", "sound", "range", "simulate", "topics"}
+    again = tmp_path / "b.mcap"
+    cfg = load_config(cfg_file)
+    write_log(cfg, cfg.simulate.seed, again)
+    assert again.read_bytes() == log.read_bytes()

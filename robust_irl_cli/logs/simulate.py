@@ -6,7 +6,8 @@ under the configured policy), :func:`motion_loudness`, :func:`sound_schedule`,
 them block by block (bounded memory for long runs) and writes an MCAP log as rosbag2
 would: ROS 2 channels CDR-encoded with ``ros2msg`` schemas, a JSON ground-truth channel
 with a ``jsonschema`` schema, a metadata record ``rirl`` (domain, true reward, seed,
-timing) and the resolved config as the attachment ``config.yaml``.
+timing) and the resolved config sections it used (``domain``, ``sound``, ``range``, ``simulate``,
+``topics``) as the attachment ``config.yaml``, which ``rirl`` reads back as a config.
 
 Timing: epoch ``i`` starts at ``t_i = start_time + i D`` (integer nanoseconds, a fixed
 origin, never the wall clock). Within it the expert moves at constant velocity from
@@ -33,6 +34,7 @@ from ..sound import motion_curve
 from . import ros2
 
 NS = 1_000_000_000
+SIMULATION_SECTIONS = ("domain", "sound", "range", "simulate", "topics")
 BLOCK_EPOCHS = 64  # epochs drawn and written at a time
 CHUNK_SIZE = 512 * 1024
 
@@ -196,7 +198,10 @@ def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None
     states, actions = expert_run(domain, policy, n_epochs, start, rng_traj)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    resolved = to_mapping(cfg)
+    # The attachment holds the sections the simulation used, resolved (defaults filled in), so
+    # that editing an unrelated section (learn, report, ...) does not change the log's bytes.
+    full = to_mapping(cfg)
+    resolved = {k: full[k] for k in SIMULATION_SECTIONS}
     resolved["simulate"]["seed"] = int(seed)
     resolved["simulate"]["epochs"] = n_epochs
     config_text = yaml.safe_dump(resolved, sort_keys=False)
