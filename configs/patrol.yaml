@@ -57,7 +57,7 @@ range:                    # range finder at the listener
   scan_fov_deg: 360.0
   scan_yaw_deg: 0.0
   scan_range_min: 0.05
-  scan_range_max: 10.0
+  scan_range_max: 5.0     # = domain.patrol.view_range: the scanner sees the field of view
   scan_noise_std: 0.005
   body_radius: 0.2        # the expert's round body, metres
   scan_min_gap: 0.3       # ingest: foreground = this much shorter than the background

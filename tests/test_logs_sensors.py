@@ -44,6 +44,11 @@ def test_laser_scan_sightings_track_the_body(tmp_path):
     rows = _flat_rows(res.range_offsets)
     scan_index = rows * 1000 + np.rint(res.range_tau * cfg.simulate.epoch_seconds * cfg.range.rate_hz)
     assert np.unique(scan_index).size == n
+    # with scan_range_max = view_range the scanner sees what the domain's field of view says
+    g = build_domain(cfg.domain).geometry
+    s = res.epochs["true_state"].to_numpy()[rows]
+    s2 = res.epochs["true_next_state"].to_numpy()[rows]
+    assert np.where(res.range_tau < 0.5, g.in_view[s], g.in_view[s2]).mean() > 0.97
     # the per-epoch summary is the mean sighting and its mean time
     df = res.epochs
     i = int(np.flatnonzero(df["n_range"].to_numpy() > 1)[0])

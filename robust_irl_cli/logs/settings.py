@@ -87,7 +87,10 @@ class RangeConfig:
     scan_fov_deg: float = spec(360.0, help="scan field of view in degrees", min_exclusive=0, max=360)
     scan_yaw_deg: float = spec(0.0, help="direction of the scan's centre beam (0 = east)")
     scan_range_min: float = spec(0.05, help="shortest valid range in metres", min=0)
-    scan_range_max: float = spec(10.0, help="longest valid range in metres", min_exclusive=0)
+    scan_range_max: float = spec(
+        5.0, help="longest valid range in metres (keep it at domain.patrol.view_range so that the "
+        "scanner sees what the learner's field of view says)", min_exclusive=0,
+    )
     scan_noise_std: float = spec(0.005, help="std of the Gaussian noise on each beam's range", min=0)
     body_radius: float = spec(0.2, help="radius of the expert's body seen by the scanner (m)", min_exclusive=0)
     scan_min_gap: float = spec(
