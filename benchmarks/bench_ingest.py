@@ -142,11 +142,17 @@ def main(argv=None) -> None:
     rows = []
     for minutes in args.minutes:
         epochs = int(minutes * 60 / 2.0)
-        log = args.workdir / f"patrol_{minutes}min.mcap"
-        if not log.exists():
-            from robust_irl_cli.config import load_config
-            from robust_irl_cli.logs.simulate import write_log
+        import hashlib
 
+        from robust_irl_cli.config import load_config
+        from robust_irl_cli.logs.simulate import SIMULATION_SECTIONS, write_log
+        from robust_irl_cli.schema import to_mapping
+
+        full = to_mapping(load_config(ROOT / "configs" / "patrol.yaml", OVERRIDES))
+        tag = hashlib.sha256(json.dumps({k: full[k] for k in SIMULATION_SECTIONS}, sort_keys=True)
+                             .encode()).hexdigest()[:8]
+        log = args.workdir / f"patrol_{minutes}min_{tag}.mcap"  # reused while the config is the same
+        if not log.exists():
             t = time.perf_counter()
             write_log(load_config(ROOT / "configs" / "patrol.yaml", OVERRIDES), 0, log, epochs=epochs)
             print(f"simulated {log} ({log.stat().st_size / 2**20:.0f} MiB) in {time.perf_counter() - t:.1f} s")
