@@ -40,6 +40,18 @@ OVERRIDES = [
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _peak_rss_mib() -> float:
+    """This process's peak RSS: VmHWM belongs to the address space, which exec starts afresh
+    (``ru_maxrss`` would carry over the parent's peak across fork and exec on Linux)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
     t_import = time.perf_counter()
     if kind.startswith("ingest"):  # imports (pandas, scipy, ...) are timed apart
@@ -47,6 +59,7 @@ def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
     else:
         import mcap.reader  # noqa: F401
     import_s = time.perf_counter() - t_import
+    after_imports = _peak_rss_mib()
     t0 = time.perf_counter()
     if kind == "bare-stream":
         from mcap.records import Message
@@ -94,7 +107,7 @@ def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
         samples_bytes = (Path(entry) / "samples.npz").stat().st_size
     wall = time.perf_counter() - t0
     out = {"kind": kind, "seconds": wall, "import_seconds": import_s, "messages": n,
-           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+           "peak_rss_mb": _peak_rss_mib(), "rss_after_imports_mb": after_imports}
     if kind.startswith("ingest"):
         out.update(table_bytes=table_bytes, samples_bytes=samples_bytes, **parts)
     return out
@@ -174,7 +187,8 @@ def main(argv=None) -> None:
                   f"{r['seconds'] / results['bare-seeking']['seconds']:.2f}x bare-seeking "
                   f"(of which sound fits {r['fits']:.2f} s, LaserScan extraction {r['scan_extraction']:.2f} s, "
                   f"the rest {r['seconds'] - r['fits'] - r['scan_extraction']:.2f} s); "
-                  f"epochs.csv {r['table_bytes'] / 2**20:.2f} MiB, samples.npz {r['samples_bytes'] / 2**20:.1f} MiB")
+                  f"peak RSS {r['peak_rss_mb'] - r['rss_after_imports_mb']:.0f} MiB above its imports' "
+                  f"{r['rss_after_imports_mb']:.0f} MiB; epochs.csv {r['table_bytes'] / 2**20:.2f} MiB, samples.npz {r['samples_bytes'] / 2**20:.1f} MiB")
     if len(rows) >= 2:
         (m0, _, r0), (m1, _, r1) = rows[0], rows[-1]
         for kind in ("ingest-intensity", "ingest-audio"):
