@@ -27,12 +27,17 @@ class Stream(NamedTuple):
     counts: dict
 
 
-def clean_stream(times: np.ndarray, values: np.ndarray, t0: int, d_ns: int, n_epochs: int) -> Stream:
+def clean_stream(times: np.ndarray, values: np.ndarray, t0: int, d_ns: int, n_epochs: int,
+                 *, inplace: bool = False) -> Stream:
     """Sort by time, drop non-finite values and exact duplicates (same time and value), and
     cut into ``n_epochs`` epochs; samples outside the run are dropped. Counts each case:
     ``received``, ``non_finite``, ``duplicates`` (exact repeats, dropped),
-    ``duplicate_times`` (same time, another value: kept), ``outside_run``, ``kept``."""
+    ``duplicate_times`` (same time, another value: kept), ``outside_run``, ``kept``.
+
+    With ``inplace`` the caller's ``times`` buffer may be overwritten (saves a copy of a long
+    stream)."""
     times = np.asarray(times, dtype=np.int64)
+    owned = inplace and times.flags.writeable
     values = np.asarray(values, dtype=np.float64)
     if values.ndim == 1:
         values = values[:, None]
@@ -41,10 +46,12 @@ def clean_stream(times: np.ndarray, values: np.ndarray, t0: int, d_ns: int, n_ep
     counts["non_finite"] = int(times.size - np.count_nonzero(finite))
     if counts["non_finite"]:
         times, values = times[finite], values[finite]
+        owned = True
     del finite
     if times.size > 1 and np.any(times[1:] < times[:-1]):
         order = np.argsort(times, kind="stable")
         times, values = times[order], values[order]
+        owned = True
         del order
     counts["duplicates"] = counts["duplicate_times"] = 0
     if times.size > 1:
@@ -53,13 +60,18 @@ def clean_stream(times: np.ndarray, values: np.ndarray, t0: int, d_ns: int, n_ep
             # order tied times by value so that exact repeats are neighbours
             order = np.lexsort(tuple(values.T[::-1]) + (times,))
             times, values = times[order], values[order]
+            owned = True
             tie = times[1:] == times[:-1]
             dup = np.concatenate([[False], tie & np.all(values[1:] == values[:-1], axis=1)])
             counts["duplicates"] = int(dup.sum())
             if counts["duplicates"]:
                 times, values = times[~dup], values[~dup]
             counts["duplicate_times"] = int(np.count_nonzero(times[1:] == times[:-1]))
-    rel = times - int(t0)
+    if owned:
+        rel = times
+        rel -= int(t0)
+    else:
+        rel = times - int(t0)
     del times
     epoch = np.floor_divide(rel, int(d_ns))
     inside = (rel >= 0) & (epoch < n_epochs)
@@ -67,11 +79,11 @@ def clean_stream(times: np.ndarray, values: np.ndarray, t0: int, d_ns: int, n_ep
     if counts["outside_run"]:
         epoch, rel, values = epoch[inside], rel[inside], values[inside]
     del inside
-    rel -= epoch * int(d_ns)  # in place: nanoseconds into the epoch
+    np.remainder(rel, int(d_ns), out=rel)  # nanoseconds into the epoch (rel >= 0 here)
     tau = rel / float(d_ns)
     del rel
     counts["kept"] = int(epoch.size)
-    return Stream(epoch.astype(np.int64), tau, values, counts)
+    return Stream(epoch.astype(np.int64, copy=False), tau, values, counts)
 
 
 def offsets_of(epoch: np.ndarray, n_epochs: int) -> np.ndarray:

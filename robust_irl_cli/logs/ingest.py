@@ -212,7 +212,7 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
     if n_epochs <= 0:
         raise UserError(f"{path}: every sensor message lies before the run's start")
 
-    sound = ep.clean_stream(st, sv, t0, d_ns, n_epochs)
+    sound = ep.clean_stream(st, sv, t0, d_ns, n_epochs, inplace=True)  # st is ours: reuse it
     del st, sv
     col.sound_t = col.sound_v = col.audio_t = col.audio_v = None  # free the raw streams early
     rng = ep.clean_stream(rt, rxy, t0, d_ns, n_epochs)
