@@ -244,3 +244,13 @@ def test_unwritable_outputs_one_line(tmp_path):
         res = _invoke(*args)
         assert res.exit_code == 2, (args, res.output)
         assert "cannot write" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_missing_range_topic_is_a_warning(tmp_path):
+    log = write_custom(tmp_path / "s.mcap", [_sound(T0 + j * NS // 10, 0.5) for j in range(30)])
+    res = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c", "--json")
+    assert res.exit_code == 0
+    assert "warning" in res.stderr and "no usable range topic (/rirl/range_sighting or /scan)" in res.stderr
+    res = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c",
+                  "--set", "ingest.range_source=scan")
+    assert res.exit_code == 2 and "ingest.range_source is scan but topic /scan is absent" in res.stderr

@@ -227,6 +227,9 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
     table.update(ep.sighting_columns(rng, n_epochs))
     mismatch = 0
     notes = []
+    if rsrc == "none" and cfg.ingest.range_source == "auto":
+        notes.append(f"no usable range topic ({cfg.topics.range} or {cfg.topics.scan}): "
+                     "no epoch has sightings")
     if logged_d is not None and abs(logged_d - d) > 1e-9:
         if gt:
             raise UserError(f"{path}: its ground truth is per {logged_d:g} s epoch but ingest.epoch_seconds "
