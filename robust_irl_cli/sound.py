@@ -361,8 +361,11 @@ def log_likelihood_params(
 
     ``fit_params``: ``(3,)``; ``fit_cov``, ``model_cov``: ``(3, 3)``; ``mu``: ``(M, 3)``.
     An epoch without a fit (non-finite ``fit_params`` or ``fit_cov``) gives zeros
-    (no information). Raises ``ValueError`` if the summed covariance is not
-    positive definite.
+    (no information). A fitted covariance can be numerically indefinite: (a, b, c) of a
+    short, far-away motion are almost collinear (correlations within 1e-9 of 1), and
+    ``(J^T J)^-1`` then loses the sign of its smallest eigenvalue. Negative eigenvalues
+    that small (within 1e-9 of the largest) are floored at ``1e-12`` times the largest;
+    a covariance further from positive semi-definite raises ``ValueError``.
     """
     x = np.asarray(fit_params, dtype=np.float64).reshape(3)
     mu = np.atleast_2d(np.asarray(mu, dtype=np.float64))
@@ -373,8 +376,13 @@ def log_likelihood_params(
     total = 0.5 * (total + total.T)
     try:
         chol = np.linalg.cholesky(total)
-    except np.linalg.LinAlgError as exc:
-        raise ValueError("fit_cov + model_cov is not positive definite") from exc
+    except np.linalg.LinAlgError:
+        vals, vecs = np.linalg.eigh(total)
+        top = float(vals[-1])
+        if not (top > 0.0 and vals[0] >= -1e-9 * top):
+            raise ValueError("fit_cov + model_cov is not positive semi-definite") from None
+        total = (vecs * np.maximum(vals, 1e-12 * top)) @ vecs.T
+        chol = np.linalg.cholesky(0.5 * (total + total.T))
     diff = (x - mu).T  # (3, M)
     w = scipy.linalg.solve_triangular(chol, diff, lower=True)
     maha = np.sum(w * w, axis=0)

@@ -353,3 +353,16 @@ def test_log_likelihood_params_matches_scipy():
     np.testing.assert_array_equal(nan_fit, np.zeros(11))
     with pytest.raises(ValueError):
         log_likelihood_params(x, -np.eye(3), mu, np.zeros((3, 3)))
+
+
+def test_params_likelihood_survives_a_numerically_indefinite_covariance():
+    from robust_irl_cli.sound import log_likelihood_params
+
+    # nearly collinear (a, b, c): the smallest eigenvalue has lost its sign to rounding
+    v = np.array([1.0, -2.0, 3.0])
+    cov = 1e6 * np.outer(v, v) - 1e-7 * np.eye(3)
+    mu = np.array([[1.0, 2.0, 3.0], [1.5, 2.0, 3.0]])
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.cholesky(cov)
+    ll = log_likelihood_params(np.array([1.0, 2.0, 3.0]), cov, mu, np.zeros((3, 3)))
+    assert np.all(np.isfinite(ll)) and ll[0] > ll[1]
