@@ -73,7 +73,13 @@ def _identity(r: dict) -> str:
 
 
 def result_frame(results: list[dict]) -> pd.DataFrame:
-    """One row per result with the grouping labels and the metrics."""
+    """One row per experimental point (grouping labels, log seed) with the metrics.
+
+    Two results for the same point (the same simulated log reached through two sweeps,
+    say) count once: the first one found is kept (paths in the order given, files sorted
+    by name), never chosen by its metrics, and ``duplicates`` in ``frame.attrs`` says how
+    many were dropped.
+    """
     rows = []
     for r in results:
         obs = r.get("observation", "")
@@ -97,7 +103,15 @@ def result_frame(results: list[dict]) -> pd.DataFrame:
             "iterations": r.get("iterations"),
             "seconds": r.get("seconds"),
         })
-    return pd.DataFrame(rows)
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        frame.attrs["duplicates"] = 0
+        return frame
+    unit = GROUP + ["seed"]
+    dup = frame.duplicated(subset=unit, keep="first")
+    frame = frame[~dup].reset_index(drop=True)
+    frame.attrs["duplicates"] = int(dup.sum())
+    return frame
 
 
 def _num(x) -> float:
@@ -184,7 +198,8 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
         ):
             if fig is not None:
                 plots.append(str(save_figure(fig, out / f"{name}.{fmt}")))
-    return {"results": len(results), "skipped": skipped, "tables": tables, "plots": plots, "out": str(out)}
+    return {"results": len(frame), "duplicates": frame.attrs["duplicates"], "skipped": skipped,
+            "tables": tables, "plots": plots, "out": str(out)}
 
 
 def _posterior_figure(results: list[dict], domain: str):

@@ -69,3 +69,13 @@ def test_report_bad_input_is_one_line(tmp_path):
     res = runner.invoke(app, ["report", str(tmp_path / "empty"), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "no learn results" in res.stderr
     assert collect_results([tmp_path / "empty"]) == ([], [])
+
+
+def test_a_point_reached_twice_counts_once_and_the_first_found_is_kept(tmp_path):
+    a = _result("robust", 0.5, 3, 10.0)
+    b = {**_result("robust", 0.5, 3, 0.0), "log_likelihood": [-1.0, -0.5]}  # same point, rerun
+    for name, r in (("a.json", a), ("b.json", b)):
+        (tmp_path / name).write_text(json.dumps(r))
+    frame = result_frame(collect_results([tmp_path])[0])
+    assert len(frame) == 1 and frame.attrs["duplicates"] == 1
+    assert frame["ile"].tolist() == [10.0]  # not the better of the two

@@ -35,6 +35,10 @@ def report(
     if not quiet:
         for f in summary["skipped"]:
             typer.echo(f"report: skipped {f}", err=True)
+        if summary["duplicates"]:
+            typer.echo(f"report: {summary['duplicates']} results repeat a point already counted "
+                       "(same domain, observation, E-step, method, noise and log seed); counted once",
+                       err=True)
         typer.echo(f"report: {summary['results']} results, {len(summary['plots'])} plots in {out}", err=True)
     if json_:
         print_json({"results": summary["results"], "skipped": summary["skipped"],
