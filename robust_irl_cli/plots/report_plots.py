@@ -71,8 +71,12 @@ def ile_vs_noise(table: pd.DataFrame, domain: str):
 
 
 def _default_gibbs(t: pd.DataFrame) -> str:
-    gibbs = sorted(e for e in t["estep"].unique() if e.startswith("gibbs eps="))
-    return gibbs[0] if gibbs else ""
+    """The Gibbs setting measured at the most noise levels (the noise sweep's)."""
+    g = t[t["estep"].str.startswith("gibbs eps=")]
+    if g.empty:
+        return ""
+    levels = g.groupby("estep")["noise"].nunique()
+    return sorted(levels[levels == levels.max()].index)[0]
 
 
 def ile_vs_threshold(table: pd.DataFrame, domain: str):
@@ -121,9 +125,10 @@ def observation_models(table: pd.DataFrame, domain: str):
 
 
 def em_traces(results: list[dict], domain: str, limit: int = 12):
-    """EM's objective per iteration for robust-IRL runs, relative to each run's final value."""
+    """EM's objective per iteration for robust-IRL runs with the exact E-step (whose EM must
+    not decrease it), relative to each run's final value."""
     runs = [r for r in results if r.get("domain") == domain and r["method"] == "robust"
-            and len(r.get("log_likelihood") or []) >= 2]
+            and r.get("estep") == "exact" and len(r.get("log_likelihood") or []) >= 2]
     if not runs:
         return None
     runs = sorted(runs, key=lambda r: (r.get("noise_std_config") or 0, str(r.get("log_seeds"))))
@@ -137,7 +142,9 @@ def em_traces(results: list[dict], domain: str, limit: int = 12):
     ax.set_yscale("symlog", linthresh=1e-4)
     ax.set_xlabel("EM iteration")
     ax.set_ylabel("(objective - final objective) / epochs  (nats per epoch)")
-    ax.set_title(f"{domain}: robust-IRL's EM objective per iteration (must not decrease)")
+    mstep = sorted({str(r.get("mstep")) for r in picks})
+    ax.set_title(f"{domain}: robust-IRL's EM objective per iteration\n"
+                 f"(exact E-step, {'/'.join(mstep)} M-step; must not decrease)")
     ax.legend(fontsize=6, ncol=2)
     ax.grid(alpha=0.3)
     return fig
