@@ -88,14 +88,15 @@ def main() -> None:
         mdp = random_sparse_mdp(s, rng)
         theta = rng.normal(size=K)
         target = np.zeros(K)
-        sec, peak = measure(lambda: dual_and_gradient(mdp, theta, target, H), args.repeats)
+        sec, peak = measure(lambda m=mdp, th=theta, tg=target: dual_and_gradient(m, th, tg, H),
+                            args.repeats)
         dense_bytes = s * A * s * 8
         if dense_bytes <= args.dense_budget_gib * 2**30:
             t_dense = mdp.transitions.toarray()
             ref = dual_and_gradient(mdp, theta, target, H)
             got = dense_dual(t_dense, mdp.features, mdp.initial, theta)
             assert abs(ref[0] - got[0]) < 1e-8 and np.allclose(ref[2], got[1], atol=1e-8)
-            dsec, dpeak = measure(lambda: dense_dual(t_dense, mdp.features, mdp.initial, theta),
+            dsec, dpeak = measure(lambda td=t_dense, m=mdp, th=theta: dense_dual(td, m.features, m.initial, th),
                                   args.repeats)
             dense = f"{dsec:10.4f} {(dpeak + dense_bytes) / 2**20:10.1f} {dsec / sec:13.1f}"
             del t_dense

@@ -34,6 +34,8 @@ from .estep import (
 from .maxent import MaxEntResult, maxent_irl
 from .mdp import TabularMDP
 from .planning import soft_backup
+from .rollout import check_trajectories as _trajectories
+from .rollout import feature_counts  # noqa: F401  (part of this module's API)
 
 DEFAULT_L2 = 1e-2
 
@@ -72,31 +74,6 @@ class ViterbiPath(NamedTuple):
     states: np.ndarray
     actions: np.ndarray
     log_prob: np.ndarray | float
-
-
-def feature_counts(mdp: TabularMDP, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """``mean_w sum_i phi(s_i^w, a_i^w)``, ``(K,)``, for ``states, actions (W, L)`` (or ``(L,)``).
-
-    ``states`` may have one more column (``s_L``), which is ignored.
-    """
-    states, actions = _trajectories(mdp, states, actions)
-    return mdp.features[states, actions].sum(axis=1).mean(axis=0)
-
-
-def _trajectories(mdp, states, actions) -> tuple[np.ndarray, np.ndarray]:
-    states = np.atleast_2d(np.asarray(states))
-    actions = np.atleast_2d(np.asarray(actions))
-    length = actions.shape[1]
-    if states.shape[0] != actions.shape[0] or states.shape[1] not in (length, length + 1):
-        raise ValueError(
-            f"states {states.shape} and actions {actions.shape}: expected (W, L) or (W, L+1) "
-            "states for (W, L) actions"
-        )
-    states = states[:, :length]
-    for name, arr, n in (("states", states, mdp.num_states), ("actions", actions, mdp.num_actions)):
-        if not np.issubdtype(arr.dtype, np.integer) or arr.min() < 0 or arr.max() >= n:
-            raise ValueError(f"{name}: expected integers in [0, {n})")
-    return states, actions
 
 
 def empirical_start(mdp: TabularMDP, start_states: np.ndarray) -> np.ndarray:

@@ -17,11 +17,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .domains import Domain
+from .domains import MOTION_KINDS, MOVED, STATIONARY, TURNED, Domain, motion_kinds  # noqa: F401
 from .sound import expected_fit_params, log_likelihood_params, log_likelihood_samples
-
-MOVED, TURNED, STATIONARY = 0, 1, 2
-MOTION_KINDS = ("moved", "turned", "stationary")
 
 
 class Motions(NamedTuple):
@@ -55,11 +52,9 @@ def support_motions(domain: Domain) -> Motions:
     pair = s * domain.mdp.num_states + s_next
     unique_pairs, index = np.unique(pair, return_inverse=True)
     s_u, n_u = unique_pairs // domain.mdp.num_states, unique_pairs % domain.mdp.num_states
-    start, end = geo.positions[s_u], geo.positions[n_u]
-    moved = np.any(np.abs(end - start) > 1e-12, axis=1)
-    turned = ~moved & (np.abs(np.angle(np.exp(1j * (geo.headings[n_u] - geo.headings[s_u])))) > 1e-9)
-    kind = np.where(moved, MOVED, np.where(turned, TURNED, STATIONARY))
-    return Motions(start, end, kind, geo.in_view[s_u], geo.in_view[n_u], index.astype(np.int64))
+    kind = motion_kinds(geo, s_u, n_u)
+    return Motions(geo.positions[s_u], geo.positions[n_u], kind, geo.in_view[s_u],
+                   geo.in_view[n_u], index.astype(np.int64))
 
 
 def sound_samples_emissions(

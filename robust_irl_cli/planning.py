@@ -132,7 +132,7 @@ def value_iteration(
     r = mdp.reward(theta)
     v = np.zeros(mdp.num_states)
     iterations = 0
-    for iterations in range(1, max_iter + 1):
+    for iterations in range(1, max_iter + 1):  # noqa: B007  (the count is returned)
         q = r + discount * mdp.expected_next(v)
         v_new = q.max(axis=1)
         delta = np.max(np.abs(v_new - v)) if v.size else 0.0

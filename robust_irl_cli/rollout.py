@@ -70,6 +70,26 @@ def sample_trajectories(
 
 
 def feature_counts(mdp: TabularMDP, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Mean over trajectories of ``sum_i phi(s_i, a_i)``; ``states (N, >=H)``, ``actions (N, H)``."""
-    h = actions.shape[1]
-    return mdp.features[states[:, :h], actions].sum(axis=1).mean(axis=0)
+    """``mean_w sum_i phi(s_i^w, a_i^w)``, ``(K,)``, for ``states, actions (W, L)`` (or ``(L,)``).
+
+    ``states`` may have one more column (``s_L``), which is ignored.
+    """
+    states, actions = check_trajectories(mdp, states, actions)
+    return mdp.features[states, actions].sum(axis=1).mean(axis=0)
+
+
+def check_trajectories(mdp, states, actions) -> tuple[np.ndarray, np.ndarray]:
+    """Validated ``(states (W, L), actions (W, L))``; ``states`` may carry ``s_L``, dropped."""
+    states = np.atleast_2d(np.asarray(states))
+    actions = np.atleast_2d(np.asarray(actions))
+    length = actions.shape[1]
+    if states.shape[0] != actions.shape[0] or states.shape[1] not in (length, length + 1):
+        raise ValueError(
+            f"states {states.shape} and actions {actions.shape}: expected (W, L) or (W, L+1) "
+            "states for (W, L) actions"
+        )
+    states = states[:, :length]
+    for name, arr, n in (("states", states, mdp.num_states), ("actions", actions, mdp.num_actions)):
+        if not np.issubdtype(arr.dtype, np.integer) or arr.min() < 0 or arr.max() >= n:
+            raise ValueError(f"{name}: expected integers in [0, {n})")
+    return states, actions

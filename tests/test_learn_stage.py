@@ -59,7 +59,7 @@ def test_learn_matches_the_oracle_at_low_noise_and_caches(patrol_log):
     assert by["robust"]["policy_agreement"] == 1.0
     trace = np.array(by["robust"]["log_likelihood"])
     assert trace.size >= 2 and np.all(np.isfinite(trace))
-    for r, entry, _ in results:
+    for _, entry, _ in results:
         assert (entry / "result.json").is_file() and (entry / "policy.npz").is_file()
         assert Cache(d / "cache").verify(entry) == []
     again = learn(d / "patrol.mcap", cfg, ["robust", "mlt", "oracle"], cache)

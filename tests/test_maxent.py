@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from tiny import random_mdp
 
 from robust_irl_cli.config import load_config
 from robust_irl_cli.domains import build_domain
@@ -7,7 +8,6 @@ from robust_irl_cli.maxent import maxent_irl
 from robust_irl_cli.metrics import ile
 from robust_irl_cli.planning import expected_features, soft_backup
 from robust_irl_cli.rollout import feature_counts, sample_next_states, sample_trajectories
-from tiny import random_mdp
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -2,6 +2,7 @@ import itertools
 
 import numpy as np
 import pytest
+from tiny import enumerate_trajectories, random_mdp
 
 from robust_irl_cli.planning import (
     dual_and_gradient,
@@ -11,7 +12,6 @@ from robust_irl_cli.planning import (
     soft_backup,
     value_iteration,
 )
-from tiny import enumerate_trajectories, random_mdp
 
 CASES = [(s, a, h, seed) for s in (1, 2, 4) for a in (1, 3) for h in (1, 2, 4) for seed in (0, 1)]
 

@@ -6,7 +6,7 @@ becomes one line on stderr and exit code 2, never a traceback.
 
 from __future__ import annotations
 
-from typing import Annotated, Optional
+from typing import Annotated, Optional  # noqa: F401  (typer evaluates the annotations)
 
 import typer
 

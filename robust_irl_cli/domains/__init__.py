@@ -64,6 +64,18 @@ class Domain:
         return int(t.indices[lo + int(np.argmax(t.data[lo:hi]))])
 
 
+MOVED, TURNED, STATIONARY = 0, 1, 2
+MOTION_KINDS = ("moved", "turned", "stationary")
+
+
+def motion_kinds(geometry: Geometry, s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
+    """The motion of each ``s -> s'``: MOVED (positions differ), TURNED (same place, heading
+    differs) or STATIONARY; it picks the sound's loudness. Same shape as ``s``."""
+    moved = np.any(np.abs(geometry.positions[s_next] - geometry.positions[s]) > 1e-12, axis=-1)
+    turn = np.angle(np.exp(1j * (geometry.headings[s_next] - geometry.headings[s])))
+    return np.where(moved, MOVED, np.where(np.abs(turn) > 1e-9, TURNED, STATIONARY))
+
+
 def slip_transitions(next_state: np.ndarray, slip: float) -> sp.csr_array:
     """``T (S*A, S)`` where the intended action happens with probability ``1 - slip`` and each
     other action with ``slip / (A - 1)``; ``next_state (S, A)`` is the deterministic
@@ -130,4 +142,5 @@ def greedy_route(domain: Domain, policy: np.ndarray, start: int | None = None, m
     return order[:k], order[k:]
 
 
-__all__ = ["Domain", "Geometry", "build_domain", "greedy_route", "reward_vector", "slip_transitions"]
+__all__ = ["MOTION_KINDS", "Domain", "Geometry", "build_domain", "greedy_route", "motion_kinds",
+           "reward_vector", "slip_transitions"]

@@ -13,10 +13,11 @@ import json
 from collections import Counter
 from pathlib import Path
 
+from ..cache import sha256_file
 from ..logs.settings import TopicsConfig
 from . import ros2
 from .collect import AUDIO_INFO_TYPES, AUDIO_TYPES, RANGE_TYPES, SCAN_TYPES, SOUND_TYPES
-from .mcap_read import file_sha256, scan_log
+from .mcap_read import scan_log
 
 SAMPLE = 1000
 ROLES = (("sound", SOUND_TYPES), ("audio", AUDIO_TYPES), ("audio_info", AUDIO_INFO_TYPES),
@@ -106,7 +107,7 @@ def describe_log(path: str | Path, topics: TopicsConfig | None = None) -> dict:
                 reward = None
     stats = report.statistics
     return {
-        "path": str(path), "size": report.size, "sha256": file_sha256(path),
+        "path": str(path), "size": report.size, "sha256": sha256_file(path),
         "profile": report.header.get("profile", ""), "library": report.header.get("library", ""),
         "messages": report.messages,
         "start_ns": lo, "end_ns": hi,

@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..cache import Cache, stage_key
+from ..cache import Cache, sha256_file, stage_key
 from ..config import Config
 from ..domains import build_domain
 from ..errors import UserError
@@ -47,7 +47,7 @@ from ..schema import to_mapping
 from ..sound import pooled_noise_std
 from . import epochs as ep
 from .collect import LogCollector
-from .mcap_read import file_sha256, scan_log
+from .mcap_read import scan_log
 
 STAGE, VERSION = "ingest", "1"
 NS = 1_000_000_000
@@ -92,7 +92,7 @@ def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None
         from .mcap_read import check_file
 
         path = check_file(p)
-        sources.append({"path": str(path), "sha256": file_sha256(path), "size": path.stat().st_size})
+        sources.append({"path": str(path), "sha256": sha256_file(path), "size": path.stat().st_size})
     part = config_part(config)
     inputs = [s["sha256"] for s in sources]
     key = stage_key(STAGE, VERSION, part, None, inputs)

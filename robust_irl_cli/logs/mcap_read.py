@@ -15,7 +15,6 @@ Every problem a user can cause with a file (missing, a directory, empty, not MCA
 
 from __future__ import annotations
 
-import hashlib
 import io
 import struct
 import zlib
@@ -117,16 +116,6 @@ def check_file(path: str | Path) -> Path:
     if head != MAGIC:
         raise UserError(f"{p}: not an MCAP file (no MCAP magic at its start)")
     return p
-
-
-def file_sha256(path: str | Path, block: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while True:
-            b = fh.read(block)
-            if not b:
-                return h.hexdigest()
-            h.update(b)
 
 
 def _decompress(chunk: Chunk) -> bytes:

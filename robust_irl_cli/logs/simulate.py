@@ -26,7 +26,7 @@ import numpy as np
 
 from .. import __version__
 from ..config import Config
-from ..domains import Domain, build_domain
+from ..domains import Domain, build_domain, motion_kinds
 from ..errors import ConfigError, UserError
 from ..planning import value_iteration
 from ..schema import to_mapping
@@ -97,11 +97,9 @@ def expert_run(domain: Domain, policy: np.ndarray, epochs: int, start: int | Non
 
 
 def motion_types(domain: Domain, s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
-    """0 move (positions differ), 1 turn (only the heading differs), 2 stop."""
-    g = domain.geometry
-    moved = np.any(g.positions[s] != g.positions[s_next], axis=-1)
-    turned = g.headings[s] != g.headings[s_next]
-    return np.where(moved, 0, np.where(turned, 1, 2))
+    """0 move (positions differ), 1 turn (only the heading differs), 2 stop
+    (``domains.motion_kinds``, shared with the observation models)."""
+    return motion_kinds(domain.geometry, s, s_next)
 
 
 MOTION_NAMES = ("move", "turn", "stop")

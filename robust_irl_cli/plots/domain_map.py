@@ -18,7 +18,7 @@ def plot_domain(domain: Domain, route: list[tuple[int, int]]):
 
 def _route_arrows(ax, domain: Domain, route, offsets: np.ndarray, label: str) -> None:
     pos = domain.geometry.positions + offsets
-    for k, (s, a) in enumerate(route):
+    for s, a in route:
         s_next = domain.most_likely_successor(s, a)
         x0, y0 = pos[s]
         x1, y1 = pos[s_next]
