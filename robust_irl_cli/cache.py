@@ -55,6 +55,18 @@ def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
             h.update(b)
 
 
+def code_version(prefix: str, modules: tuple[str, ...]) -> str:
+    """A stage version that changes whenever the code computing the stage does:
+    ``prefix-`` and a hash of the source of ``robust_irl_cli.<module>`` for each module, so a
+    changed algorithm is recomputed rather than answered from the cache."""
+    import importlib
+
+    h = hashlib.sha256()
+    for name in modules:
+        h.update(Path(importlib.import_module(f"robust_irl_cli.{name}").__file__).read_bytes())
+    return f"{prefix}-{h.hexdigest()[:16]}"
+
+
 def default_root() -> Path:
     env = os.environ.get(ENV_VAR)
     return Path(env) if env else Path.cwd() / ".rirl-cache"

@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .cache import Cache, stage_key
+from .cache import Cache, code_version, stage_key
 from .config import Config
 from .domains import Domain, build_domain
 from .errors import UserError
@@ -38,22 +38,9 @@ from .planning import soft_backup, value_iteration
 from .schema import to_mapping
 
 STAGE = "learn"
-# The code that computes a result is part of its cache key: a changed algorithm must not be
-# answered from the cache. The version is "2-" and a hash of these modules' source.
-_CODE = ("mdp", "planning", "maxent", "estep", "gibbs", "em", "baselines", "observation",
-         "sound", "metrics", "learning", "learn_stage")
-
-
-def _code_version() -> str:
-    import importlib
-
-    h = hashlib.sha256()
-    for name in _CODE:
-        h.update(Path(importlib.import_module(f"robust_irl_cli.{name}").__file__).read_bytes())
-    return "2-" + h.hexdigest()[:16]
-
-
-VERSION = _code_version()
+# The code that computes a result is part of its cache key (see cache.code_version).
+VERSION = code_version("2", ("mdp", "planning", "maxent", "estep", "gibbs", "em", "baselines",
+                             "observation", "sound", "metrics", "learning", "learn_stage"))
 
 
 class LearningData(NamedTuple):

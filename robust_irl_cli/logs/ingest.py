@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..cache import Cache, sha256_file, stage_key
+from ..cache import Cache, code_version, sha256_file, stage_key
 from ..config import Config
 from ..domains import build_domain
 from ..errors import UserError
@@ -49,7 +49,10 @@ from . import epochs as ep
 from .collect import LogCollector
 from .mcap_read import scan_log
 
-STAGE, VERSION = "ingest", "1"
+STAGE = "ingest"
+# The code that computes an entry is part of its cache key (see cache.code_version).
+VERSION = code_version("2", ("sound", "rangefinder", "logs.ros2", "logs.mcap_read", "logs.collect",
+                             "logs.epochs", "logs.ingest"))
 NS = 1_000_000_000
 _last_status = {"hit": False, "path": None}
 
