@@ -9,7 +9,17 @@ from typing import Annotated
 import typer
 
 from ..errors import UserError
-from .common import JsonOption, SetOption, load, print_json, user_errors
+from .common import (
+    CacheDirOption,
+    ConfigOption,
+    ForceOption,
+    JsonOption,
+    QuietOption,
+    SetOption,
+    load,
+    print_json,
+    user_errors,
+)
 
 
 @contextmanager
@@ -24,21 +34,19 @@ def _os_errors(cache_dir, out):
 
 def ingest(
     logs: Annotated[list[Path], typer.Argument(help="MCAP log files (each one run of the expert).", show_default=False)],
-    config: Annotated[Path, typer.Option("--config", help="The experiment config (YAML).", show_default=False)],
+    config: ConfigOption,
     set_: SetOption = None,
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="Also copy the artifacts into this directory.")
     ] = None,
-    cache_dir: Annotated[
-        Path | None, typer.Option("--cache-dir", help="Cache root (default: $RIRL_CACHE_DIR or ./.rirl-cache).")
-    ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Recompute even if the cache has the result.")] = False,
+    cache_dir: CacheDirOption = None,
+    force: ForceOption = False,
     jobs: Annotated[
         int, typer.Option("--jobs", "-j", min=1, help="Worker processes for the fits and scan extraction "
                           "(results are identical whatever this is).")
     ] = 1,
     json_: JsonOption = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only errors on stderr.")] = False,
+    quiet: QuietOption = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Per-log details on stderr.")] = False,
 ) -> None:
     """Decode the configured topics, cut the run into epochs and windows, fit the sound curve per
