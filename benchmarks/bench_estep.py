@@ -14,6 +14,7 @@ stand-in for the sound model, which needs a log).
 
     python benchmarks/bench_estep.py [--states 10000] [--epochs 50] [--windows 8] [--scaling]
     python benchmarks/bench_estep.py --patrol
+    python benchmarks/bench_estep.py --epochs 1250 --repeat 1 --no-gibbs   # 1e4 epochs in all
 """
 
 from __future__ import annotations
@@ -59,18 +60,18 @@ def timed(fn, *args, repeat: int = 3, **kwargs):
     return out, best, peak
 
 
-def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=None):
+def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=None, repeat=3):
     mdp = random_sparse_mdp(states, actions, successors, 4, seed)
     rng = np.random.default_rng(seed + 1)
     policy = rng.dirichlet(np.ones(actions), size=(epochs, states))
     le = rng.normal(scale=1.0, size=(windows, epochs, mdp.nnz))
-    post, seconds, peak = timed(smooth, mdp, policy, le)
+    post, seconds, peak = timed(smooth, mdp, policy, le, repeat=repeat)
     exact = expected_feature_counts(mdp, post)
     line = (f"S={states:>6} A={actions} nnz={mdp.nnz:>7} W={windows} L={epochs:>4}: smooth "
             f"{seconds:7.3f} s, peak {peak / 2**20:8.1f} MiB, "
             f"{seconds / (windows * epochs * mdp.nnz) * 1e9:5.1f} ns per (window, epoch, nnz)")
     print(line, flush=True)
-    _, lean, _ = timed(smooth, mdp, policy, le, transition_counts=False)
+    _, lean, _ = timed(smooth, mdp, policy, le, repeat=repeat, transition_counts=False)
     print(f"    without transition counts (as EM calls it): {lean:7.3f} s", flush=True)
     if gibbs_threshold is not None:
         res, gsec, gpeak = timed(gibbs_feature_expectations, mdp, policy, le, repeat=1,
@@ -141,6 +142,8 @@ def main() -> None:
     ap.add_argument("--gibbs-threshold", type=float, default=1e-2)
     ap.add_argument("--scaling", action="store_true", help="also double L, then nnz")
     ap.add_argument("--patrol", action="store_true", help="exact vs Gibbs on the patrol domain")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs per measurement (best kept)")
+    ap.add_argument("--no-gibbs", action="store_true", help="skip the Gibbs E-step")
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs, python {platform.python_version()}, numpy {np.__version__}")
@@ -148,10 +151,12 @@ def main() -> None:
         patrol()
         return
     case(args.states, args.actions, args.successors, args.epochs, args.windows,
-         gibbs_threshold=args.gibbs_threshold)
+         gibbs_threshold=None if args.no_gibbs else args.gibbs_threshold, repeat=args.repeat)
     if args.scaling:
-        case(args.states, args.actions, args.successors, 2 * args.epochs, args.windows)
-        case(args.states, args.actions, 2 * args.successors, args.epochs, args.windows)
+        case(args.states, args.actions, args.successors, 2 * args.epochs, args.windows,
+             repeat=args.repeat)
+        case(args.states, args.actions, 2 * args.successors, args.epochs, args.windows,
+             repeat=args.repeat)
 
 
 if __name__ == "__main__":
