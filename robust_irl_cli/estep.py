@@ -35,6 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .mdp import TabularMDP
+from .planning import check_initial
 
 
 class Posterior(NamedTuple):
@@ -119,16 +120,6 @@ def policy_per_epoch(mdp: TabularMDP, policy: np.ndarray, length: int) -> np.nda
     if np.max(np.abs(pi.sum(axis=-1) - 1.0)) > 1e-8:
         raise ValueError("policy: each pi_i(.|s) must sum to 1")
     return pi
-
-
-def check_initial(mdp: TabularMDP, initial: np.ndarray | None) -> np.ndarray:
-    """The start distribution ``p0 (S,)`` (``mdp.initial`` if None), checked."""
-    p0 = mdp.initial if initial is None else np.asarray(initial, dtype=np.float64)
-    if p0.shape != (mdp.num_states,):
-        raise ValueError(f"initial: expected shape ({mdp.num_states},), got {p0.shape}")
-    if not np.all(np.isfinite(p0)) or np.any(p0 < 0) or abs(p0.sum() - 1.0) > 1e-8:
-        raise ValueError("initial: must be a finite, nonnegative distribution summing to 1")
-    return p0
 
 
 def _prepare(mdp, policy, log_emissions, initial) -> _Prepared:

@@ -170,7 +170,7 @@ def soft_backup(
         ``SoftBackup`` with ``q, policy (H, S, A)``, ``v (H, S)`` and ``log_partition``.
     """
     _check_horizon(horizon)
-    p0 = mdp.initial if initial is None else _check_initial(mdp, initial)
+    p0 = check_initial(mdp, initial)
     r = mdp.reward(theta)
     q = np.empty((horizon, mdp.num_states, mdp.num_actions))
     v = np.empty((horizon, mdp.num_states))
@@ -208,7 +208,7 @@ def occupancy(
             f"policy: expected (H, S, A) or (S, A) with S={s_count}, A={a_count}, "
             f"got {policy.shape}"
         )
-    p0 = mdp.initial if initial is None else _check_initial(mdp, initial)
+    p0 = check_initial(mdp, initial)
     out = np.empty((horizon, s_count, a_count))
     d = p0
     for i in range(horizon):
@@ -266,7 +266,7 @@ def dual_and_gradient(
     """
     _check_horizon(horizon)
     theta = np.asarray(theta, dtype=np.float64)
-    p0 = mdp.initial if initial is None else _check_initial(mdp, initial)
+    p0 = check_initial(mdp, initial)
     r_am = np.ascontiguousarray(mdp.reward(theta).T)
     policy = np.empty((horizon,) + r_am.shape)
     log_z = float(p0 @ _soft_backward(mdp, r_am, horizon, policy))
@@ -295,7 +295,10 @@ def _check_horizon(horizon: int) -> None:
         raise ValueError(f"horizon: must be a positive integer, got {horizon}")
 
 
-def _check_initial(mdp: TabularMDP, initial: np.ndarray) -> np.ndarray:
+def check_initial(mdp: TabularMDP, initial: np.ndarray | None) -> np.ndarray:
+    """The start distribution ``p0 (S,)`` (``mdp.initial`` if None), checked."""
+    if initial is None:
+        return mdp.initial
     p0 = np.asarray(initial, dtype=np.float64)
     if p0.shape != (mdp.num_states,):
         raise ValueError(f"initial: expected shape ({mdp.num_states},), got {p0.shape}")
