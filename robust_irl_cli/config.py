@@ -104,6 +104,7 @@ class Config:
     ingest: IngestConfig = spec(help="rirl ingest: epochs, windows, sources")
     learn: LearnConfig = spec(help="rirl learn: methods, E-step, M-step, observation model")
     run: RunConfig = spec(help="rirl run: the logs to learn from and the report directory")
+    attack: AttackConfig = spec(help="rirl attack: the penetration experiment (patrol domain)")
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
@@ -178,5 +179,6 @@ def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
 
 
 # Sections defined beside their stages; those modules do not import this one at load time.
+from .attack_settings import AttackConfig  # noqa: E402
 from .learn_settings import LearnConfig  # noqa: E402
 from .run_stage import RunConfig  # noqa: E402
