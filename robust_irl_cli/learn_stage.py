@@ -86,22 +86,54 @@ def resolve_input(path, cfg: Config, cache: Cache, force: bool = False,
     return load_ingest(entry), json.loads((entry / "manifest.json").read_text())["key"]
 
 
-def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: str) -> LearningData:
-    """Emissions per full window, truth and true reward from an ingest entry."""
+def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
+                  epochs: int | None = None) -> LearningData:
+    """Emissions per full window, truth and true reward from an ingest entry.
+
+    ``epochs``: learn from the log's first this many epochs only (the windows lying wholly
+    inside them); ``None`` uses the whole log.
+    """
     df = ing.epochs
     length = int(ing.meta.get("window", cfg.ingest.window))
     windows = ing.windows()
+    if epochs is not None:
+        windows = [w for w in windows if len(w[2]) and int(np.max(w[2])) < epochs]
     full = [rows for _, _, rows in windows if len(rows) == length]
     skipped = int(sum(len(rows) for _, _, rows in windows if len(rows) != length))
     if not full:
+        limit = f" within its first {epochs}" if epochs is not None else ""
         raise UserError(
-            f"{ing.path}: no complete window of {length} epochs ({len(df)} epochs in all); "
+            f"{ing.path}: no complete window of {length} epochs{limit} ({len(df)} epochs in all); "
             "ingest with a smaller ingest.window"
         )
     rows = np.concatenate(full)
+    sigma = float(ing.meta.get("pooled_noise_std", math.nan))
+    log_e = epoch_log_emissions(domain, ing, cfg, observation, rows)
+    w = len(full)
+    truth = None
+    if ing.has_ground_truth and df["true_state"].notna().all():
+        st = df["true_state"].to_numpy()
+        nx = df["true_next_state"].to_numpy()
+        ac = df["true_action"].to_numpy()
+        states = np.stack([np.append(st[r], nx[r[-1]]) for r in full]).astype(np.int64)
+        actions = np.stack([ac[r] for r in full]).astype(np.int64)
+        truth = (states, actions)
+    theta_true = _true_theta(domain, ing.meta)
+    info = {"windows": w, "window_length": length, "epochs_used": len(rows),
+            "epochs_skipped": skipped, "pooled_noise_std": sigma}
+    if epochs is not None:
+        info["epochs_limit"] = int(epochs)
+    return LearningData(log_e.reshape(w, length, domain.mdp.nnz), truth, theta_true, info)
+
+
+def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
+                        rows: np.ndarray) -> np.ndarray:
+    """``log e_i`` ``(len(rows), nnz)`` for the epochs table's ``rows`` (support form), from
+    the sound (``samples`` or ``params`` likelihood), the range finder, or both (``fused``)."""
+    df = ing.epochs
+    rows = np.asarray(rows, dtype=np.int64)
     motions = support_motions(domain)
-    nnz = domain.mdp.nnz
-    log_e = np.zeros((len(rows), nnz))
+    log_e = np.zeros((len(rows), domain.mdp.nnz))
     sigma = float(ing.meta.get("pooled_noise_std", math.nan))
     if observation in ("sound", "fused"):
         loud = (cfg.sound.k_move, cfg.sound.k_turn, cfg.sound.k_stop)
@@ -128,19 +160,7 @@ def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: s
             noise_std=max(cfg.range.noise_std, 1e-3), detect_prob=cfg.range.detect_prob,
             frames_per_epoch=frames, unseen=cfg.range.unseen,
         )
-    w = len(full)
-    truth = None
-    if ing.has_ground_truth and df["true_state"].notna().all():
-        st = df["true_state"].to_numpy()
-        nx = df["true_next_state"].to_numpy()
-        ac = df["true_action"].to_numpy()
-        states = np.stack([np.append(st[r], nx[r[-1]]) for r in full]).astype(np.int64)
-        actions = np.stack([ac[r] for r in full]).astype(np.int64)
-        truth = (states, actions)
-    theta_true = _true_theta(domain, ing.meta)
-    info = {"windows": w, "window_length": length, "epochs_used": len(rows),
-            "epochs_skipped": skipped, "pooled_noise_std": sigma}
-    return LearningData(log_e.reshape(w, length, nnz), truth, theta_true, info)
+    return log_e
 
 
 def _covariances(df) -> np.ndarray:
@@ -191,8 +211,10 @@ def config_part(cfg: Config, method: str) -> dict:
 
 def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache | None = None, *,
           force: bool = False, say: Callable[[str], None] = lambda m: None,
-          progress=None) -> list[tuple[dict, Path, bool]]:
-    """Run each method on one input; returns ``[(result, entry dir, cache hit)]``."""
+          progress=None, epochs: int | None = None) -> list[tuple[dict, Path, bool]]:
+    """Run each method on one input; returns ``[(result, entry dir, cache hit)]``.
+
+    ``epochs`` limits learning to the log's first epochs (see ``learning_data``)."""
     cache = cache or Cache()
     domain = build_domain(cfg.domain)
     ing, input_key = resolve_input(input_path, cfg, cache, force=False, say=say)
@@ -200,6 +222,8 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
     out = []
     for method in methods:
         part = config_part(cfg, method)
+        if epochs is not None:
+            part["epochs_limit"] = int(epochs)
         key = stage_key(STAGE, VERSION, part, cfg.learn.seed, [input_key])
         hit = None if force else cache.lookup(STAGE, key)
         if hit is not None:
@@ -207,7 +231,7 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
             continue
         if data is None:
             observation = cfg.learn.observation
-            data = learning_data(domain, ing, cfg, observation)
+            data = learning_data(domain, ing, cfg, observation, epochs)
         outcome = run_method(domain.mdp, data.log_emissions, method, cfg.learn, data.truth,
                              progress=(lambda p, m=method: progress(m, p)) if progress else None)
         result = _result(domain, cfg, ing, data, outcome, input_path)

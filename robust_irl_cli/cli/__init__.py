@@ -11,6 +11,7 @@ from typing import Annotated, Optional  # noqa: F401  (typer evaluates the annot
 import typer
 
 from .. import __version__
+from . import attack as attack_cmd
 from . import domain as domain_cmd
 from . import info as info_cmd
 from . import ingest as ingest_cmd
@@ -52,6 +53,7 @@ app.command("ingest")(ingest_cmd.ingest)
 app.command("learn")(learn_cmd.learn)
 app.command("report")(report_cmd.report)
 app.command("run")(run_cmd.run)
+app.command("attack")(attack_cmd.attack)
 
 
 def main() -> None:

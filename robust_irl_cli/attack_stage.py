@@ -1,0 +1,271 @@
+"""The ``attack`` stage: the paper's penetration experiment, in simulation.
+
+Run ``r`` of ``rirl attack --seed S`` (its patrol seeded by ``SeedSequence([S, r])``, so runs
+are independent and each is reproducible on its own):
+
+1. simulate the patroller with its true policy for the whole budget
+   (``attack.budget_seconds``), with every sensor of the config, into an MCAP log, and
+   ingest it (through the cache, like any log);
+2. per method, the learner's model of the patroller: ``robust``, ``mlt`` and ``viterbi``
+   learn from the log's first ``attack.observe_seconds`` (the ``learn`` stage, cached) and
+   take the learned model's policy, the soft finite-horizon policy at the start of a
+   window (``pi_0`` of ``soft_backup(theta, H)``); ``oracle`` uses the true policy;
+3. from the end of observation on, the learner filters the live sensor stream of the same
+   log under its model (``attack.forward_filter``), computes the exact probability of
+   reaching the goal unseen if it left now (``attack.unseen_probability``), and leaves at
+   the first epoch where that reaches ``attack.threshold`` (else as ``at_deadline`` says);
+   ``random`` leaves at a uniformly random epoch instead;
+4. the outcome is decided on the true patrol: ``success``, ``seen`` or ``out_of_time``.
+
+Every method faces the same patrols (a paired comparison). Each (run, method) outcome is a
+cache entry (``run.json``), so an interrupted experiment resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from . import attack
+from .cache import Cache, code_version, stage_key
+from .config import Config
+from .domains import Domain, build_domain
+from .errors import UserError
+from .schema import to_mapping
+
+STAGE = "attack"
+VERSION = code_version("1", ("attack", "attack_stage", "learn_stage", "learning", "em", "estep",
+                             "maxent", "planning", "baselines", "observation", "sound"))
+OUTCOMES = ("success", "seen", "out_of_time")
+LEARNED = ("robust", "mlt", "viterbi")
+
+
+def run_seed(seed: int, run: int) -> int:
+    """The simulator seed of run ``run``: independent streams per (seed, run)."""
+    return int(np.random.SeedSequence([int(seed), int(run)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def timing(cfg: Config, domain: Domain) -> dict:
+    """Epoch counts of the experiment: budget, observation, route, last departure."""
+    d = cfg.simulate.epoch_seconds
+    route = attack.plan_route(domain, cfg.attack.speed, d)
+    budget = int(math.floor(cfg.attack.budget_seconds / d + 1e-9))
+    observe = int(math.floor(cfg.attack.observe_seconds / d + 1e-9))
+    last = budget - route.epochs
+    if last < observe:
+        raise UserError(
+            f"attack: the route takes {route.epochs} epochs ({route.epochs * d:g} s), which does "
+            f"not fit between observe_seconds ({cfg.attack.observe_seconds:g}) and budget_seconds "
+            f"({cfg.attack.budget_seconds:g})")
+    if observe < cfg.ingest.window:
+        raise UserError(f"attack.observe_seconds: {observe} epochs is less than one learning "
+                        f"window (ingest.window = {cfg.ingest.window})")
+    return {"epoch_seconds": d, "budget": budget, "observe": observe, "route": route.epochs,
+            "last_departure": last, "route_cells": len(route.cells)}
+
+
+def config_part(cfg: Config, method: str) -> dict:
+    """What one (run, method) outcome depends on: everything that shapes the patrol, the
+    sensors, the learning and the attack (not the method list or the number of runs)."""
+    full = to_mapping(cfg)
+    att = dict(full["attack"])
+    att.pop("methods")
+    att.pop("runs")
+    part = {"method": method, "attack": att}
+    for k in ("domain", "sound", "range", "simulate", "topics", "ingest"):
+        part[k] = full[k]
+    part["simulate"].pop("seed", None)
+    part["simulate"].pop("epochs", None)
+    if method in LEARNED:
+        part["learn"] = {k: v for k, v in full["learn"].items() if k != "methods"}
+    return part
+
+
+def _model_policy(method: str, cfg: Config, domain: Domain, entry: Path, cache: Cache,
+                  observe: int) -> tuple[np.ndarray, dict]:
+    if method == "oracle":
+        from .logs.simulate import expert_policy
+
+        return expert_policy(domain, cfg), {}
+    from .learn_stage import learn
+
+    [(result, where, _)] = learn(entry, cfg, [method], cache, epochs=observe)
+    with np.load(where / "policy.npz", allow_pickle=False) as z:
+        soft = z["soft"]
+    info = {"theta": result["theta"], "ile": result.get("ile"),
+            "learn_seconds": result.get("seconds")}
+    return soft[0], info
+
+
+def _entry_key(cfg: Config, method: str, seed: int, run: int) -> tuple[str, dict]:
+    part = config_part(cfg, method)
+    return stage_key(STAGE, VERSION, part, run_seed(seed, run), []), part
+
+
+def attack_run(cfg: Config, run: int, seed: int, methods: list[str], cache: Cache,
+               force: bool = False) -> list[dict]:
+    """Outcomes of one run for each method (cached per run and method)."""
+    domain = build_domain(cfg.domain)
+    keys = {m: _entry_key(cfg, m, seed, run) for m in methods}
+    out = {}
+    for m, (key, _) in keys.items():
+        hit = None if force else cache.lookup(STAGE, key)
+        if hit is not None:
+            out[m] = {**json.loads((hit / "run.json").read_text()), "cache_hit": True}
+    todo = [m for m in methods if m not in out]
+    if todo:
+        for m, rec in _compute(cfg, domain, run, seed, todo, cache).items():
+            key, part = keys[m]
+            entry = cache.put(STAGE, key, lambda tmp, r=rec: _write(tmp, r), version=VERSION,
+                              config=part, seed=run_seed(seed, run), inputs=[], force=force)
+            out[m] = {**json.loads((entry / "run.json").read_text()), "cache_hit": False}
+    return [out[m] for m in methods]
+
+
+def _write(tmp: Path, record: dict) -> None:
+    (tmp / "run.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+
+
+def _compute(cfg: Config, domain: Domain, run: int, seed: int, methods: list[str],
+             cache: Cache) -> dict[str, dict]:
+    from .learn_stage import epoch_log_emissions
+    from .logs.ingest import ingest_logs, load_ingest
+    from .logs.simulate import write_log
+
+    tm = timing(cfg, domain)
+    sim_seed = run_seed(seed, run)
+    tmpdir = Path(tempfile.mkdtemp(prefix="rirl-attack-"))
+    try:
+        log = tmpdir / f"run-{run}.mcap"
+        write_log(cfg, sim_seed, log, epochs=tm["budget"])
+        entry = ingest_logs([log], cfg, cache)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    ing = load_ingest(entry)
+    df = ing.epochs
+    if len(df) != tm["budget"] or not ing.has_ground_truth:
+        raise UserError(f"attack: the simulated log of run {run} gave {len(df)} epochs, "
+                        f"expected {tm['budget']} with ground truth")
+    states = np.append(df["true_state"].to_numpy(), df["true_next_state"].to_numpy()[-1]).astype(np.int64)
+    route = attack.plan_route(domain, cfg.attack.speed, tm["epoch_seconds"])
+    exposed = attack.exposure(domain, route, cfg.attack.sight_range)
+    first, last = tm["observe"], tm["last_departure"]
+    log_e = None
+    records = {}
+    for method in methods:
+        extra: dict = {}
+        if method == "random":
+            rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(run), 1]))
+            plan = attack.AttackPlan(int(rng.integers(first, last + 1)), math.nan, False)
+        else:
+            if log_e is None:
+                log_e = epoch_log_emissions(domain, ing, cfg, cfg.learn.observation,
+                                            np.arange(last))
+            policy, extra = _model_policy(method, cfg, domain, entry, cache, first)
+            beliefs = attack.forward_filter(domain.mdp, policy, log_e)
+            chain = attack.patroller_chain(domain.mdp, policy)
+            p = attack.unseen_probability(chain, beliefs[first:last + 1], exposed)
+            plan = attack.choose_departure(p, first, cfg.attack.threshold, cfg.attack.at_deadline)
+        if plan.departure < 0:
+            outcome, seen_at = "out_of_time", -1
+        else:
+            seen_at = attack.first_seen(states[plan.departure:plan.departure + route.epochs + 1],
+                                        exposed)
+            outcome = "seen" if seen_at >= 0 else "success"
+        records[method] = {
+            "run": int(run), "seed": int(seed), "log_seed": sim_seed, "method": method,
+            "outcome": outcome, "departure_epoch": int(plan.departure),
+            "departure_seconds": None if plan.departure < 0
+            else round(plan.departure * tm["epoch_seconds"], 6),
+            "predicted_unseen": None if not math.isfinite(plan.probability) else plan.probability,
+            "threshold_met": bool(plan.threshold_met),
+            "seen_epoch": int(seen_at), "noise_std": cfg.sound.noise_std,
+            "domain": domain.name, **extra,
+        }
+    return records
+
+
+def _one(args) -> tuple[int, list[dict]]:
+    cfg, run, seed, methods, root, force = args
+    return run, attack_run(cfg, run, seed, methods, Cache(root), force)
+
+
+def run_attack(cfg: Config, runs: int, seed: int, methods: list[str], cache: Cache, *,
+               jobs: int = 1, force: bool = False,
+               progress: Callable[[int, int], None] | None = None) -> list[dict]:
+    """All runs' outcomes, ordered by run then method (whatever ``jobs`` is)."""
+    domain = build_domain(cfg.domain)
+    if domain.grid is None:
+        raise UserError("attack: needs the patrol domain (a map with a hiding spot and a goal)")
+    timing(cfg, domain)  # configuration errors before any work
+    tasks = [(cfg, r, seed, list(methods), cache.root, force) for r in range(runs)]
+    done: dict[int, list[dict]] = {}
+    if jobs <= 1:
+        for t in tasks:
+            r, rec = _one(t)
+            done[r] = rec
+            if progress:
+                progress(len(done), runs)
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for r, rec in pool.map(_one, tasks):
+                done[r] = rec
+                if progress:
+                    progress(len(done), runs)
+    return [rec for r in range(runs) for rec in done[r]]
+
+
+def summarise(records: list[dict], methods: list[str]) -> list[dict]:
+    """Per method: counts of each outcome, the success rate and its 95% Wilson interval,
+    the mean predicted ``P(unseen)`` where the learner planned, the mean departure time."""
+    rows = []
+    for m in methods:
+        rs = [r for r in records if r["method"] == m]
+        n = len(rs)
+        counts = {o: sum(r["outcome"] == o for r in rs) for o in OUTCOMES}
+        lo, hi = attack.wilson_interval(counts["success"], n)
+        pred = [r["predicted_unseen"] for r in rs if r["predicted_unseen"] is not None]
+        dep = [r["departure_seconds"] for r in rs if r["departure_seconds"] is not None]
+        rows.append({
+            "method": m, "runs": n, **counts,
+            "success_rate": counts["success"] / n if n else None,
+            "ci_low": lo if n else None, "ci_high": hi if n else None,
+            "mean_predicted_unseen": float(np.mean(pred)) if pred else None,
+            "threshold_met": sum(r["threshold_met"] for r in rs),
+            "mean_departure_seconds": float(np.mean(dep)) if dep else None,
+        })
+    return rows
+
+
+def write_outputs(out: Path, cfg: Config, records: list[dict], summary: list[dict],
+                  seed: int) -> Path:
+    """``attack.json`` (settings, summary, every run) and ``runs.csv`` in ``out``."""
+    import pandas as pd
+
+    out.mkdir(parents=True, exist_ok=True)
+    domain = build_domain(cfg.domain)
+    doc = {
+        "attack": to_mapping(cfg.attack), "seed": int(seed), "domain": domain.name,
+        "noise_std": cfg.sound.noise_std, "observation": cfg.learn.observation,
+        "timing": timing(cfg, domain), "summary": summary,
+        "runs": [{k: v for k, v in r.items() if k != "cache_hit"} for r in records],
+    }
+    path = out / "attack.json"
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    tmp.replace(path)
+    cols = ["run", "method", "outcome", "departure_seconds", "predicted_unseen", "threshold_met",
+            "seen_epoch", "log_seed", "noise_std"]
+    frame = pd.DataFrame([{c: r.get(c) for c in cols} for r in doc["runs"]], columns=cols)
+    tmp = out / "runs.csv.tmp"
+    frame.to_csv(tmp, index=False)
+    tmp.replace(out / "runs.csv")
+    return path

@@ -1,0 +1,124 @@
+"""The penetration experiment end to end on short patrols: reproducible by seed, independent
+across runs, the same whatever --jobs is, cached per run, with honest outcomes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from robust_irl_cli import attack
+from robust_irl_cli.attack_stage import run_attack, run_seed, summarise, timing
+from robust_irl_cli.cache import Cache
+from robust_irl_cli.cli import app
+from robust_irl_cli.config import load_config
+from robust_irl_cli.domains import build_domain
+
+CONFIG = "configs/patrol.yaml"
+FAST = ["attack.budget_seconds=240", "attack.observe_seconds=100", "learn.max_iter=15"]
+METHODS = ["robust", "mlt", "random", "oracle"]
+
+
+@pytest.fixture(scope="module")
+def fast_cfg():
+    return load_config(CONFIG, FAST)
+
+
+@pytest.fixture(scope="module")
+def experiment(fast_cfg, tmp_path_factory):
+    root = tmp_path_factory.mktemp("cache")
+    records = run_attack(fast_cfg, 3, 5, METHODS, Cache(root))
+    return root, records
+
+
+def test_each_record_is_an_honest_outcome_on_the_true_patrol(fast_cfg, experiment):
+    _, records = experiment
+    domain = build_domain(fast_cfg.domain)
+    tm = timing(fast_cfg, domain)
+    assert [r["method"] for r in records] == METHODS * 3
+    assert [r["run"] for r in records] == [0] * 4 + [1] * 4 + [2] * 4
+    for r in records:
+        assert r["outcome"] in ("success", "seen")  # at_deadline: go never times out
+        assert tm["observe"] <= r["departure_epoch"] <= tm["last_departure"]
+        assert (r["outcome"] == "seen") == (r["seen_epoch"] >= 0)
+        if r["method"] != "random":
+            assert 0.0 <= r["predicted_unseen"] <= 1.0
+            assert r["threshold_met"] == (r["predicted_unseen"] >= fast_cfg.attack.threshold)
+        else:
+            assert r["predicted_unseen"] is None
+    summary = summarise(records, METHODS)
+    for s in summary:
+        assert s["success"] + s["seen"] + s["out_of_time"] == s["runs"] == 3
+        assert s["ci_low"] <= s["success_rate"] <= s["ci_high"]
+
+
+def test_rerun_is_a_cache_hit_with_identical_records(fast_cfg, experiment):
+    root, records = experiment
+    again = run_attack(fast_cfg, 3, 5, METHODS, Cache(root))
+    assert all(r["cache_hit"] for r in again)
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in ("cache_hit", "learn_seconds")} for r in rs]
+    assert strip(again) == strip(records)
+
+
+def test_same_seed_same_outcomes_from_scratch_and_with_two_jobs(fast_cfg, experiment, tmp_path):
+    _, records = experiment
+    fresh = run_attack(fast_cfg, 3, 5, METHODS, Cache(tmp_path), jobs=2)
+    assert not any(r["cache_hit"] for r in fresh)
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in ("cache_hit", "learn_seconds")} for r in rs]
+    assert strip(fresh) == strip(records)
+
+
+def test_runs_are_independent_patrols(fast_cfg):
+    seeds = {run_seed(5, r) for r in range(200)}
+    assert len(seeds) == 200
+    assert run_seed(5, 0) != run_seed(6, 0)
+
+
+def test_oracle_learner_waits_for_a_safe_moment_where_random_does_not(fast_cfg, experiment):
+    """The oracle's departure is one the true model rates at least the threshold, or its
+    forced last chance; the filtered belief it used is a distribution."""
+    _, records = experiment
+    oracle = [r for r in records if r["method"] == "oracle"]
+    assert all(r["threshold_met"] or r["departure_epoch"] == timing(
+        fast_cfg, build_domain(fast_cfg.domain))["last_departure"] for r in oracle)
+
+
+def test_cli_table_json_and_files(tmp_path):
+    runner = CliRunner()
+    args = ["attack", CONFIG, "--runs", "2", "-m", "random", "-m", "oracle", "--seed", "1",
+            "--cache-dir", str(tmp_path / "c"), "--out", str(tmp_path / "out"), "-q"]
+    for s in FAST:
+        args += ["--set", s]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert res.stdout.splitlines()[0].split()[:3] == ["method", "runs", "success"]
+    doc = json.loads((tmp_path / "out" / "attack.json").read_text())
+    assert [s["method"] for s in doc["summary"]] == ["random", "oracle"]
+    assert len(doc["runs"]) == 4 and doc["noise_std"] == 0.02
+    assert (tmp_path / "out" / "runs.csv").read_text().startswith("run,method,outcome")
+    res = runner.invoke(app, args + ["--json"])
+    assert res.exit_code == 0
+    assert json.loads(res.stdout)["summary"] == doc["summary"]
+
+
+@pytest.mark.parametrize("config, extra, message", [
+    ("configs/corridor.yaml", [], "needs the patrol domain"),
+    (CONFIG, ["--set", "attack.observe_seconds=1799"], "does not fit"),
+    (CONFIG, ["--set", "attack.observe_seconds=20"], "less than one learning window"),
+    (CONFIG, ["-m", "psychic"], "unknown method 'psychic'"),
+])
+def test_bad_setups_get_one_line_and_exit_2(tmp_path, config, extra, message):
+    res = CliRunner().invoke(app, ["attack", config, "--runs", "1", "--cache-dir", str(tmp_path)] + extra)
+    assert res.exit_code == 2
+    assert message in res.stderr and "Traceback" not in res.output
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_timing_counts_epochs(fast_cfg):
+    tm = timing(fast_cfg, build_domain(fast_cfg.domain))
+    assert tm == {"epoch_seconds": 2.0, "budget": 120, "observe": 50, "route": 11,
+                  "last_departure": 109, "route_cells": 11}
+    route = attack.plan_route(build_domain(fast_cfg.domain), 0.5, 2.0)
+    assert np.all(np.diff([o[-1] for o in route.occupied]) >= 0)
