@@ -55,7 +55,7 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
                 [o for o in obj if _is_result(o)] if isinstance(obj, list) else [])
             if obj is None:
                 skipped.append(f"{f} (not readable JSON)")
-            elif not found:
+            elif not found and not _is_attack(obj):
                 skipped.append(f"{f} (no learn result in it)")
             for r in found:
                 key = _identity(r)
@@ -64,6 +64,12 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
                     where = r.get("entry") or (str(f.parent) if f.name == "result.json" else None)
                     results.append({**r, "entry": where})
     return results, skipped
+
+
+def _is_attack(obj) -> bool:
+    from .attack_report import is_attack_document
+
+    return is_attack_document(obj)
 
 
 def _identity(r: dict) -> str:
@@ -170,36 +176,61 @@ def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
 def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png") -> dict:
     """Tables and plots for the results under ``paths`` into directory ``out``.
 
-    Returns a summary: the number of results, skipped files, tables and plot paths.
+    Learn results give the ILE / EVD / agreement tables and their plots; ``attack.json``
+    files (``rirl attack --out``) give ``success_table`` and the success-rate plot.
+    Returns a summary: the number of results and attack runs counted, skipped files,
+    tables and plot paths.
     """
+    from .attack_report import collect_attacks, run_frame, success_table, success_vs_noise
     from .plots import report_plots as rp
     from .plots import save_figure
 
+    paths = list(paths)
     results, skipped = collect_results(paths)
-    if not results:
-        raise UserError("no learn results found in " + ", ".join(str(p) for p in paths))
+    attacks = collect_attacks(paths)
+    if not results and not attacks:
+        raise UserError("no learn or attack results found in " + ", ".join(str(p) for p in paths))
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    frame = result_frame(results)
-    tables = write_tables(frame, out)
-    ile = tables["ile"]
-    plots = []
-    for domain in sorted(frame["domain"].unique()):
-        slug = "".join(c if c.isalnum() else "-" for c in domain)
-        for name, fig in (
-            (f"ile_vs_noise_{slug}", rp.ile_vs_noise(ile, domain)),
-            (f"ile_vs_threshold_{slug}", rp.ile_vs_threshold(ile, domain)),
-            (f"observation_models_{slug}", rp.observation_models(ile, domain)),
-            (f"em_log_likelihood_{slug}", rp.em_traces(results, domain)),
-            (f"weights_{slug}", rp.weights(results, domain)),
-            (f"posterior_{slug}", _posterior_figure(results, domain)),
-        ):
+    plots, tables, counted, duplicates = [], {}, 0, 0
+    if results:
+        frame = result_frame(results)
+        tables = write_tables(frame, out)
+        ile = tables["ile"]
+        counted, duplicates = len(frame), frame.attrs["duplicates"]
+        for domain in sorted(frame["domain"].unique()):
+            slug = _slug(domain)
+            for name, fig in (
+                (f"ile_vs_noise_{slug}", rp.ile_vs_noise(ile, domain)),
+                (f"ile_vs_threshold_{slug}", rp.ile_vs_threshold(ile, domain)),
+                (f"observation_models_{slug}", rp.observation_models(ile, domain)),
+                (f"em_log_likelihood_{slug}", rp.em_traces(results, domain)),
+                (f"weights_{slug}", rp.weights(results, domain)),
+                (f"posterior_{slug}", _posterior_figure(results, domain)),
+            ):
+                if fig is not None:
+                    plots.append(str(save_figure(fig, out / f"{name}.{fmt}")))
+    attack_runs = 0
+    if attacks:
+        runs = run_frame(attacks)
+        attack_runs, duplicates = len(runs), duplicates + runs.attrs["duplicates"]
+        success = success_table(runs)
+        success.to_csv(out / "success_table.csv", index=False, float_format="%.6g",
+                       lineterminator="\n")
+        (out / "success_table.md").write_text(to_markdown(success))
+        tables["success"] = success
+        for domain in sorted(success["domain"].unique()):
+            fig = success_vs_noise(success, domain)
             if fig is not None:
-                plots.append(str(save_figure(fig, out / f"{name}.{fmt}")))
-    return {"results": len(frame), "duplicates": frame.attrs["duplicates"], "skipped": skipped,
-            "tables": tables, "plots": plots, "out": str(out)}
+                plots.append(str(save_figure(fig, out / f"success_vs_noise_{_slug(domain)}.{fmt}")))
+    return {"results": counted, "attack_runs": attack_runs, "duplicates": duplicates,
+            "skipped": skipped, "tables": tables, "plots": plots, "out": str(out)}
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in name)
 
 
 def _posterior_figure(results: list[dict], domain: str):

@@ -122,3 +122,30 @@ def test_timing_counts_epochs(fast_cfg):
                   "last_departure": 109, "route_cells": 11}
     route = attack.plan_route(build_domain(fast_cfg.domain), 0.5, 2.0)
     assert np.all(np.diff([o[-1] for o in route.occupied]) >= 0)
+
+
+def test_report_pools_attack_runs_once_with_wilson_intervals(tmp_path):
+    runner = CliRunner()
+    base = ["attack", CONFIG, "-m", "random", "--seed", "2", "--cache-dir", str(tmp_path / "c"), "-q"]
+    for s in FAST:
+        base += ["--set", s]
+    for name, runs, noise in (("a", 3, 0.02), ("b", 5, 0.02), ("c", 2, 0.5)):
+        res = runner.invoke(app, base + ["--runs", str(runs), "--out", str(tmp_path / name),
+                                         "--set", f"sound.noise_std={noise}"])
+        assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["report", str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "c"),
+                              "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    assert "3 results repeat a point" in res.stderr  # runs 0-2 of b are a's
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "rep" / "success_table.csv")
+    assert table["noise"].tolist() == [0.02, 0.5] and table["runs"].tolist() == [5, 2]
+    docs = [json.loads((tmp_path / n / "attack.json").read_text()) for n in ("b", "c")]
+    for row, doc in zip(table.itertuples(), docs):
+        k = sum(r["outcome"] == "success" for r in doc["runs"])
+        assert row.success == k
+        # the CSV holds 6 significant digits
+        assert (row.ci_low, row.ci_high) == pytest.approx(attack.wilson_interval(k, row.runs), abs=1e-5)
+    assert (tmp_path / "rep" / "success_vs_noise_hallway-patrol.png").stat().st_size > 10_000
+    assert "| hallway-patrol |" in res.stdout

@@ -67,7 +67,7 @@ def test_report_bad_input_is_one_line(tmp_path):
     assert res.exit_code == 2 and "no such file" in res.stderr
     (tmp_path / "empty").mkdir()
     res = runner.invoke(app, ["report", str(tmp_path / "empty"), "--out", str(tmp_path / "o")])
-    assert res.exit_code == 2 and "no learn results" in res.stderr
+    assert res.exit_code == 2 and "no learn or attack results" in res.stderr
     assert collect_results([tmp_path / "empty"]) == ([], [])
 
 

@@ -12,8 +12,9 @@ from .common import JsonOption, QuietOption, print_json, user_errors
 
 def report(
     results: Annotated[
-        list[Path], typer.Argument(help="Learn results: cache entries, result.json files, `rirl learn "
-                                   "--json` outputs, or directories holding any of them.",
+        list[Path], typer.Argument(help="Learn results (cache entries, result.json files, `rirl learn "
+                                   "--json` outputs), attack.json files of `rirl attack --out`, "
+                                   "or directories holding any of them.",
                                    show_default=False)
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Directory for the tables and plots.",
@@ -23,7 +24,9 @@ def report(
     quiet: QuietOption = False,
 ) -> None:
     """Aggregate results over seeds into ile_table.csv/.md, evd_table.csv/.md and
-    agreement_table.csv/.md (mean and 95% CI), and draw the report's plots; prints the ILE table."""
+    agreement_table.csv/.md (mean and 95% CI), attack runs (attack.json) into
+    success_table.csv/.md (95% Wilson intervals), and draw the report's plots; prints the
+    ILE and success tables."""
     from ..report import to_markdown, write_report
 
     with user_errors():
@@ -39,10 +42,15 @@ def report(
             typer.echo(f"report: {summary['duplicates']} results repeat a point already counted "
                        "(same domain, observation, E-step, method, noise and log seed); counted once",
                        err=True)
-        typer.echo(f"report: {summary['results']} results, {len(summary['plots'])} plots in {out}", err=True)
+        runs = f", {summary['attack_runs']} attack runs" if summary["attack_runs"] else ""
+        typer.echo(f"report: {summary['results']} results{runs}, {len(summary['plots'])} plots "
+                   f"in {out}", err=True)
+    tables = summary["tables"]
     if json_:
-        print_json({"results": summary["results"], "skipped": summary["skipped"],
-                    "plots": summary["plots"], "out": summary["out"],
-                    "ile_table": summary["tables"]["ile"].to_dict(orient="records")})
+        print_json({"results": summary["results"], "attack_runs": summary["attack_runs"],
+                    "skipped": summary["skipped"], "plots": summary["plots"], "out": summary["out"],
+                    **{f"{k}_table": tables[k].to_dict(orient="records")
+                       for k in ("ile", "success") if k in tables}})
     else:
-        typer.echo(to_markdown(summary["tables"]["ile"]).rstrip("\n"))
+        typer.echo("\n".join(to_markdown(tables[k]).rstrip("\n")
+                             for k in ("ile", "success") if k in tables))
