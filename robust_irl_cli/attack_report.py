@@ -108,7 +108,7 @@ def success_vs_noise(table: pd.DataFrame, domain: str):
         g = t[t["method"] == m].sort_values("noise")
         x = g["noise"].to_numpy() if many else np.full(len(g), float(i))
         y = g["success_rate"].to_numpy()
-        err = np.vstack([y - g["ci_low"].to_numpy(), g["ci_high"].to_numpy() - y])
+        err = np.clip(np.vstack([y - g["ci_low"].to_numpy(), g["ci_high"].to_numpy() - y]), 0, None)
         ax.errorbar(x, y, yerr=err, marker="o", capsize=4, label=names.get(m, m),
                     color=colors.get(m))
     if many:

@@ -183,3 +183,6 @@ def test_wilson_interval_matches_the_textbook():
     lo, hi = attack.wilson_interval(7, 10)  # Newcombe (1998): 0.3968, 0.8922
     assert lo == pytest.approx(0.3968, abs=1e-4) and hi == pytest.approx(0.8922, abs=1e-4)
     assert attack.wilson_interval(0, 20)[0] == 0.0 and attack.wilson_interval(20, 20)[1] == 1.0
+    for k in range(0, 21):  # the interval holds its estimate
+        lo, hi = attack.wilson_interval(k, 20)
+        assert lo <= k / 20 <= hi
