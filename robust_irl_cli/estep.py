@@ -16,11 +16,14 @@ for W windows of equal length, entry ``j`` belonging to the transition
 ``(W, L, S, A, S)`` for small problems (entries off the support are ignored). A row
 of zeros means "no observation" in that epoch.
 
-Messages are normalised per epoch (dynamax-style) and every product
-``alpha * T * e`` is formed in log space with the per-window maximum subtracted
-before exponentiating, so long windows (L = 10,000) neither underflow nor
-overflow. The only approximation: within one epoch, transition mass below
-``exp(-745)`` relative to that epoch's largest term is dropped (it would not change
+Messages live in probability space with per-(window, epoch) emission shifts
+(``estep_kernels``): each epoch's log-emissions are shifted by their maximum and
+exponentiated once per pass, and each step is one block-diagonal sparse product over
+all windows, so long windows (L = 10,000) neither underflow nor overflow. A window
+where that scaling cannot vouch for the result (the observations favour, by more than
+~575 nats, motions the filter gives almost no probability to) is recomputed in log
+space. The only approximation in either: within one epoch, transition mass below
+about ``1e-308`` relative to that epoch's normaliser is dropped (it would not change
 any double-precision result by more than that relative amount).
 
 Cost per window: O(L * nnz + L * S * A) time; memory O(L * S * A) for the stored
@@ -32,10 +35,17 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
 
+from . import estep_kernels as kernels
 from .mdp import TabularMDP
 from .planning import check_initial
+
+__all__ = ["Posterior", "check_initial", "expected_feature_counts", "last_epoch_log_factor",
+           "log_likelihood", "policy_per_epoch", "smooth", "start_marginal",
+           "support_log_emissions"]
+
+# False: every window through the log-space path (the reference; tests compare the two)
+_FAST = True
 
 
 class Posterior(NamedTuple):
@@ -64,8 +74,8 @@ class _Prepared(NamedTuple):
     """Checked inputs in batched support form (internal)."""
 
     log_e: np.ndarray  # (W, L, nnz)
-    log_pi: np.ndarray  # (L, S, A)
-    log_p0: np.ndarray  # (S,)
+    pi: np.ndarray  # (L, S, A), rows summing to 1 (a broadcast view if stationary)
+    p0: np.ndarray  # (S,), summing to 1
     batched: bool
 
 
@@ -127,138 +137,25 @@ def _prepare(mdp, policy, log_emissions, initial) -> _Prepared:
     pi = policy_per_epoch(mdp, policy, le.shape[1])
     p0 = check_initial(mdp, initial)
     # exact distributions (inputs are checked to 1e-8), so forward normalisers are plain sums
-    log_pi = _log(pi) - np.log(pi.sum(axis=-1, keepdims=True))
-    return _Prepared(le, log_pi, _log(p0) - np.log(p0.sum()), batched)
+    if pi.strides[0] == 0:  # stationary: normalise once, keep the view
+        pi = np.broadcast_to(pi[0] / pi[0].sum(axis=-1, keepdims=True), pi.shape)
+    else:
+        pi = pi / pi.sum(axis=-1, keepdims=True)
+    return _Prepared(le, pi, p0 / p0.sum(), batched)
 
 
-class _Support(NamedTuple):
-    """Flat support arrays and the sums over them (internal)."""
-
-    rows: np.ndarray  # (nnz,) row s*A+a
-    s_next: np.ndarray  # (nnz,)
-    log_t: np.ndarray  # (nnz,)
-    indptr: np.ndarray  # (S*A+1,)
-    row_len: np.ndarray  # (S*A,) nonzeros per row, all >= 1
-    to_next: sp.csr_array  # (nnz, S) indicator of s'[j]
-    to_row: sp.csr_array  # (nnz, S*A) indicator of row[j]
-    by_next: np.ndarray  # support indices sorted by s' (stable)
-    next_starts: np.ndarray  # where each nonempty s' segment starts in ``by_next``
-    next_states: np.ndarray  # the s' of each nonempty segment
-
-
-# Below this many elements a (W, nnz) array is summed with np.add.reduceat, above it with
-# a sparse product (scipy's per-call overhead is ~30 us; reduceat along axis 1 is slower
-# per element). Both give the same sums up to rounding.
-_SMALL = 16_384
-
-
-def _support(mdp: TabularMDP) -> _Support:
-    t = mdp.transitions
-    s, a, s_next = mdp.support()
-    rows = s * mdp.num_actions + a
-    nnz = mdp.nnz
-    to_next = sp.csr_array(
-        (np.ones(nnz), (np.arange(nnz), s_next)), shape=(nnz, mdp.num_states)
-    )
-    order = np.argsort(s_next, kind="stable")
-    sorted_next = s_next[order]
-    first = np.flatnonzero(np.r_[True, sorted_next[1:] != sorted_next[:-1]])
-    return _Support(rows, s_next, np.log(t.data), t.indptr, np.diff(t.indptr), to_next,
-                    _row_indicator(t), order, first, sorted_next[first])
-
-
-def _sum_rows(sup: _Support, x: np.ndarray) -> np.ndarray:
-    """``out[w, r] = sum_{j in CSR row r} x[w, j]``: ``(W, nnz) -> (W, S*A)``."""
-    if x.size <= _SMALL:
-        return np.add.reduceat(x, sup.indptr[:-1], axis=1)
-    return x @ sup.to_row
-
-
-def _sum_next(sup: _Support, x: np.ndarray) -> np.ndarray:
-    """``out[w, s'] = sum_{j: s'[j] = s'} x[w, j]``: ``(W, nnz) -> (W, S)``."""
-    if x.size <= _SMALL:
-        out = np.zeros((x.shape[0], sup.to_next.shape[1]))
-        out[:, sup.next_states] = np.add.reduceat(x[:, sup.by_next], sup.next_starts, axis=1)
-        return out
-    return x @ sup.to_next
-
-
-def _row_indicator(t: sp.csr_array) -> sp.csr_array:
-    """``(nnz, rows)`` indicator of each stored entry's CSR row: ``x @ it`` sums rows
-    (for large arrays a sparse product is faster than ``np.add.reduceat`` along axis 1)."""
-    nnz, n_rows = t.nnz, t.shape[0]
-    rows = np.repeat(np.arange(n_rows), np.diff(t.indptr))
-    return sp.csr_array((np.ones(nnz), (np.arange(nnz), rows)), shape=(nnz, n_rows))
-
-
-def _row_logsumexp(sup: _Support, values: np.ndarray) -> np.ndarray:
-    """``log sum_{j in CSR row r} exp(values[..., j])``: ``(..., nnz) -> (..., S*A)``."""
-    m = np.max(values, axis=-1, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    flat = np.exp(values - m).reshape(-1, values.shape[-1])
-    sums = _sum_rows(sup, flat).reshape(values.shape[:-1] + (len(sup.row_len),))
-    return _log(sums) + m
+def _log_inputs(prep: _Prepared) -> tuple[np.ndarray, np.ndarray]:
+    """``(log pi (L, S, A), log p0 (S,))`` for the log-space path."""
+    if prep.pi.strides[0] == 0:
+        return np.broadcast_to(_log(prep.pi[0]), prep.pi.shape), _log(prep.p0)
+    return _log(prep.pi), _log(prep.p0)
 
 
 def last_epoch_log_factor(mdp: TabularMDP, log_e_last: np.ndarray) -> np.ndarray:
     """``log f_{L-1}(s,a) = log sum_s' T(s'|s,a) e_{L-1}(s,a,s')`` as ``(W, S*A)``
     from ``log_e_last (W, nnz)`` (any leading shape: ``(..., nnz) -> (..., S*A)``)."""
-    sup = _support(mdp)
-    return _row_logsumexp(sup, sup.log_t + log_e_last)
-
-
-def _forward(sup: _Support, prep: _Prepared, mdp: TabularMDP, store: bool = True):
-    """Normalised predictive messages in log space, ``log alpha_i(z) = log P(z_i | o_0..o_{i-1})``
-    ``(W, L, S*A)`` (None unless ``store``), and ``log P(o)`` ``(W,)``."""
-    le, log_pi = prep.log_e, prep.log_pi
-    w_count, length, _ = le.shape
-    sa = mdp.num_states * mdp.num_actions
-    stored = np.empty((w_count, length, sa)) if store else None
-    # alpha_0 = p0 pi_0 sums to 1: p0 and pi_0 are distributions
-    log_alpha = np.repeat((prep.log_p0[:, None] + log_pi[0]).reshape(1, sa), w_count, axis=0)
-    loglik = np.zeros(w_count)
-    for i in range(length - 1):
-        if store:
-            stored[:, i] = log_alpha
-        terms = np.repeat(log_alpha, sup.row_len, axis=1)  # log alpha_i(s_j, a_j), (W, nnz)
-        terms += sup.log_t
-        terms += le[:, i]
-        shift = _finite_max(terms, i, "forward")
-        terms -= shift
-        np.exp(terms, out=terms)
-        pred = _sum_next(sup, terms)  # (W, S): mass arriving in s'
-        c = pred.sum(axis=1)  # pi_{i+1}(.|s') sums to 1
-        _check_positive(c, i)
-        log_pred = _log(pred) - np.log(c)[:, None]
-        log_alpha = (log_pred[:, :, None] + log_pi[i + 1][None]).reshape(w_count, sa)
-        loglik += np.log(c) + shift[:, 0]
-    if store:
-        stored[:, -1] = log_alpha
-    last = log_alpha + _row_logsumexp(sup, sup.log_t + le[:, -1])
-    shift = _finite_max(last, length - 1, "forward")
-    c = np.exp(last - shift).sum(axis=1)
-    loglik += np.log(c) + shift[:, 0]
-    return stored, loglik
-
-
-def _finite_max(terms: np.ndarray, epoch: int, where: str) -> np.ndarray:
-    m = np.max(terms, axis=-1, keepdims=True)
-    bad = np.flatnonzero(~np.isfinite(m[:, 0]))
-    if bad.size:
-        raise ValueError(
-            f"observations have probability 0 under the model (window {int(bad[0])}, "
-            f"epoch {epoch}, {where} pass)"
-        )
-    return m
-
-
-def _check_positive(c: np.ndarray, epoch: int) -> None:
-    bad = np.flatnonzero(~(c > 0))
-    if bad.size:
-        raise ValueError(
-            f"observations have probability 0 under the model (window {int(bad[0])}, "
-            f"epoch {epoch + 1})"
-        )
+    sup = kernels.support(mdp)
+    return kernels.row_logsumexp(sup, sup.log_t + log_e_last)
 
 
 def smooth(
@@ -277,9 +174,8 @@ def smooth(
         log_emissions: ``log e_i`` in support form ``(L, nnz)`` / ``(W, L, nnz)`` or dense
             ``(L, S, A, S)`` / ``(W, L, S, A, S)``; see the module docstring.
         initial: ``p0 (S,)``; defaults to ``mdp.initial``.
-        transition_counts: also compute ``Posterior.transition_counts`` (else None). The
-            marginals then come from the pairwise posteriors on the support; without,
-            from ``alpha_i beta_i`` directly, which saves about a third of the backward pass.
+        transition_counts: also compute ``Posterior.transition_counts`` (else None; it
+            costs about a third more time).
     Returns:
         ``Posterior`` (batched if the input was batched).
 
@@ -288,72 +184,33 @@ def smooth(
     with normaliser ``c_{i+1}``, and ``c_L = sum_z alpha_{L-1}(z) f_{L-1}(z)``;
     ``log P(o) = sum_i log c_i``. Backward: ``beta_{L-1} ∝ f_{L-1}``,
     ``beta_i(s,a) ∝ sum_{s'} T(s'|s,a) e_i(s,a,s') sum_{a'} pi_{i+1}(a'|s') beta_{i+1}(s',a')``;
-    ``gamma_i ∝ alpha_i beta_i``.
+    ``gamma_i ∝ alpha_i beta_i``. Windows are computed in probability space and, where
+    that cannot vouch for the result, again in log space (``estep_kernels``).
     """
     prep = _prepare(mdp, policy, log_emissions, initial)
-    sup = _support(mdp)
-    log_alpha, loglik = _forward(sup, prep, mdp)
-    le, log_pi = prep.log_e, prep.log_pi
+    le = prep.log_e
     w_count, length, nnz = le.shape
     s_count, a_count = mdp.num_states, mdp.num_actions
-    marg = log_alpha  # overwritten epoch by epoch, after log alpha_i's last use
+    marg = np.empty((w_count, length, s_count * a_count))
     counts = np.zeros((w_count, nnz)) if transition_counts else None
-    # last epoch: the pairs (z_{L-1}, s_L) have weight alpha T e_{L-1}
-    last = sup.log_t + le[:, -1]
-    log_beta = _row_logsumexp(sup, last)
-    if transition_counts:
-        last += np.repeat(log_alpha[:, -1], sup.row_len, axis=1)
-        _pair_posterior(last, sup, marg, counts, length - 1)
-    else:
-        marg[:, -1] = _normalise_log(log_alpha[:, -1] + log_beta)
-    for i in range(length - 2, -1, -1):
-        # log u_{i+1}(s') = log sum_a' pi_{i+1}(a'|s') beta_{i+1}(s',a')
-        log_u = _logsumexp_last(log_beta.reshape(w_count, s_count, a_count) + log_pi[i + 1][None])
-        msg = np.take(log_u, sup.s_next, axis=1)  # (W, nnz)
-        msg += sup.log_t
-        msg += le[:, i]
-        log_beta = _row_logsumexp(sup, msg)
+    ok = np.zeros(w_count, dtype=bool)
+    loglik = np.zeros(w_count)
+    if _FAST:
+        b, shift = kernels.blocks(mdp, w_count), kernels.epoch_shifts(le)
+        loglik, ok = kernels.prob_forward(b, le, shift, prep.pi, prep.p0, store=marg)
+        kernels.prob_backward(b, le, shift, prep.pi, marg, ok, counts)
+    redo = np.flatnonzero(~ok)
+    if redo.size:
+        log_pi, log_p0 = _log_inputs(prep)
+        m, ll, c = kernels.log_smooth(kernels.support(mdp), le[redo], log_pi, log_p0, redo,
+                                      transition_counts)
+        marg[redo], loglik[redo] = m, ll
         if transition_counts:
-            msg += np.repeat(log_alpha[:, i], sup.row_len, axis=1)
-            _pair_posterior(msg, sup, marg, counts, i)
-        else:
-            marg[:, i] = _normalise_log(log_alpha[:, i] + log_beta)
+            counts[redo] = c
     marg = marg.reshape(w_count, length, s_count, a_count)
     if not prep.batched:
         return Posterior(marg[0], float(loglik[0]), None if counts is None else counts[0])
     return Posterior(marg, loglik, counts)
-
-
-def _pair_posterior(pair: np.ndarray, sup: _Support, marg: np.ndarray, counts: np.ndarray,
-                    i: int) -> None:
-    """From unnormalised log ``P(z_i, s_{i+1}, o)`` on the support ``(W, nnz)`` (overwritten):
-    ``marg[:, i] = P(z_i | o)`` (the sum over ``s_{i+1}``) and ``counts += P(z_i, s_{i+1} | o)``."""
-    pair -= np.max(pair, axis=1, keepdims=True)
-    np.exp(pair, out=pair)
-    node = _sum_rows(sup, pair)  # (W, S*A)
-    z = node.sum(axis=1, keepdims=True)
-    marg[:, i] = node / z
-    pair /= z
-    counts += pair
-
-
-def _normalise_log(x: np.ndarray) -> np.ndarray:
-    """``exp(x)`` normalised over the last axis (``(W, n)``)."""
-    p = np.exp(x - np.max(x, axis=-1, keepdims=True))
-    return p / p.sum(axis=-1, keepdims=True)
-
-
-def _logsumexp_last(x: np.ndarray) -> np.ndarray:
-    """``log sum_a exp x[..., a]`` over a short last axis (actions), by an explicit loop:
-    numpy's reductions over a length-A contiguous axis are slow."""
-    m = x[..., 0].copy()
-    for k in range(1, x.shape[-1]):
-        np.maximum(m, x[..., k], out=m)
-    m = np.where(np.isfinite(m), m, 0.0)
-    total = np.zeros_like(m)
-    for k in range(x.shape[-1]):
-        total += np.exp(x[..., k] - m)
-    return _log(total) + m
 
 
 def log_likelihood(
@@ -365,7 +222,17 @@ def log_likelihood(
     """``log P(o_0..o_{L-1})`` per window ``(W,)`` (a float for one window): the forward
     pass of ``smooth`` alone (same arguments)."""
     prep = _prepare(mdp, policy, log_emissions, initial)
-    _, loglik = _forward(_support(mdp), prep, mdp, store=False)
+    le = prep.log_e
+    ok = np.zeros(le.shape[0], dtype=bool)
+    loglik = np.zeros(le.shape[0])
+    if _FAST:
+        loglik, ok = kernels.prob_forward(kernels.blocks(mdp, le.shape[0]), le,
+                                          kernels.epoch_shifts(le), prep.pi, prep.p0)
+    redo = np.flatnonzero(~ok)
+    if redo.size:
+        log_pi, log_p0 = _log_inputs(prep)
+        loglik[redo] = kernels.log_forward(kernels.support(mdp), le[redo], log_pi, log_p0,
+                                           redo, store=False)[1]
     return loglik if prep.batched else float(loglik[0])
 
 

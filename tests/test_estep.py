@@ -27,12 +27,16 @@ CASES = [(seed, s, a, length, stat)
          for stat in (False, True)]
 
 
-@pytest.fixture(params=["reduceat", "sparse"])
+@pytest.fixture(params=["fast", "log-reduceat", "log-sparse"])
 def summation(request, monkeypatch):
-    """Run a test with each way of summing over the support (small / large arrays)."""
+    """Run a test with the probability-space path, and with the log-space path with each
+    way of summing over the support (small / large arrays)."""
     import robust_irl_cli.estep as estep
+    import robust_irl_cli.estep_kernels as kernels
 
-    monkeypatch.setattr(estep, "_SMALL", 10**12 if request.param == "reduceat" else -1)
+    if request.param != "fast":
+        monkeypatch.setattr(estep, "_FAST", False)
+        monkeypatch.setattr(kernels, "SMALL", 10**12 if request.param == "log-reduceat" else -1)
     return request.param
 
 
@@ -165,3 +169,73 @@ def test_long_window_equals_a_dense_textbook_forward_backward(stationary):
     post = smooth(mdp, policy, dense[:, *mdp.support()])
     np.testing.assert_allclose(post.marginals, marg, atol=1e-10)
     assert abs(post.log_likelihood - ll) < 1e-8 * abs(ll)
+
+
+def test_epoch_offsets_only_shift_the_log_likelihood(summation):
+    """Adding a constant c[w, i] to every log-emission of window w, epoch i multiplies
+    P(o^w) by exp(sum_i c[w, i]) and leaves the posterior alone, however large c is."""
+    rng = np.random.default_rng(8)
+    mdp = random_mdp(rng, 4, 2)
+    policy = random_policy(rng, 4, 2, 6)
+    le = rng.normal(scale=2.0, size=(3, 6, mdp.nnz))
+    offsets = rng.uniform(-3000, 3000, size=(3, 6))
+    base, moved = smooth(mdp, policy, le), smooth(mdp, policy, le + offsets[..., None])
+    np.testing.assert_allclose(moved.marginals, base.marginals, atol=1e-12)
+    np.testing.assert_allclose(moved.transition_counts, base.transition_counts, atol=1e-12)
+    np.testing.assert_allclose(moved.log_likelihood, base.log_likelihood + offsets.sum(axis=1),
+                               rtol=1e-12)
+
+
+def _never_action_zero(seed, length):
+    rng = np.random.default_rng(seed)
+    mdp = random_mdp(rng, 3, 2)
+    policy = random_policy(rng, 3, 2, length)
+    policy[..., 0], policy[..., 1] = 0.0, 1.0
+    le = rng.normal(size=(2, length, mdp.nnz))
+    return mdp, policy, le, mdp.support()[1] == 0
+
+
+def test_huge_emissions_on_impossible_motions_fall_back_to_log_space():
+    """Action 0 is never taken, so its transitions' emissions cannot matter; at +900 nats
+    they leave every other motion below the probability-space range (a normaliser
+    underflows), and the window is recomputed in log space."""
+    import robust_irl_cli.estep_kernels as kernels
+
+    mdp, policy, le, action0 = _never_action_zero(4, 4)
+    huge = le.copy()
+    huge[1][:, action0] = 900.0
+    _, ok = kernels.prob_forward(kernels.blocks(mdp, 2), huge, kernels.epoch_shifts(huge),
+                                 policy, mdp.initial)
+    assert ok.tolist() == [True, False]
+    got, want = smooth(mdp, policy, huge), smooth(mdp, policy, le)
+    np.testing.assert_allclose(got.marginals, want.marginals, atol=1e-12)
+    np.testing.assert_allclose(got.transition_counts, want.transition_counts, atol=1e-12)
+    np.testing.assert_allclose(got.log_likelihood, want.log_likelihood, rtol=1e-12)
+    marg, ll, _, _, _ = enumerate_posterior(mdp, policy, _dense(mdp, le[1]), mdp.initial)
+    np.testing.assert_allclose(got.marginals[1], marg, atol=1e-10)
+    assert abs(got.log_likelihood[1] - ll) < 1e-10
+
+
+def test_unreachable_state_with_huge_emissions_caps_backward_messages(summation):
+    """State 0 is never visited (not initial, no way in) and its self-loops emit +500 nats
+    per epoch: its backward message grows ~1e217 per epoch past the cap, which must not
+    disturb the posterior of the reachable states."""
+    rng = np.random.default_rng(9)
+    t = rng.random((3, 2, 3)) + 0.1
+    t[:, :, 0] = 0.0
+    t[0] = 0.0
+    t[0, :, 0] = 1.0
+    t /= t.sum(axis=2, keepdims=True)
+    from robust_irl_cli.mdp import TabularMDP
+
+    mdp = TabularMDP(t, (rng.random((3, 2, 2)) < 0.5).astype(float), np.array([0.0, 0.5, 0.5]))
+    length = 5
+    policy = random_policy(rng, 3, 2, length)
+    le = rng.normal(size=(length, mdp.nnz))
+    le[:, mdp.support()[0] == 0] = 500.0
+    post = smooth(mdp, policy, le)
+    marg, ll, trans, _, _ = enumerate_posterior(mdp, policy, _dense(mdp, le), mdp.initial)
+    np.testing.assert_allclose(post.marginals, marg, atol=1e-10)
+    assert abs(post.log_likelihood - ll) < 1e-10 * abs(ll)
+    ss, aa, nn = mdp.support()
+    np.testing.assert_allclose(post.transition_counts, trans[ss, aa, nn], atol=1e-10)
