@@ -10,6 +10,8 @@ The Python API, math first (pure functions over numpy arrays):
   ``robust_irl``.
 * ``metrics``: ``ile``, ``normalized_ile``, ``evd``, ``policy_agreement``, ``score``.
 * domains: ``load_config`` then ``build_domain(config.domain)``.
+* the attack (``attack``): ``plan_route``, ``exposure``, ``forward_filter``,
+  ``unseen_probability`` (the exact probability of reaching the goal unseen).
 
 Names are imported on first use, so that ``rirl`` starts quickly.
 """
@@ -28,6 +30,8 @@ _EXPORTS = {
     "expected_features": "planning", "occupancy": "planning", "policy_evaluation": "planning",
     "soft_backup": "planning", "value_iteration": "planning",
     "smooth": "estep", "gibbs_feature_expectations": "gibbs", "robust_irl": "em",
+    "plan_route": "attack", "exposure": "attack", "forward_filter": "attack",
+    "unseen_probability": "attack",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]
