@@ -6,8 +6,10 @@ Prints wall time (best of 3), peak traced memory (tracemalloc, numpy allocations
 the machine. ``--scaling`` also times L and the successor count doubled, to show
 the cost is linear in epochs and in nnz(T). ``--patrol`` compares, on the patrol
 domain (configs/patrol.yaml) with 1,800 epochs (45 windows of 40), the exact E-step
-against the Gibbs E-step run with ever tighter thresholds until its feature
-expectation is within 1e-2 (relative, max-norm) of the exact one, and times a whole
+against two samplers, each run with ever tighter thresholds until its feature
+expectation is within 1e-2 (relative, max-norm) of the exact one: the paper's
+single-site Gibbs sampler (which mixes too slowly here to get there) and FFBS
+(``robust_irl_cli.ffbs``, exact draws of whole windows); and times a whole
 ``robust_irl`` fit. Its emissions are synthetic: the true motion of each epoch has
 log-emission 0, every other motion -1, plus N(0, 0.5^2) noise (a low signal-to-noise
 stand-in for the sound model, which needs a log).
@@ -30,6 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from robust_irl_cli.estep import expected_feature_counts, smooth
+from robust_irl_cli.ffbs import ffbs_feature_expectations
 from robust_irl_cli.gibbs import gibbs_feature_expectations
 from robust_irl_cli.mdp import TabularMDP
 
@@ -107,17 +110,24 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
     post, exact_s, peak = timed(smooth, mdp, policy, le, transition_counts=False)
     exact = expected_feature_counts(mdp, post)
     print(f"  exact smooth: {exact_s:.4f} s, peak {peak / 2**20:.1f} MiB")
-    for threshold in (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5):
-        res, gsec, _ = timed(gibbs_feature_expectations, mdp, policy, le, repeat=1,
-                             threshold=threshold, seed=seed)
-        err = np.abs(res.feature_expectation - exact).max() / np.abs(exact).max()
-        print(f"  gibbs threshold {threshold:g}: {gsec:.3f} s, {res.sweeps} sweeps, "
-              f"relative error {err:.2e}, exact is {gsec / exact_s:.0f}x faster", flush=True)
-        if err <= 1e-2:
-            break
-    else:
-        print("  gibbs never reached 1e-2: single-site Gibbs mixes poorly on this domain "
-              "(see robust_irl_cli/gibbs.py)")
+    thresholds = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)
+    for name, sampler in (("gibbs (single-site, the paper's)", gibbs_feature_expectations),
+                          ("ffbs (blocked, exact draws)", ffbs_feature_expectations)):
+        spent = 0.0
+        for threshold in thresholds:
+            res, gsec, _ = timed(sampler, mdp, policy, le, repeat=1, threshold=threshold,
+                                 seed=seed)
+            spent += gsec
+            err = np.abs(res.feature_expectation - exact).max() / np.abs(exact).max()
+            print(f"  {name}, threshold {threshold:g}: {gsec:.3f} s, {res.sweeps} sweeps, "
+                  f"relative error {err:.2e}, exact is {gsec / exact_s:.0f}x faster", flush=True)
+            if err <= 1e-2:
+                print(f"  -> {name} reached 1e-2 in {gsec:.3f} s: exact is "
+                      f"{gsec / exact_s:.1f}x faster", flush=True)
+                break
+        else:
+            print(f"  -> {name} never reached 1e-2 ({spent:.1f} s over all thresholds; final "
+                  f"error {err:.2e}): exact is faster by more than {gsec / exact_s:.0f}x")
     for mstep in ("maxent", "exact"):
         t0 = time.perf_counter()
         with warnings.catch_warnings():

@@ -12,7 +12,8 @@ matching the ridge of ``maxent_irl``, whose dual is a per-window mean).
 * E-step (``estep="exact"``, the default): ``estep.smooth`` gives the posterior
   marginals ``gamma^w_i(s,a)`` and ``log P(o^w)``. ``estep="gibbs"``: the paper's
   sampler (``gibbs``), with the log-likelihood for the trace still computed exactly
-  by the forward pass (the sampler has none).
+  by the forward pass (the sampler has none). ``estep="ffbs"``: the same with exact
+  whole-window draws (``ffbs``) instead of single-site Gibbs.
 * M-step for p0 (exact): ``p0 = mean_w P(s_0 = . | o^w)``.
 * M-step for theta maximises the expected complete-data log-likelihood (per window)
   ``Qbar(theta) = (1/W) sum_w sum_i sum_{s,a} gamma^w_i(s,a) log pi_i(a|s; theta)``
@@ -55,12 +56,13 @@ from .estep import (
     start_marginal,
     support_log_emissions,
 )
+from .ffbs import ffbs_feature_expectations
 from .gibbs import gibbs_feature_expectations
 from .maxent import maxent_irl
 from .mdp import TabularMDP
 from .planning import soft_backup
 
-EStep = Literal["exact", "gibbs"]
+EStep = Literal["exact", "gibbs", "ffbs"]
 MStep = Literal["maxent", "exact"]
 
 
@@ -128,8 +130,8 @@ class EMSettings:
     gibbs_max_sweeps: int = 100_000
 
     def __post_init__(self) -> None:
-        if self.estep not in ("exact", "gibbs"):
-            raise ValueError(f"estep: expected 'exact' or 'gibbs', got {self.estep!r}")
+        if self.estep not in ("exact", "gibbs", "ffbs"):
+            raise ValueError(f"estep: expected 'exact', 'gibbs' or 'ffbs', got {self.estep!r}")
         if self.mstep not in ("maxent", "exact"):
             raise ValueError(f"mstep: expected 'maxent' or 'exact', got {self.mstep!r}")
         if not self.l2 >= 0:
@@ -252,11 +254,15 @@ def _estep(mdp, policy, le, p0, settings: EMSettings, seed: int, chain) -> _ESte
         post: Posterior = smooth(mdp, policy, le, p0, transition_counts=False)
         return _EStepOut(float(np.sum(post.log_likelihood)), expected_feature_counts(mdp, post),
                          start_marginal(post), post.marginals.mean(axis=0), None)
-    res = gibbs_feature_expectations(
-        mdp, policy, le, p0, threshold=settings.gibbs_threshold, burn_in=settings.gibbs_burn_in,
-        seed=seed, max_sweeps=settings.gibbs_max_sweeps,
-        init="viterbi" if chain is None else chain,
-    )
+    if settings.estep == "ffbs":  # independent draws: no chain to continue, no burn-in
+        res = ffbs_feature_expectations(mdp, policy, le, p0, threshold=settings.gibbs_threshold,
+                                        seed=seed, max_sweeps=settings.gibbs_max_sweeps)
+    else:
+        res = gibbs_feature_expectations(
+            mdp, policy, le, p0, threshold=settings.gibbs_threshold,
+            burn_in=settings.gibbs_burn_in, seed=seed, max_sweeps=settings.gibbs_max_sweeps,
+            init="viterbi" if chain is None else chain,
+        )
     ll = float(np.sum(log_likelihood(mdp, policy, le, p0)))
     start = res.marginals[:, 0].sum(axis=-1).mean(axis=0)
     return _EStepOut(ll, res.feature_expectation, start / start.sum(), res.marginals.mean(axis=0),
@@ -325,7 +331,8 @@ def robust_irl(
         log_emissions: ``(L, nnz)`` / ``(W, L, nnz)`` support form or dense
             ``(L, S, A, S)`` / ``(W, L, S, A, S)`` (``estep`` conventions).
         horizon: the soft-backup horizon H; must equal L (the default).
-        estep: ``"exact"`` (forward-backward) or ``"gibbs"`` (the paper's sampler).
+        estep: ``"exact"`` (forward-backward), ``"gibbs"`` (the paper's sampler) or
+            ``"ffbs"`` (exact whole-window draws; ``gibbs_*`` options apply but burn-in).
         mstep: ``"maxent"`` (MaxEnt dual, exact only for deterministic transitions)
             or ``"exact"`` (maximises the expected complete-data log-likelihood).
         theta0: the first start (zeros if omitted).

@@ -40,9 +40,9 @@ from . import estep_kernels as kernels
 from .mdp import TabularMDP
 from .planning import check_initial
 
-__all__ = ["Posterior", "check_initial", "expected_feature_counts", "last_epoch_log_factor",
-           "log_likelihood", "policy_per_epoch", "smooth", "start_marginal",
-           "support_log_emissions"]
+__all__ = ["Posterior", "check_initial", "expected_feature_counts", "forward_messages",
+           "last_epoch_log_factor", "log_likelihood", "policy_per_epoch", "smooth",
+           "start_marginal", "support_log_emissions"]
 
 # False: every window through the log-space path (the reference; tests compare the two)
 _FAST = True
@@ -197,8 +197,10 @@ def smooth(
     loglik = np.zeros(w_count)
     if _FAST:
         b, shift = kernels.blocks(mdp, w_count), kernels.epoch_shifts(le)
-        loglik, ok = kernels.prob_forward(b, le, shift, prep.pi, prep.p0, store=marg)
-        kernels.prob_backward(b, le, shift, prep.pi, marg, ok, counts)
+        stored = kernels.factors(b, le, shift)
+        loglik, ok = kernels.prob_forward(b, le, shift, prep.pi, prep.p0, marg, stored)
+        kernels.prob_backward(b, le, shift, prep.pi, marg, ok, counts, stored)
+        del stored
     redo = np.flatnonzero(~ok)
     if redo.size:
         log_pi, log_p0 = _log_inputs(prep)
@@ -234,6 +236,37 @@ def log_likelihood(
         loglik[redo] = kernels.log_forward(kernels.support(mdp), le[redo], log_pi, log_p0,
                                            redo, store=False)[1]
     return loglik if prep.batched else float(loglik[0])
+
+
+def forward_messages(
+    mdp: TabularMDP,
+    policy: np.ndarray,
+    log_emissions: np.ndarray,
+    initial: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | float]:
+    """The forward pass of ``smooth`` (same arguments), keeping its messages.
+
+    Returns ``(alpha, log P(o))``: the normalised predictive messages
+    ``alpha_i(s, a) = P(s_i=s, a_i=a | o_0..o_{i-1})``, ``(W, L, S, A)`` (``(L, S, A)`` for
+    one window), each summing to 1, and ``log_likelihood``'s value.
+    """
+    prep = _prepare(mdp, policy, log_emissions, initial)
+    le = prep.log_e
+    w_count, length, _ = le.shape
+    alpha = np.empty((w_count, length, mdp.num_states * mdp.num_actions))
+    ok = np.zeros(w_count, dtype=bool)
+    loglik = np.zeros(w_count)
+    if _FAST:
+        loglik, ok = kernels.prob_forward(kernels.blocks(mdp, w_count), le,
+                                          kernels.epoch_shifts(le), prep.pi, prep.p0, alpha)
+    redo = np.flatnonzero(~ok)
+    if redo.size:
+        log_pi, log_p0 = _log_inputs(prep)
+        log_alpha, loglik[redo] = kernels.log_forward(kernels.support(mdp), le[redo], log_pi,
+                                                      log_p0, redo)
+        alpha[redo] = np.exp(log_alpha)
+    alpha = alpha.reshape(w_count, length, mdp.num_states, mdp.num_actions)
+    return (alpha, loglik) if prep.batched else (alpha[0], float(loglik[0]))
 
 
 def expected_feature_counts(mdp: TabularMDP, posterior: Posterior) -> np.ndarray:

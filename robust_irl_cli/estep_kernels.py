@@ -91,6 +91,34 @@ def _fill(b: Blocks, le_i: np.ndarray, shift_i: np.ndarray) -> None:
     np.multiply(b.data, b.t, out=b.data)
 
 
+# smooth() computes every epoch's D_i once (forward and backward share them) when they
+# fit in this many bytes, else twice, in the pass that needs it
+STORE_BYTES = 2**29
+
+
+def factors(b: Blocks, le: np.ndarray, shift: np.ndarray) -> np.ndarray | None:
+    """Every epoch's ``D_i`` as ``(L, W, nnz)`` (contiguous per epoch), or None if larger
+    than ``STORE_BYTES``."""
+    if le.nbytes > STORE_BYTES:
+        return None
+    out = np.empty((le.shape[1], le.shape[0], le.shape[2]))
+    for i in range(le.shape[1]):  # epoch by epoch: a transposing ufunc call is ~2x slower
+        np.subtract(le[:, i], shift[:, i, None], out=out[i])
+    np.exp(out, out=out)
+    np.multiply(out, b.t, out=out)
+    return out
+
+
+def _load(b: Blocks, le: np.ndarray, shift: np.ndarray, stored: np.ndarray | None,
+          i: int) -> np.ndarray:
+    """Make epoch i's ``D_i`` the block matrices' data; returns it ``(W, nnz)``."""
+    if stored is None:
+        _fill(b, le[:, i], shift[:, i])
+        return b.data
+    b.by_row.data = b.by_next.data = stored[i].reshape(-1)
+    return stored[i]
+
+
 def _guard(norm: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Mark windows whose normaliser is below ``TINY`` (or NaN) as failed in ``ok`` and give
     them a harmless normaliser of 1 (their results are discarded); returns ``norm``."""
@@ -102,12 +130,14 @@ def _guard(norm: np.ndarray, ok: np.ndarray) -> np.ndarray:
 
 
 def prob_forward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray, p0: np.ndarray,
-                 store: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 store: np.ndarray | None = None, stored: np.ndarray | None = None,
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Forward pass in probability space.
 
     Args:
         le: ``(W, L, nnz)``; shift: ``epoch_shifts(le)``; pi: ``(L, S, A)`` rows summing to 1;
-        p0: ``(S,)`` summing to 1; store: ``(W, L, S*A)`` to receive ``alpha_i`` or None.
+        p0: ``(S,)`` summing to 1; store: ``(W, L, S*A)`` to receive ``alpha_i`` or None;
+        stored: ``factors(b, le, shift)`` or None.
     Returns:
         ``(log P(o) (W,), ok (W,) bool)``: which windows can be trusted (the others must be
         redone in log space).
@@ -120,7 +150,7 @@ def prob_forward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray, p
     for i in range(length - 1):
         if store is not None:
             store[:, i] = alpha
-        _fill(b, le[:, i], shift[:, i])
+        _load(b, le, shift, stored, i)
         pred = (b.by_next @ alpha.ravel()).reshape(w_count, s_count)
         c = _guard(pred.sum(axis=1), ok)
         loglik += np.log(c)
@@ -128,14 +158,15 @@ def prob_forward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray, p
         alpha = (pred[:, :, None] * pi[i + 1]).reshape(w_count, -1)
     if store is not None:
         store[:, -1] = alpha
-    _fill(b, le[:, -1], shift[:, -1])
+    _load(b, le, shift, stored, length - 1)
     f = (b.by_row @ np.ones(w_count * s_count)).reshape(w_count, -1)  # f_{L-1} exp(-m_{L-1})
     loglik += np.log(_guard(np.einsum("wz,wz->w", alpha, f), ok))
     return loglik, ok
 
 
 def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
-                  marg: np.ndarray, ok: np.ndarray, counts: np.ndarray | None = None) -> None:
+                  marg: np.ndarray, ok: np.ndarray, counts: np.ndarray | None = None,
+                  stored: np.ndarray | None = None) -> None:
     """Backward pass in probability space, after ``prob_forward(..., store=marg)``.
 
     Overwrites ``marg (W, L, S*A)`` (holding ``alpha``) with ``gamma``, adds the pairwise
@@ -150,7 +181,7 @@ def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
     u = np.ones((w_count, s_count))
     gather = None if counts is None else np.empty_like(counts)
     for i in range(length - 1, -1, -1):
-        _fill(b, le[:, i], shift[:, i])
+        data = _load(b, le, shift, stored, i)
         v = (b.by_row @ u.ravel()).reshape(w_count, -1)  # <= max u <= CAP
         alpha = marg[:, i]
         gamma = alpha * v
@@ -158,7 +189,7 @@ def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
         gamma *= r[:, None]
         if counts is not None:  # alpha r <= 1 / max(alpha . v) and D u <= CAP
             xi = np.repeat(alpha * r[:, None], b.row_len, axis=1)
-            xi *= b.data
+            xi *= data
             xi *= np.take(u, b.s_next, axis=1, out=gather)
             counts += xi
         if i > 0:

@@ -79,6 +79,33 @@ class GibbsResult(NamedTuple):
     actions: np.ndarray
 
 
+class RunningAverage:
+    """The running average ``m_t`` of per-sweep features and the stopping rule (module
+    docstring): ``add(sweep, f_t)`` returns True once ``delta < threshold`` held for
+    ``patience`` consecutive kept sweeps; ``callback(sweep, delta)`` is called from t = 2."""
+
+    def __init__(self, k: int, threshold: float, patience: int,
+                 callback: Callable[[int, float], None] | None = None) -> None:
+        self.mean = np.zeros(k)
+        self.trace: list[np.ndarray] = []
+        self.threshold, self.patience, self.callback = threshold, patience, callback
+        self.calm, self.converged = 0, False
+
+    def add(self, sweep: int, f: np.ndarray) -> bool:
+        self.trace.append(f)
+        t = len(self.trace)
+        previous, self.mean = self.mean, self.mean + (f - self.mean) / t
+        if t >= 2:
+            norm = np.abs(self.mean).sum()
+            move = np.abs(self.mean - previous).sum()
+            delta = move / norm if norm > 0 else (0.0 if move == 0 else np.inf)
+            self.calm = self.calm + 1 if delta < self.threshold else 0
+            if self.callback is not None:
+                self.callback(sweep, float(delta))
+            self.converged = self.calm >= self.patience
+        return self.converged
+
+
 class _Model(NamedTuple):
     """Precomputed model pieces in log space (internal)."""
 
@@ -300,37 +327,24 @@ def gibbs_feature_expectations(
     counts = np.zeros((w_count, length, sa))
     wi = (np.arange(w_count)[:, None], np.arange(length)[None, :])
     phi = mdp.features
-    trace: list[np.ndarray] = []
-    running = np.zeros(mdp.num_features)
-    calm, converged, sweep = 0, False, 0
+    avg = RunningAverage(mdp.num_features, threshold, patience, callback)
+    sweep = 0
     for sweep in range(1, max_sweeps + 1):
         for nodes in blocks:
             _resample(model, z, nodes, rng)
         if sweep <= burn_in:
             continue
-        f = phi[z // a_count, z % a_count].sum(axis=1).mean(axis=0)
         counts[wi[0], wi[1], z] += 1.0
-        trace.append(f)
-        t = len(trace)
-        previous, running = running, running + (f - running) / t
-        if t >= 2:
-            norm = np.abs(running).sum()
-            move = np.abs(running - previous).sum()
-            delta = move / norm if norm > 0 else (0.0 if move == 0 else np.inf)
-            calm = calm + 1 if delta < threshold else 0
-            if callback is not None:
-                callback(sweep, float(delta))
-            if calm >= patience:
-                converged = True
-                break
-    counts /= len(trace)
+        if avg.add(sweep, phi[z // a_count, z % a_count].sum(axis=1).mean(axis=0)):
+            break
+    counts /= len(avg.trace)
     marginals = counts.reshape(w_count, length, mdp.num_states, a_count)
     return GibbsResult(
-        feature_expectation=running,
+        feature_expectation=avg.mean,
         sweeps=sweep,
-        converged=converged,
+        converged=avg.converged,
         marginals=marginals if batched else marginals[0],
-        sweep_features=np.array(trace),
+        sweep_features=np.array(avg.trace),
         states=z // a_count if batched else z[0] // a_count,
         actions=z % a_count if batched else z[0] % a_count,
     )

@@ -20,8 +20,9 @@ class LearnConfig:
     observation: Literal["sound", "range", "fused"] = spec(
         "fused", help="which sensors the emissions use: sound, range, or both (fused)"
     )
-    estep: Literal["exact", "gibbs"] = spec(
-        "exact", help="robust-IRL's E-step: exact forward-backward or the paper's Gibbs sampler"
+    estep: Literal["exact", "gibbs", "ffbs"] = spec(
+        "exact", help="robust-IRL's E-step: exact forward-backward, the paper's Gibbs sampler, "
+        "or ffbs (exact draws of whole windows; the gibbs_* settings apply, burn-in aside)"
     )
     mstep: Literal["maxent", "exact"] = spec(
         "exact", help="robust-IRL's M-step: exact (maximises the expected complete-data "

@@ -27,14 +27,17 @@ CASES = [(seed, s, a, length, stat)
          for stat in (False, True)]
 
 
-@pytest.fixture(params=["fast", "log-reduceat", "log-sparse"])
+@pytest.fixture(params=["fast", "fast-streamed", "log-reduceat", "log-sparse"])
 def summation(request, monkeypatch):
-    """Run a test with the probability-space path, and with the log-space path with each
-    way of summing over the support (small / large arrays)."""
+    """Run a test with the probability-space path (emission factors stored for both passes,
+    or recomputed in each), and with the log-space path with each way of summing over the
+    support (small / large arrays)."""
     import robust_irl_cli.estep as estep
     import robust_irl_cli.estep_kernels as kernels
 
-    if request.param != "fast":
+    if request.param == "fast-streamed":
+        monkeypatch.setattr(kernels, "STORE_BYTES", -1)
+    elif request.param != "fast":
         monkeypatch.setattr(estep, "_FAST", False)
         monkeypatch.setattr(kernels, "SMALL", 10**12 if request.param == "log-reduceat" else -1)
     return request.param
