@@ -84,6 +84,9 @@ def ingest(
         for src in meta["sources"]:
             for note in src.get("notes", []):
                 typer.echo(f"ingest: warning: {src['path']}: {note}", err=True)
+        for src in meta["sources"]:
+            for line in _dropped(src):
+                typer.echo(f"ingest: warning: {src['path']}: {line}", err=True)
         for s in skipped:
             typer.echo(f"ingest: warning: skipped channel {s}", err=True)
         for d in damaged:
@@ -95,3 +98,21 @@ def ingest(
                     "pooled_noise_std": meta["pooled_noise_std"]})
     else:
         typer.echo(str(where))
+
+
+def _dropped(src: dict) -> list[str]:
+    """What the ingest of one log left out or repaired, one line each (nothing silently)."""
+    out = [f"{n} messages on {topic} could not be decoded (left out)"
+           for topic, n in sorted(src.get("undecodable_messages", {}).items()) if n]
+    for what, counts in (("sound samples", src.get("sound_samples") or {}),
+                         ("range sightings", src.get("range_sightings") or {})):
+        parts = [f"{counts[k]} {label}" for k, label in
+                 (("non_finite", "non-finite"), ("duplicates", "exact duplicates"),
+                  ("outside_run", "outside the run's epochs")) if counts.get(k)]
+        if parts:
+            out.append(f"{what} left out: {', '.join(parts)} (of {counts.get('received', 0)})")
+    ooo = {t: n for t, n in (src.get("out_of_order_messages") or {}).items() if n}
+    if ooo:
+        out.append("messages out of time order (sorted): "
+                   + ", ".join(f"{n} on {t}" for t, n in sorted(ooo.items())))
+    return out

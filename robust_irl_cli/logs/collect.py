@@ -32,6 +32,15 @@ AUDIO_INFO_TYPES = {"audio_common_msgs/AudioInfo"}
 TYPED_AUDIO = (("float32_data", 1.0), ("int32_data", 2.0 ** 31), ("int24_data", 2.0 ** 23),
                ("int16_data", 2.0 ** 15), ("int8_data", 2.0 ** 7))
 RAW_CODINGS = {"", "wave", "wav", "raw", "pcm"}
+MAX_TIME_NS = 2 ** 63 - 1
+MAX_EPOCH = 2 ** 31 - 1  # a ground-truth epoch number beyond this is damage
+
+
+def _finite_float(x) -> float:
+    v = float(x)
+    if not math.isfinite(v) or abs(v) > 9.2e9:  # beyond int64 nanoseconds
+        raise ValueError(f"time {x!r} out of range")
+    return v
 
 
 def _find(obj, keys: tuple[str, ...]):
@@ -128,6 +137,9 @@ class LogCollector:
 
         def h(t, pt, data):
             rec["messages"] += 1
+            if t > MAX_TIME_NS:  # MCAP times are uint64; past int64 they are damage, not a time
+                self.undecodable[topic] += 1
+                return
             last = self._last.get(topic)
             if last is not None and t < last:
                 self.out_of_order[topic] += 1
@@ -166,15 +178,17 @@ class LogCollector:
     def _on_gt(self, t, pt, data):
         try:
             rec = json.loads(bytes(data))
-            epoch = int(rec["epoch"])
+            epoch = rec["epoch"]
+            if isinstance(epoch, bool) or not isinstance(epoch, int) or not 0 <= epoch <= MAX_EPOCH:
+                raise ValueError(f"epoch {epoch!r} is not an epoch number")
             self.gt[epoch] = {
-                "t_start": float(rec["t_start"]) if "t_start" in rec else None,
+                "t_start": _finite_float(rec["t_start"]) if "t_start" in rec else None,
                 "state": int(rec["state"]["index"]), "state_name": rec["state"].get("name"),
                 "action": int(rec["action"]["index"]),
                 "next_state": int(rec["next_state"]["index"]),
                 "log_time": int(t),
             }
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, AttributeError, OverflowError):
             self.undecodable[self.cfg.topics.ground_truth] += 1
 
     def _on_point(self, mt, topic, t, data):

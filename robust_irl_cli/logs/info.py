@@ -37,7 +37,7 @@ def _decoder_for(ch, schema):
         return None, f"schema encoding {schema.encoding!r} not supported"
     try:
         mt = ros2.MessageType.from_definition(schema.name, schema.data.decode("utf-8", "replace"))
-    except ros2.UnsupportedType as exc:
+    except (ros2.UnsupportedType, ValueError) as exc:
         return None, str(exc)
     return (lambda data: mt.decode(bytes(data))), ""
 

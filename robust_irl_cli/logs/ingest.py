@@ -54,6 +54,7 @@ STAGE = "ingest"
 VERSION = code_version("2", ("sound", "rangefinder", "logs.ros2", "logs.mcap_read", "logs.collect",
                              "logs.epochs", "logs.ingest"))
 NS = 1_000_000_000
+MAX_EPOCHS_PER_MESSAGE = 4  # more epochs than this per message read: the times are damaged
 _last_status = {"hit": False, "path": None}
 
 
@@ -120,6 +121,14 @@ def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None
     return entry
 
 
+def _damage_note(report) -> str:
+    """For an error about what a log lacks: that it is damaged, if it is."""
+    if not report.problems():
+        return ""
+    return (f"; the log is damaged ({'; '.join(report.problems())}) and only {report.messages} "
+            "messages could be read")
+
+
 def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserError:
     from .info import _decoder_for
 
@@ -133,9 +142,10 @@ def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserErr
     t = cfg.topics
     why = "".join(f"; {s['topic']} skipped: {s['reason']}" for s in col.skipped
                   if s["topic"] in (t.sound, t.audio))
+    damage = _damage_note(report)
     return UserError(
         f"{path}: the sound topic {t.sound} (std_msgs/msg/Float32) is absent, and so is raw audio "
-        f"on {t.audio}{why}; the log has: {listing}"
+        f"on {t.audio}{why}; the log has: {listing}{damage}"
     )
 
 
@@ -205,7 +215,7 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
     else:
         firsts = [int(a.min()) for a in (st, rt) if a.size]
         if not firsts:
-            raise UserError(f"{path}: no sensor messages to cut into epochs")
+            raise UserError(f"{path}: no sensor messages to cut into epochs{_damage_note(report)}")
         t0, rule = min(firsts), "first_message"
     if gt:
         n_epochs = max(gt) + 1
@@ -214,6 +224,13 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
         n_epochs = max(0, (max(lasts) - t0) // d_ns + 1) if lasts else 0
     if n_epochs <= 0:
         raise UserError(f"{path}: every sensor message lies before the run's start")
+    held = report.messages
+    if n_epochs > MAX_EPOCHS_PER_MESSAGE * held + 1000:
+        # a damaged timestamp or epoch number: refuse rather than allocate for it
+        what = (f"its ground truth names epoch {max(gt)}" if gt else
+                f"its messages span {(max(lasts) - t0) / NS:.6g} s")
+        raise UserError(f"{path}: {what}, i.e. {n_epochs} epochs of {d:g} s, but the log holds only "
+                        f"{held} messages: a damaged timestamp? (set ingest.start_time or repair the log)")
 
     sound = ep.clean_stream(st, sv, t0, d_ns, n_epochs, inplace=True)  # st is ours: reuse it
     del st, sv
@@ -230,6 +247,8 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
     table.update(ep.sighting_columns(rng, n_epochs))
     mismatch = 0
     notes = []
+    if report.chunks and report.chunks_without_crc == report.chunks:
+        notes.append("the log stores no chunk CRCs: damage inside its chunks cannot be detected")
     if rsrc == "none" and cfg.ingest.range_source == "auto":
         notes.append(f"no usable range topic ({cfg.topics.range} or {cfg.topics.scan}): "
                      "no epoch has sightings")
@@ -245,8 +264,12 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
             raise UserError(f"{path}: the log was simulated in a {kind} domain, the config describes "
                             f"a {cfg.domain.kind} domain (domain.kind)")
         names = domain.mdp.state_names
-        bad = [g for g in gt.values() if g["state_name"] is not None and
-               (not 0 <= g["state"] < len(names) or names[g["state"]] != g["state_name"])]
+        bad = [g for g in gt.values() if not all(0 <= g[k] < len(names) for k in ("state", "next_state")) or
+               g["state_name"] is not None and names[g["state"]] != g["state_name"]]
+        bad_actions = [g for g in gt.values() if not 0 <= g["action"] < domain.mdp.num_actions]
+        if bad_actions and not bad:
+            raise UserError(f"{path}: {len(bad_actions)} ground-truth actions are not actions of the config's "
+                            f"domain (e.g. action {bad_actions[0]['action']})")
         mismatch = len(bad)
         if mismatch:
             raise UserError(

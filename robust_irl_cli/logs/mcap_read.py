@@ -81,10 +81,14 @@ class ReadReport:
     channels: dict = field(default_factory=dict)  # id -> Channel
     schemas: dict = field(default_factory=dict)  # id -> Schema
     time_range: list = field(default_factory=lambda: [None, None])
+    duplicate_chunks: list = field(default_factory=list)  # {"offset", "messages"}: repeats, skipped
+    summary_crc_ok: bool | None = None  # None: no summary, or no CRC stored
+    count_mismatch: str = ""  # the summary's statistics disagree with what was read
 
     @property
     def healthy(self) -> bool:
-        return not (self.truncated or self.bad_chunks or self.stop_reason or self.data_crc_ok is False)
+        return not (self.truncated or self.bad_chunks or self.stop_reason or self.data_crc_ok is False
+                    or self.duplicate_chunks or self.summary_crc_ok is False or self.count_mismatch)
 
     def problems(self) -> list[str]:
         out = []
@@ -92,8 +96,14 @@ class ReadReport:
             lost = b["messages_lost"]
             what = f"{lost} messages lost" if lost is not None else "its messages lost"
             out.append(f"chunk at byte {b['offset']}: {b['reason']} ({what})")
+        for d in self.duplicate_chunks:
+            out.append(f"chunk at byte {d['offset']} repeats an earlier chunk (skipped, {d['messages']} messages)")
         if self.data_crc_ok is False:
             out.append("data section CRC mismatch")
+        if self.summary_crc_ok is False:
+            out.append("summary section CRC mismatch (its statistics and indexes are not trusted)")
+        if self.count_mismatch:
+            out.append(self.count_mismatch)
         if self.stop_reason:
             out.append(self.stop_reason)
         return out
@@ -118,18 +128,39 @@ def check_file(path: str | Path) -> Path:
     return p
 
 
+PIECE = 1 << 20  # decompress in pieces: memory grows with the data there is, not with a size field
+
+
 def _decompress(chunk: Chunk) -> bytes:
+    """A chunk's records. The output is never allowed past the chunk's stated uncompressed
+    size, and is produced piece by piece, so a damaged size field cannot make the reader
+    allocate more than the data actually decompresses to."""
     comp = chunk.compression
+    size = chunk.uncompressed_size
     if comp == "":
-        return bytes(chunk.data)
+        return bytes(chunk.data)  # the CRC (when there is one) decides
     if comp == "zstd":
         if _ZSTD is None:
             raise RuntimeError("zstd-compressed chunk but zstandard is not installed")
-        return _ZSTD.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        reader = _ZSTD.stream_reader(io.BytesIO(chunk.data), read_across_frames=False)
+        parts, got = [], 0
+        while got < size:
+            piece = reader.read(min(PIECE, size - got))
+            if not piece:
+                break
+            parts.append(piece)
+            got += len(piece)
+        if got == size and reader.read(1):
+            raise ValueError(f"chunk decompresses to more than the {size} bytes its header says")
+        return b"".join(parts)  # shorter than said: the CRC (when there is one) decides
     if comp == "lz4":
         import lz4.frame
 
-        return lz4.frame.decompress(chunk.data)
+        dec = lz4.frame.LZ4FrameDecompressor()
+        out = dec.decompress(bytes(chunk.data), max_length=size)
+        if len(out) == size and not dec.eof and dec.decompress(b"", max_length=1):
+            raise ValueError(f"chunk decompresses to more than the {size} bytes its header says")
+        return out
     raise ValueError(f"unknown chunk compression {comp!r}")
 
 
@@ -167,9 +198,18 @@ def scan_log(path: str | Path, on_channel: OnChannel | None = None, keep_attachm
         if h is not None:
             h(log_time, publish_time, data)
 
+    seen_chunks: dict[tuple, int] = {}  # a chunk's identity -> its message count
+
     def break_chunk(chunk: Chunk, offset: int) -> None:
         nonlocal pending_bad
         report.chunks += 1
+        ident = (chunk.message_start_time, chunk.message_end_time, chunk.uncompressed_size,
+                 chunk.uncompressed_crc, chunk.compression, zlib.crc32(chunk.data), len(chunk.data))
+        if ident in seen_chunks:  # the same bytes again (a duplicated record): read once
+            report.duplicate_chunks.append({"offset": offset, "messages": seen_chunks[ident]})
+            pending_bad = None
+            return
+        before = report.messages
         try:
             data = _decompress(chunk)
         except READ_ERRORS as exc:
@@ -206,12 +246,15 @@ def scan_log(path: str | Path, on_channel: OnChannel | None = None, keep_attachm
 
                 add_channel(Channel.read(ReadDataStream(io.BytesIO(bytes(mv[body:nxt])))))
             pos = nxt
+        seen_chunks[ident] = report.messages - before
 
     with p.open("rb", buffering=1 << 20) as fh:
-        reader = StreamReader(fh, emit_chunks=True, validate_crcs=True)
+        # no record can be longer than the file: a damaged length field fails at once
+        reader = StreamReader(fh, emit_chunks=True, validate_crcs=True, record_size_limit=max(report.size, 64))
         records = reader.records
         stream = getattr(reader, "_stream", None)
         offset = 8
+        footer = None
         try:
             for rec in records:
                 if isinstance(rec, Chunk):
@@ -250,6 +293,7 @@ def scan_log(path: str | Path, on_channel: OnChannel | None = None, keep_attachm
                     }
                 elif isinstance(rec, Footer):
                     report.summary_present = report.summary_present or rec.summary_start != 0
+                    footer = (offset, rec)
                 offset = stream.count if stream is not None else -1  # where the next record starts
         except READ_ERRORS as exc:
             name = type(exc).__name__
@@ -263,5 +307,39 @@ def scan_log(path: str | Path, on_channel: OnChannel | None = None, keep_attachm
                     f"truncated or damaged after {report.messages} messages "
                     f"({name}{': ' + str(exc) if str(exc) else ''})"
                 )
+        if footer is not None:
+            _check_summary(fh, report, *footer)
     report.time_range = [t_lo, t_hi]
     return report
+
+
+def _check_summary(fh, report: ReadReport, footer_offset: int, footer: Footer) -> None:
+    """The summary's CRC, then (if it holds) its statistics against what the pass read: a
+    missing or repeated chunk that no CRC covers shows up as a count that disagrees."""
+    start = footer.summary_start
+    if start and footer.summary_crc and 8 <= start <= footer_offset:
+        end = footer_offset + 1 + 8 + 8 + 8  # through the footer's summary_offset_start field
+        fh.seek(start)
+        crc = 0
+        left = end - start
+        while left > 0:
+            b = fh.read(min(left, 1 << 20))
+            if not b:
+                break
+            crc = zlib.crc32(b, crc)
+            left -= len(b)
+        report.summary_crc_ok = left == 0 and crc == footer.summary_crc
+    stats = report.statistics
+    if stats is None or report.summary_crc_ok is False or report.truncated or report.stop_reason:
+        return
+    read = report.messages + report.lost_messages
+    if report.bad_chunks and any(b["messages_lost"] is None for b in report.bad_chunks):
+        return  # lost messages not known: the counts cannot be compared
+    said = stats["message_count"]
+    per = {int(k): int(v) for k, v in stats["channel_message_counts"].items()}
+    # lost messages are not attributed to channels: compare per channel only without them
+    by_channel = None if report.bad_chunks else dict(report.messages_by_channel)
+    if said != read or (by_channel is not None and per and
+                        any(per.get(c, 0) != n for c, n in by_channel.items() if n)):
+        report.count_mismatch = (f"the summary counts {said} messages but {read} were found "
+                                 "(a chunk or message missing or repeated?)")

@@ -85,7 +85,12 @@ def _parse_fields(text: str, package: str) -> list[Field]:
             if inner == "" or inner.startswith("<="):
                 array = "seq"
             else:
-                array, length = "fixed", int(inner)
+                try:
+                    array, length = "fixed", int(inner)
+                except ValueError:
+                    raise UnsupportedType(f"cannot parse array size in {raw!r}") from None
+                if length < 0:
+                    raise UnsupportedType(f"negative array size in {raw!r}")
         if "<=" in tp:  # bounded string
             tp = tp.split("<=", 1)[0]
         if tp == "wstring":
@@ -109,6 +114,8 @@ def parse_definition(name: str, text: str) -> dict[str, list[Field]]:
     current, lines = name, []
 
     def flush():
+        if current is None:  # two separator lines in a row
+            return
         pkg = current.split("/", 1)[0]
         types[current] = _parse_fields("\n".join(lines), pkg)
 
@@ -161,8 +168,10 @@ class MessageType:
         endian = "<" if kind in (1, 3) else ">"
         try:
             value, _ = self._decode(self.name, memoryview(payload), 4, endian)
-        except (struct.error, ValueError, IndexError) as exc:
+        except (struct.error, ValueError, IndexError, OverflowError) as exc:
             raise DecodeError(f"payload does not match {self.name}: {exc}") from None
+        except RecursionError:  # a definition whose type contains itself
+            raise DecodeError(f"the definition of {self.name} nests without end") from None
         return value
 
     def _decode(self, name: str, buf, pos: int, e: str):
@@ -193,6 +202,8 @@ class MessageType:
                     return bytes(buf[pos:end]), end
                 arr = np.frombuffer(buf, dtype=np.dtype(dt).newbyteorder(e), count=count, offset=pos)
                 return arr, end
+            if count > len(buf) - pos:  # every element takes at least one byte
+                raise DecodeError(f"array {f.name} of {count} elements runs past the payload")
             items = []
             for _ in range(count):
                 v, pos = self._scalar(f.type, buf, pos, e)

@@ -227,7 +227,7 @@ def _write(tmp: Path, cfg: Config, seed: int, domain: Domain, states: np.ndarray
     rng_sound, rng_audio, rng_range, rng_scan = (
         np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(5)[1:])
     with open(tmp, "wb") as fh:
-        writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_data_crcs=True)
         writer.start(profile="ros2", library=f"rirl {__version__} (python mcap {mcap.__version__})")
         ch = _Channels(writer)
         # An empty topics.ground_truth writes no ground-truth channel (tools that only know
