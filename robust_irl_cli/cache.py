@@ -12,6 +12,11 @@ the directory renamed into place. An entry without ``manifest.json`` does not ex
 when two processes compute the same entry, the first rename wins and the other's copy
 is discarded, so an entry is never half written.
 
+Reading: :meth:`Cache.lookup` checks every file of an entry against the SHA-256 in its
+manifest. An entry whose files were edited, truncated or removed (or whose manifest does
+not parse) is not trusted: it is moved out of the way with a warning on stderr and
+``lookup`` answers None, so the stage recomputes it.
+
 Root: ``--cache-dir``, else ``$RIRL_CACHE_DIR``, else ``.rirl-cache`` in the working
 directory.
 """
@@ -23,6 +28,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from collections.abc import Callable
 from importlib import metadata as importlib_metadata
@@ -92,32 +98,72 @@ def _git_commit() -> str | None:
         return None
 
 
+def _stderr_warning(message: str) -> None:
+    print(f"rirl: warning: {message}", file=sys.stderr, flush=True)
+
+
 class Cache:
     """A cache rooted at ``root`` (see the module docstring)."""
 
-    def __init__(self, root: str | Path | None = None):
+    def __init__(self, root: str | Path | None = None, warn: Callable[[str], None] | None = None):
         self.root = Path(root) if root is not None else default_root()
+        self.warn = warn or _stderr_warning
 
     def entry_dir(self, stage: str, key: str) -> Path:
         return self.root / stage / key
 
     def lookup(self, stage: str, key: str) -> Path | None:
-        """The entry's directory if it exists (has its manifest), else None."""
+        """The entry's directory if it exists (has its manifest) and its files match their
+        checksums; else None. A damaged entry is moved aside with a warning."""
         d = self.entry_dir(stage, key)
-        return d if (d / MANIFEST).is_file() else None
+        if not (d / MANIFEST).is_file():
+            return None
+        bad = self.verify(d)
+        if not bad:
+            return d
+        self._discard(d, bad)
+        return None
 
     def manifest(self, path: str | Path) -> dict:
         return json.loads((Path(path) / MANIFEST).read_text())
 
     def verify(self, path: str | Path) -> list[str]:
-        """Files of an entry whose SHA-256 differs from its manifest (empty: intact)."""
+        """Files of an entry whose SHA-256 differs from its manifest (empty: intact). A
+        manifest that cannot be read or lists no checksums counts as damaged itself."""
         path = Path(path)
+        try:
+            files = self.manifest(path).get("files")
+        except (OSError, ValueError, AttributeError):
+            return [MANIFEST]
+        if not isinstance(files, dict):
+            return [MANIFEST]
         bad = []
-        for name, digest in self.manifest(path).get("files", {}).items():
+        for name, digest in files.items():
             f = path / name
-            if not f.is_file() or sha256_file(f) != digest:
+            try:
+                ok = f.is_file() and sha256_file(f) == digest
+            except OSError:
+                ok = False
+            if not ok:
                 bad.append(name)
         return bad
+
+    def _discard(self, d: Path, bad: list[str]) -> None:
+        """Move a damaged entry out of the way (atomically), so that it is recomputed."""
+        self.warn(f"cache entry {d} is damaged ({', '.join(bad)} edited, truncated or missing): "
+                  "not trusted, recomputing it")
+        try:
+            trash = Path(tempfile.mkdtemp(prefix=f".damaged-{d.name[:12]}.", dir=d.parent))
+            os.replace(d, trash / "entry")
+        except OSError:
+            return  # another process moved it first
+        if not self.verify(trash / "entry"):
+            # what was moved is intact: another process published a fresh entry in between
+            try:
+                os.rename(trash / "entry", d)
+            except OSError:
+                pass
+        shutil.rmtree(trash, ignore_errors=True)
 
     def put(self, stage: str, key: str, build: Callable[[Path], None], *, version: str | int,
             config: Any, seed: int | None, inputs: list[str], force: bool = False) -> Path:
@@ -143,6 +189,8 @@ class Cache:
                 shutil.rmtree(trash, ignore_errors=True)
             elif final.exists() and not (final / MANIFEST).is_file():
                 shutil.rmtree(final, ignore_errors=True)  # a leftover without manifest: not an entry
+            elif final.exists() and (bad := self.verify(final)):
+                self._discard(final, bad)  # damaged since lookup: replace it
             try:
                 os.rename(tmp, final)
             except OSError:

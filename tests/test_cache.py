@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import shutil
 from pathlib import Path
 
 import pytest
@@ -137,3 +138,94 @@ def test_cli_ingest_cache_hit_and_out(tmp_path):
     forced = runner.invoke(app, args + ["--force", "--cache-dir", str(tmp_path / "other")], env=env)
     d3 = json.loads(forced.stdout)
     assert d3["cache_hit"] is False and Path(d3["entry"]).parent.parent == tmp_path / "other"
+
+
+# -- tampering: checksums in the manifest, checked on every read ---------------------------------
+
+
+def test_lookup_rejects_edited_truncated_or_missing_files(tmp_path):
+    warned = []
+    c = Cache(tmp_path, warn=warned.append)
+    key = stage_key("s", 1, {}, None, [])
+    for damage in ("edit", "truncate", "remove", "manifest"):
+        entry = c.put("s", key, _build("hello world"), version=1, config={}, seed=None, inputs=[])
+        assert c.lookup("s", key) == entry and not warned
+        if damage == "edit":
+            (entry / "out.txt").write_text("hello World")  # same length, one byte changed
+        elif damage == "truncate":
+            (entry / "out.txt").write_bytes(b"hello")
+        elif damage == "remove":
+            (entry / "out.txt").unlink()
+        else:
+            (entry / MANIFEST).write_text((entry / MANIFEST).read_text()[:40])
+        assert c.lookup("s", key) is None, damage
+        assert len(warned) == 1 and "damaged" in warned[0] and str(entry) in warned[0]
+        warned.clear()
+        # the damaged entry is gone (not left to be trusted later), nothing else lingers
+        assert list((tmp_path / "s").iterdir()) == []
+        again = c.put("s", key, _build("hello world"), version=1, config={}, seed=None, inputs=[])
+        assert c.verify(again) == [] and (again / "out.txt").read_text() == "hello world"
+        shutil.rmtree(again)
+
+
+def test_put_replaces_an_entry_damaged_after_lookup(tmp_path):
+    warned = []
+    c = Cache(tmp_path, warn=warned.append)
+    key = stage_key("s", 1, {}, None, [])
+    entry = c.put("s", key, _build("good"), version=1, config={}, seed=None, inputs=[])
+    (entry / "out.txt").write_text("evil")
+    again = c.put("s", key, _build("good"), version=1, config={}, seed=None, inputs=[])
+    assert (again / "out.txt").read_text() == "good" and c.verify(again) == [] and warned
+
+
+def test_a_tampered_ingest_entry_is_recomputed_with_a_warning(tmp_path):
+    runner = CliRunner()
+    env = {"COLUMNS": "200", "TERM": "dumb"}
+    log = tmp_path / "l.mcap"
+    assert runner.invoke(app, ["simulate", "configs/corridor.yaml", "--epochs", "12", "--out", str(log)],
+                         env=env).exit_code == 0
+    args = ["ingest", str(log), "--config", "configs/corridor.yaml", "--cache-dir", str(tmp_path / "c"), "--json"]
+    first = json.loads(runner.invoke(app, args, env=env).stdout)
+    entry = Path(first["entry"])
+    original = {n: (entry / n).read_bytes() for n in ("epochs.csv", "samples.npz", "meta.json")}
+    csv = original["epochs.csv"]
+    (entry / "epochs.csv").write_bytes(csv[: len(csv) // 2])  # truncated
+    res = runner.invoke(app, args, env=env)
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["cache_hit"] is False and "damaged" in res.stderr and "epochs.csv" in res.stderr
+    assert {n: (entry / n).read_bytes() for n in original} == original  # recomputed, identical
+    # an ingest directory given by path (not looked up) is refused rather than trusted
+    samples = bytearray((entry / "samples.npz").read_bytes())
+    samples[-100] ^= 0xFF
+    (entry / "samples.npz").write_bytes(bytes(samples))
+    from robust_irl_cli.errors import UserError
+    from robust_irl_cli.logs.ingest import load_ingest
+
+    with pytest.raises(UserError, match="samples.npz edited or truncated"):
+        load_ingest(entry)
+
+
+def test_a_tampered_learn_result_is_recomputed_through_the_cache(tmp_path):
+    """learn_stage uses Cache.lookup: an edited result.json is not answered from the cache."""
+    from robust_irl_cli.config import load_config
+    from robust_irl_cli.learn_stage import learn
+    from robust_irl_cli.logs.simulate import write_log
+
+    cfg = load_config("configs/corridor.yaml", ["ingest.window=10", "learn.max_iter=3"])
+    log = tmp_path / "c.mcap"
+    write_log(cfg, 1, log, epochs=20)
+    warned = []
+    cache = Cache(tmp_path / "cache", warn=warned.append)
+    [(r1, e1, hit1)] = learn(log, cfg, ["mlt"], cache)
+    original = (e1 / "result.json").read_bytes()
+    edited = json.loads(original)
+    edited["ile"] = -1.0
+    (e1 / "result.json").write_text(json.dumps(edited))
+    [(r2, e2, hit2)] = learn(log, cfg, ["mlt"], cache)
+    assert not hit1 and not hit2 and warned and "result.json" in warned[0]
+    assert e2 == e1 and r2["ile"] == r1["ile"]
+    strip = lambda b: {k: v for k, v in json.loads(b).items() if k != "seconds"}  # noqa: E731
+    assert strip((e2 / "result.json").read_bytes()) == strip(original)
+    [(_, _, hit3)] = learn(log, cfg, ["mlt"], cache)
+    assert hit3 and len(warned) == 1

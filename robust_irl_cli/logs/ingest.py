@@ -446,6 +446,11 @@ def load_ingest(path: str | Path) -> IngestResult:
     missing = [n for n in need if not (p / n).is_file()]
     if missing:
         raise UserError(f"{p}: not an ingest result (missing {', '.join(missing)})")
+    if (p / "manifest.json").is_file():  # a cache entry or a copy of one: its checksums must hold
+        bad = Cache(p.parent).verify(p)
+        if bad:
+            raise UserError(f"{p}: {', '.join(bad)} edited or truncated since it was written "
+                            "(checksums in manifest.json differ); ingest the logs again")
     df = pd.read_csv(p / "epochs.csv")
     with np.load(p / "samples.npz", allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
