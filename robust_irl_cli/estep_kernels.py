@@ -179,27 +179,29 @@ def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
     w_count, length, _ = le.shape
     s_count, a_count = pi.shape[1:]
     u = np.ones((w_count, s_count))
-    gather = None if counts is None else np.empty_like(counts)
     for i in range(length - 1, -1, -1):
         data = _load(b, le, shift, stored, i)
         v = (b.by_row @ u.ravel()).reshape(w_count, -1)  # <= max u <= CAP
-        alpha = marg[:, i]
-        gamma = alpha * v
-        r = 1.0 / _guard(gamma.sum(axis=1), ok)
-        gamma *= r[:, None]
+        alpha = marg[:, i]  # a view: overwritten with gamma_i below
+        r = 1.0 / _guard(np.einsum("wz,wz->w", alpha, v), ok)
         if counts is not None:  # alpha r <= 1 / max(alpha . v) and D u <= CAP
             xi = np.repeat(alpha * r[:, None], b.row_len, axis=1)
             xi *= data
-            xi *= np.take(u, b.s_next, axis=1, out=gather)
+            xi *= np.take(u, b.s_next, axis=1)  # (with out=, take buffers: 3x slower)
             counts += xi
         if i > 0:
             with np.errstate(over="ignore"):
-                big = v.max(axis=1) * r > CAP
+                big = np.flatnonzero(v.max(axis=1) * r > CAP)
+                if big.size:
+                    capped = _cap(alpha[big], v[big] * r[big, None], ok, big)
+        np.multiply(alpha, v, out=alpha)  # gamma_i = alpha_i v_i / d_i, alpha_i's last use
+        alpha *= r[:, None]
+        if i > 0:
+            with np.errstate(over="ignore"):
                 beta = np.multiply(v, r[:, None], out=v)
-            if big.any():
-                beta[big] = _cap(alpha[big], beta[big], ok, np.flatnonzero(big))
+            if big.size:
+                beta[big] = capped
             u = np.einsum("wsa,sa->ws", beta.reshape(w_count, s_count, a_count), pi[i])
-        marg[:, i] = gamma  # alpha_i's last use
 
 
 def _cap(alpha: np.ndarray, beta: np.ndarray, ok: np.ndarray, windows: np.ndarray) -> np.ndarray:
