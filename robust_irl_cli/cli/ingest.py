@@ -32,6 +32,22 @@ def _os_errors(cache_dir, out):
         raise UserError(f"{where}: cannot write ({exc.strerror or exc}); check --cache-dir / --out") from None
 
 
+ARTIFACTS = ("epochs.csv", "samples.npz", "meta.json", "manifest.json")
+
+
+def _check_out(out: Path | None, logs: list[Path]) -> None:
+    """``--out`` is a directory the artifacts are copied into; none of them may land on an input."""
+    if out is None:
+        return
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: cannot write the artifacts there: it is a file"
+                        f"{' (an input log)' if out in logs else ''}; --out needs a directory")
+    targets = {(out / n).resolve() for n in ARTIFACTS}
+    for log in logs:
+        if log.exists() and log.resolve() in targets:
+            raise UserError(f"--out {out}: would overwrite the input log {log}")
+
+
 def ingest(
     logs: Annotated[list[Path], typer.Argument(help="MCAP log files (each one run of the expert).", show_default=False)],
     config: ConfigOption,
@@ -60,6 +76,8 @@ def ingest(
         if not quiet:
             typer.echo(f"ingest: {msg}", err=True)
 
+    with user_errors():
+        _check_out(out, logs)
     with user_errors(), _os_errors(cache_dir, out):
         entry = ingest_logs(logs, cfg, Cache(cache_dir), force=force, progress=say if verbose and not quiet else None,
                              jobs=jobs)

@@ -34,6 +34,7 @@ def simulate(
 
         if out.exists() and out.is_dir():
             raise UserError(f"{out}: is a directory; --out needs a file name")
+        refuse_overwrite(out, config, cfg)
         try:
             summary = write_log(cfg, cfg.simulate.seed if seed is None else seed, out, epochs)
         except OSError as exc:
@@ -46,3 +47,33 @@ def simulate(
         print_json(summary)
     else:
         typer.echo(str(out))
+
+
+def refuse_overwrite(out: Path, config: Path, cfg) -> None:
+    """``--out`` must not be the config, and must not replace a log rirl did not write (a
+    recorded field log): simulating over it would destroy an input. Re-simulating a log rirl
+    wrote (e.g. data/README.md's commands) is allowed: the same command gives the same bytes."""
+    if not out.exists():
+        return
+    if out.resolve() == config.resolve():
+        raise UserError(f"{out}: is the config file; --out would overwrite it")
+    from ..logs.mcap_read import MAGIC
+
+    try:
+        with out.open("rb") as fh:
+            head = fh.read(4096)
+    except OSError as exc:
+        raise UserError(f"{out}: cannot read the existing file ({exc.strerror or exc})") from None
+    library = ""
+    if head.startswith(MAGIC) and len(head) > 8 + 9 + 4 and head[8] == 0x01:
+        import struct
+
+        n = struct.unpack_from("<I", head, 17)[0]  # the header's profile, then its library
+        at = 21 + n
+        if at + 4 <= len(head):
+            m = struct.unpack_from("<I", head, at)[0]
+            library = head[at + 4: at + 4 + m].decode("utf-8", "replace")
+    if not library.startswith("rirl "):
+        what = f"an MCAP log written by {library!r}" if library else "not a log rirl simulate wrote"
+        raise UserError(f"{out}: exists and is {what}; refusing to overwrite a possible input "
+                        "(delete it or choose another --out)")

@@ -20,6 +20,7 @@ same package versions: the same bytes.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -177,7 +178,8 @@ class _Channels:
 def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None) -> dict:
     """Simulate the expert and write its log to ``out``; returns a summary (counts, times).
 
-    The log is written to ``out.part`` and renamed into place when complete."""
+    The log is written to a temporary ``.<name>.*.part`` beside ``out`` and renamed into place
+    when complete, so a killed run never leaves half a log under ``out``."""
     import yaml
 
     domain = build_domain(cfg.domain)
@@ -203,7 +205,12 @@ def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None
     resolved["simulate"]["seed"] = int(seed)
     resolved["simulate"]["epochs"] = n_epochs
     config_text = yaml.safe_dump(resolved, sort_keys=False)
-    tmp = out.with_name(out.name + ".part")
+    import tempfile
+
+    # a name of our own beside the target: two runs writing the same log cannot mix their bytes
+    fd, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
+    os.close(fd)
+    tmp = Path(name)
     try:
         summary = _write(tmp, cfg, seed, domain, states, actions, n_epochs, config_text)
     except BaseException:
