@@ -10,7 +10,8 @@ Writing: the stage writes its files into a fresh temporary directory beside the 
 then ``manifest.json`` (the key's parts and each file's SHA-256) is written last and
 the directory renamed into place. An entry without ``manifest.json`` does not exist;
 when two processes compute the same entry, the first rename wins and the other's copy
-is discarded, so an entry is never half written.
+is discarded, so an entry is never half written. A killed process leaves only its dot-named
+temporary (``.<key12>.<host>.<pid>.*``), which the next computation of that key removes.
 
 Reading: :meth:`Cache.lookup` checks every file of an entry against the SHA-256 in its
 manifest. An entry whose files were edited, truncated or removed (or whose manifest does
@@ -98,6 +99,33 @@ def _git_commit() -> str | None:
         return None
 
 
+_HOST = (os.uname().nodename if hasattr(os, "uname") else "host").replace(".", "-") or "host"
+
+
+def _remove_dead_temporaries(stage_dir: Path, key: str) -> None:
+    """Remove temporaries of ``key`` left by processes of this host that no longer run (a killed
+    stage). Never read either way (they are not at an entry's place); this only frees the disk."""
+    for d in stage_dir.glob(f".{key[:12]}.{_HOST}.*"):
+        parts = d.name.split(".")
+        try:
+            pid = int(parts[3])
+        except (IndexError, ValueError):
+            continue
+        if pid == os.getpid() or _alive(pid):
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True  # exists, not ours
+    return True
+
+
 def _stderr_warning(message: str) -> None:
     print(f"rirl: warning: {message}", file=sys.stderr, flush=True)
 
@@ -173,7 +201,8 @@ class Cache:
         """
         final = self.entry_dir(stage, key)
         final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{key[:12]}.", dir=final.parent))
+        _remove_dead_temporaries(final.parent, key)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key[:12]}.{_HOST}.{os.getpid()}.", dir=final.parent))
         try:
             build(tmp)
             files = {p.name: sha256_file(p) for p in sorted(tmp.iterdir()) if p.is_file()}

@@ -229,3 +229,21 @@ def test_a_tampered_learn_result_is_recomputed_through_the_cache(tmp_path):
     assert strip((e2 / "result.json").read_bytes()) == strip(original)
     [(_, _, hit3)] = learn(log, cfg, ["mlt"], cache)
     assert hit3 and len(warned) == 1
+
+
+def test_temporaries_of_killed_processes_are_removed(tmp_path):
+    import subprocess
+
+    from robust_irl_cli.cache import _HOST
+
+    c = Cache(tmp_path)
+    key = stage_key("s", 1, {}, None, [])
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = tmp_path / "s" / f".{key[:12]}.{_HOST}.{dead.pid}.abc"
+    live = tmp_path / "s" / f".{key[:12]}.{_HOST}.1.abc"  # pid 1 runs: left alone
+    for d in (stale, live):
+        d.mkdir(parents=True)
+        (d / "out.txt").write_text("partial")
+    entry = c.put("s", key, _build("x"), version=1, config={}, seed=None, inputs=[])
+    assert not stale.exists() and live.exists() and c.verify(entry) == []
