@@ -48,18 +48,25 @@ def random_sparse_mdp(states: int, actions: int, successors: int, features: int,
     return TabularMDP(t, phi, np.full(states, 1.0 / states))
 
 
+CPU = {"last": np.nan}  # process CPU seconds of the best timed run (less sensitive to load)
+
+
 def timed(fn, *args, repeat: int = 3, **kwargs):
     """``(result, best wall seconds of repeat runs, peak traced bytes)``; the peak is taken
-    in a separate run, as tracemalloc slows allocations down."""
+    in a separate run, as tracemalloc slows allocations down. The best run's CPU seconds
+    go to ``CPU["last"]``."""
     best = np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn(*args, **kwargs)
-        best = min(best, time.perf_counter() - t0)
+        if time.perf_counter() - t0 < best:
+            best, CPU["last"] = time.perf_counter() - t0, time.process_time() - c0
+    cpu = CPU["last"]
     tracemalloc.start()
     fn(*args, **kwargs)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    CPU["last"] = cpu
     return out, best, peak
 
 
@@ -71,11 +78,13 @@ def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=N
     post, seconds, peak = timed(smooth, mdp, policy, le, repeat=repeat)
     exact = expected_feature_counts(mdp, post)
     line = (f"S={states:>6} A={actions} nnz={mdp.nnz:>7} W={windows} L={epochs:>4}: smooth "
-            f"{seconds:7.3f} s, peak {peak / 2**20:8.1f} MiB, "
+            f"{seconds:7.3f} s (cpu {CPU['last']:7.3f} s), peak {peak / 2**20:8.1f} MiB, "
             f"{seconds / (windows * epochs * mdp.nnz) * 1e9:5.1f} ns per (window, epoch, nnz)")
     print(line, flush=True)
     _, lean, _ = timed(smooth, mdp, policy, le, repeat=repeat, transition_counts=False)
-    print(f"    without transition counts (as EM calls it): {lean:7.3f} s", flush=True)
+    print(f"    without transition counts (as EM calls it): {lean:7.3f} s (cpu "
+          f"{CPU['last']:7.3f} s), {lean / (windows * epochs * mdp.nnz) * 1e9:5.1f} ns per "
+          f"(window, epoch, nnz)", flush=True)
     if gibbs_threshold is not None:
         res, gsec, gpeak = timed(gibbs_feature_expectations, mdp, policy, le, repeat=1,
                                  threshold=gibbs_threshold, seed=0)
@@ -109,7 +118,7 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
     print(f"patrol: S={mdp.num_states} A={mdp.num_actions} nnz={mdp.nnz}, W={windows} x L={epochs}")
     post, exact_s, peak = timed(smooth, mdp, policy, le, transition_counts=False)
     exact = expected_feature_counts(mdp, post)
-    print(f"  exact smooth: {exact_s:.4f} s, peak {peak / 2**20:.1f} MiB")
+    print(f"  exact smooth: {exact_s:.4f} s (cpu {CPU['last']:.4f} s), peak {peak / 2**20:.1f} MiB")
     thresholds = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)
     for name, sampler in (("gibbs (single-site, the paper's)", gibbs_feature_expectations),
                           ("ffbs (blocked, exact draws)", ffbs_feature_expectations)):
@@ -156,7 +165,8 @@ def main() -> None:
     ap.add_argument("--no-gibbs", action="store_true", help="skip the Gibbs E-step")
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} CPUs, python {platform.python_version()}, numpy {np.__version__}")
+          f"{os.cpu_count()} CPUs, python {platform.python_version()}, numpy {np.__version__}, "
+          f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     if args.patrol:
         patrol()
         return

@@ -18,7 +18,8 @@ of zeros means "no observation" in that epoch.
 
 Messages live in probability space with per-(window, epoch) emission shifts
 (``estep_kernels``): each epoch's log-emissions are shifted by their maximum and
-exponentiated once per pass, and each step is one block-diagonal sparse product over
+exponentiated (once, or once per pass if all epochs' factors would exceed
+``estep_kernels.STORE_BYTES``), and each step is one block-diagonal sparse product over
 all windows, so long windows (L = 10,000) neither underflow nor overflow. A window
 where that scaling cannot vouch for the result (the observations favour, by more than
 ~575 nats, motions the filter gives almost no probability to) is recomputed in log
@@ -27,7 +28,8 @@ about ``1e-308`` relative to that epoch's normaliser is dropped (it would not ch
 any double-precision result by more than that relative amount).
 
 Cost per window: O(L * nnz + L * S * A) time; memory O(L * S * A) for the stored
-forward messages (the marginals have that size anyway) plus O(nnz).
+forward messages (the marginals have that size anyway) plus O(nnz), and the emission
+factors O(L * nnz) when they are kept (at most ``STORE_BYTES`` for all windows).
 """
 
 from __future__ import annotations

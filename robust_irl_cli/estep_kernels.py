@@ -184,7 +184,7 @@ def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
         v = (b.by_row @ u.ravel()).reshape(w_count, -1)  # <= max u <= CAP
         alpha = marg[:, i]  # a view: overwritten with gamma_i below
         r = 1.0 / _guard(np.einsum("wz,wz->w", alpha, v), ok)
-        if counts is not None:  # alpha r <= 1 / max(alpha . v) and D u <= CAP
+        if counts is not None:  # each alpha r D u <= gamma_i(z) <= 1: no overflow
             xi = np.repeat(alpha * r[:, None], b.row_len, axis=1)
             xi *= data
             xi *= np.take(u, b.s_next, axis=1)  # (with out=, take buffers: 3x slower)

@@ -39,7 +39,9 @@ The estimate then depends on the initial chain and the stopping rule cannot noti
 (on patrol, 4 windows x 10 epochs, 20,000 sweeps from the Viterbi chain and from a
 prior draw disagreed by about 30% in feature expectation, with batch-means standard
 errors of 2-4%). On small, well-connected MDPs it converges to the exact
-expectation (tests/test_gibbs.py). ``estep.smooth`` has no such problem.
+expectation (tests/test_gibbs.py). ``estep.smooth`` has no such problem, nor has the
+blocked sampler ``ffbs``, which draws whole windows exactly (kept apart: this module is
+what ``--estep gibbs`` reproduces of the paper).
 """
 
 from __future__ import annotations

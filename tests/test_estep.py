@@ -242,3 +242,23 @@ def test_unreachable_state_with_huge_emissions_caps_backward_messages(summation)
     assert abs(post.log_likelihood - ll) < 1e-10 * abs(ll)
     ss, aa, nn = mdp.support()
     np.testing.assert_allclose(post.transition_counts, trans[ss, aa, nn], atol=1e-10)
+
+
+def test_forward_messages_are_predictive_marginals(summation):
+    """``alpha_i = P(z_i | o_0..o_{i-1})``: the last marginal of the window cut after epoch
+    i with epoch i unobserved; and the log-likelihood is ``smooth``'s."""
+    from robust_irl_cli.estep import forward_messages
+
+    rng = np.random.default_rng(12)
+    mdp = random_mdp(rng, 3, 2)
+    length = 5
+    policy = random_policy(rng, 3, 2, length)
+    le = rng.normal(scale=2.0, size=(2, length, mdp.nnz))
+    alpha, ll = forward_messages(mdp, policy, le)
+    assert alpha.shape == (2, length, 3, 2)
+    np.testing.assert_allclose(ll, smooth(mdp, policy, le).log_likelihood, rtol=1e-12)
+    for i in range(length):
+        cut = le[:, : i + 1].copy()
+        cut[:, i] = 0.0
+        np.testing.assert_allclose(alpha[:, i], smooth(mdp, policy[: i + 1], cut).marginals[:, i],
+                                   atol=1e-12)
