@@ -11,6 +11,7 @@ dotted key, e.g. ``domain.slip: must be <= 1, got 1.5``.
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from typing import Any, Literal, Union, get_args, get_origin
@@ -79,6 +80,8 @@ def _coerce(tp: Any, value: Any, path: str) -> Any:
             raise ConfigError(f"{path}: must be an integer, got {value!r}")
         return value
     if tp is float:
+        if isinstance(value, str) and _YAML11_FLOAT.fullmatch(value.strip()):
+            value = float(value)  # YAML 1.1 reads 1e-3 (no dot) as a string; it is a number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path}: must be a number, got {value!r}")
         value = float(value)
@@ -105,6 +108,9 @@ def _check_bounds(meta: typing.Mapping[str, Any], value: Any, path: str) -> None
             raise ConfigError(f"{path}: must be > {meta['min_exclusive']}, got {v}")
         if "max" in meta and v > meta["max"]:
             raise ConfigError(f"{path}: must be <= {meta['max']}, got {v}")
+
+
+_YAML11_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
 def build(cls: type, mapping: Any, path: str = "") -> Any:
