@@ -84,20 +84,20 @@ def success_table(frame: pd.DataFrame) -> pd.DataFrame:
     return table.reset_index(drop=True)
 
 
-def success_vs_noise(table: pd.DataFrame, domain: str):
-    """Success rate (95% Wilson interval) against sound noise, one line per method; one panel
-    per attack setting is not drawn: the most common setting of the domain is."""
+def success_vs_noise(table: pd.DataFrame, domain: str, observation: str):
+    """Success rate (95% Wilson interval) against sound noise, one line per method, for one
+    observation model (of several attack settings, the one with the most points)."""
     import matplotlib.pyplot as plt
     import numpy as np
 
     from .plots.report_plots import NOISE_LABEL, STYLE, _log_x
 
-    t = table[table["domain"] == domain]
+    t = table[(table["domain"] == domain) & (table["observation"] == observation)]
     if t.empty:
         return None
     setting = t["setting"].value_counts().sort_index().idxmax()
-    obs = t["observation"].value_counts().sort_index().idxmax()
-    t = t[(t["setting"] == setting) & (t["observation"] == obs)]
+    obs = observation
+    t = t[t["setting"] == setting]
     names = {"oracle": "oracle (true policy)", "robust": "robust-IRL",
              "mlt": "most likely trajectory", "viterbi": "Viterbi hard-EM", "random": "random attack"}
     colors = {**STYLE, "random": "tab:gray"}

@@ -27,7 +27,8 @@ METRICS = {"ile": "ile", "evd": "evd", "agreement": "policy_agreement"}
 
 
 def _is_result(obj) -> bool:
-    return isinstance(obj, dict) and "method" in obj and "theta" in obj
+    """A learn result (an attack run record also names a method and theta, and an outcome)."""
+    return isinstance(obj, dict) and "method" in obj and "theta" in obj and "outcome" not in obj
 
 
 def _load_json(path: Path):
@@ -40,8 +41,10 @@ def _load_json(path: Path):
 
 def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]:
     """All results under ``paths``; returns ``(results, skipped)`` where ``skipped`` lists the
-    JSON files that hold no result, and why (said, not silently dropped)."""
-    results, skipped, seen = [], [], set()
+    JSON files that hold no result, and why (said, not silently dropped). The per-run cache
+    entries of ``rirl attack`` (``run.json``) are summarised in one line: the report reads
+    attack outcomes from the ``attack.json`` of ``rirl attack --out``."""
+    results, skipped, seen, attack_runs = [], [], set(), 0
     for raw in paths:
         p = Path(raw)
         if not p.exists():
@@ -55,6 +58,8 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
                 [o for o in obj if _is_result(o)] if isinstance(obj, list) else [])
             if obj is None:
                 skipped.append(f"{f} (not readable JSON)")
+            elif isinstance(obj, dict) and "outcome" in obj and "run" in obj:
+                attack_runs += 1
             elif not found and not _is_attack(obj):
                 skipped.append(f"{f} (no learn result in it)")
             for r in found:
@@ -63,6 +68,9 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
                     seen.add(key)
                     where = r.get("entry") or (str(f.parent) if f.name == "result.json" else None)
                     results.append({**r, "entry": where})
+    if attack_runs:
+        skipped.append(f"{attack_runs} attack run records (rirl attack's cache entries; the "
+                       "report counts the attack.json files of rirl attack --out)")
     return results, skipped
 
 
@@ -221,10 +229,11 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
                        lineterminator="\n")
         (out / "success_table.md").write_text(to_markdown(success))
         tables["success"] = success
-        for domain in sorted(success["domain"].unique()):
-            fig = success_vs_noise(success, domain)
+        for (domain, obs), _ in success.groupby(["domain", "observation"], sort=True):
+            fig = success_vs_noise(success, domain, obs)
             if fig is not None:
-                plots.append(str(save_figure(fig, out / f"success_vs_noise_{_slug(domain)}.{fmt}")))
+                name = f"success_vs_noise_{_slug(domain)}_{_slug(obs)}.{fmt}"
+                plots.append(str(save_figure(fig, out / name)))
     return {"results": counted, "attack_runs": attack_runs, "duplicates": duplicates,
             "skipped": skipped, "tables": tables, "plots": plots, "out": str(out)}
 

@@ -147,5 +147,15 @@ def test_report_pools_attack_runs_once_with_wilson_intervals(tmp_path):
         assert row.success == k
         # the CSV holds 6 significant digits
         assert (row.ci_low, row.ci_high) == pytest.approx(attack.wilson_interval(k, row.runs), abs=1e-5)
-    assert (tmp_path / "rep" / "success_vs_noise_hallway-patrol.png").stat().st_size > 10_000
+    assert (tmp_path / "rep" / "success_vs_noise_hallway-patrol_fused.png").stat().st_size > 10_000
     assert "| hallway-patrol |" in res.stdout
+
+
+def test_report_on_an_attack_cache_counts_learn_results_not_run_records(experiment, tmp_path):
+    from robust_irl_cli.report import write_report
+
+    root, _ = experiment
+    summary = write_report([root], tmp_path / "rep")
+    assert summary["results"] == 6  # robust and mlt learned on each of 3 patrols
+    assert summary["attack_runs"] == 0  # outcomes are counted from attack.json only
+    assert any(s.startswith("12 attack run records") for s in summary["skipped"])

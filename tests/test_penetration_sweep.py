@@ -26,7 +26,7 @@ def test_fast_penetration_sweep(tmp_path):
     assert sorted(set(table["method"])) == ["mlt", "oracle", "random", "robust"]
     assert (table["runs"] == 3).all()
     assert (table["success"] + table["seen"] + table["out_of_time"] == 3).all()
-    assert (tmp_path / "a" / "report" / "success_vs_noise_hallway-patrol.png").is_file()
+    assert (tmp_path / "a" / "report" / "success_vs_noise_hallway-patrol_fused.png").is_file()
     again = _run(tmp_path / "a", 2)  # everything done: nothing recomputed, same table
     assert again.returncode == 0 and again.stderr.count("done") == 2
     one = _run(tmp_path / "b", 1, cache=tmp_path / "a" / "cache")  # same cache, one job
