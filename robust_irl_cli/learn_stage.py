@@ -248,10 +248,12 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
             outcome: MethodOutcome, input_path) -> dict:
     names = domain.mdp.feature_names
     metrics = scores(domain.mdp, data.theta_true, outcome.theta, domain.discount)
-    trace = [float(x) for x in outcome.log_likelihood]
+    trace = [_json_float(x) for x in outcome.log_likelihood]
     flags = [k for k, v in metrics.items() if not math.isfinite(v)]
     if not np.all(np.isfinite(outcome.theta)):
         flags.append("theta")
+    if any(x is None for x in trace):
+        flags.append("log_likelihood")
     return {
         "method": outcome.method,
         "domain": domain.name,
@@ -269,7 +271,7 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "l2": cfg.learn.l2,
         "seed": cfg.learn.seed,
         "log_seeds": _log_seeds(ing.meta),
-        "theta": {n: float(t) for n, t in zip(names, outcome.theta)},
+        "theta": {n: _json_float(t) for n, t in zip(names, outcome.theta)},
         "theta_true": None if data.theta_true is None
         else {n: float(t) for n, t in zip(names, data.theta_true)},
         **{k: _json_float(v) for k, v in metrics.items()},
@@ -300,7 +302,9 @@ def _json_float(x):
 
 def _write(tmp: Path, domain: Domain, cfg: Config, data: LearningData, outcome: MethodOutcome,
            result: dict) -> None:
-    (tmp / "result.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+    # allow_nan=False: a non-finite number is flagged (``non_finite``) and written as null
+    (tmp / "result.json").write_text(json.dumps(result, indent=2, sort_keys=True,
+                                                allow_nan=False) + "\n")
     greedy = value_iteration(domain.mdp, outcome.theta, domain.discount).policy
     soft = soft_backup(domain.mdp, outcome.theta, data.info["window_length"]).policy
     from .logs.ingest import save_npz

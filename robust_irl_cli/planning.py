@@ -180,6 +180,8 @@ def soft_backup(
         v[i] = _logsumexp_actions(q[i])
         v_next = v[i]
     policy = np.exp(q - v[..., None])
+    # exact ties at huge |theta| round each tied action to probability 1: renormalise
+    policy /= policy.sum(axis=-1, keepdims=True)
     return SoftBackup(q=q, v=v, policy=policy, log_partition=float(p0 @ v[0]))
 
 

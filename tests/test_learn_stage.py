@@ -96,3 +96,31 @@ def test_learn_bad_inputs_are_one_line_and_exit_2(patrol_log, tmp_path):
     assert "unknown method" in _error(["learn", str(d / "patrol.mcap"), *base, "-m", "magic"])
     assert "learn.estep" in _error(["learn", str(d / "patrol.mcap"), *base, "--estep", "guess"])
     assert "window" in _error(["learn", str(d / "patrol.mcap"), *base, "--set", "ingest.window=500"])
+
+
+def test_non_finite_numbers_are_flagged_and_written_as_null(tmp_path):
+    import json
+    import math
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from robust_irl_cli.config import load_config
+    from robust_irl_cli.domains import build_domain
+    from robust_irl_cli.learn_stage import LearningData, _result, _write
+    from robust_irl_cli.learning import MethodOutcome
+
+    cfg = load_config("configs/corridor.yaml")
+    domain = build_domain(cfg.domain)
+    data = LearningData(np.zeros((1, 4, domain.mdp.nnz)), None, domain.theta_true,
+                        {"windows": 1, "window_length": 4, "epochs_used": 4, "epochs_skipped": 0,
+                         "pooled_noise_std": math.nan})
+    outcome = MethodOutcome("robust", np.array([1.0, math.nan]), np.array([-3.0, math.inf]), 2,
+                            False, 0.1, {})
+    result = _result(domain, cfg, SimpleNamespace(meta={}), data, outcome, "x.mcap")
+    assert {"theta", "log_likelihood"} <= set(result["non_finite"])
+    _write(tmp_path, domain, cfg, data, outcome._replace(theta=np.array([1.0, 0.0])), result)
+    text = (tmp_path / "result.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    back = json.loads(text)
+    assert back["log_likelihood"] == [-3.0, None] and back["theta"]["turned_around"] is None

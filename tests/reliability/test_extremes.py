@@ -104,13 +104,7 @@ def test_a_1e5_epoch_window_through_the_exact_e_step():
     np.testing.assert_allclose(np.asarray(post.marginals).sum(axis=(-2, -1)), 1.0, atol=1e-9)
 
 
-SOFT_XFAIL = pytest.mark.xfail(
-    strict=True, reason="planning.soft_backup: at |theta| ~ 1e150 the logsumexp of tied Q values rounds "
-    "to their max, so exp(q - v) gives 1 to each tied action and the policy rows sum to 2; fix: "
-    "normalise the policy (see the reliability report)")
-
-
-@pytest.mark.parametrize("theta", [0.0, 1e6, pytest.param(1e150, marks=SOFT_XFAIL), -1e300])
+@pytest.mark.parametrize("theta", [0.0, 1e6, 1e150, -1e300])
 def test_huge_or_zero_theta_plans_finitely(theta):
     from robust_irl_cli.config import load_config
     from robust_irl_cli.domains import build_domain
