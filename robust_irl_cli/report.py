@@ -53,6 +53,11 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
         for f in files:
             if f.name == "manifest.json" or f.name == "meta.json":
                 continue
+            if f.name == "result.json" and (f.parent / "manifest.json").is_file():
+                bad = _damaged(f.parent)
+                if bad:
+                    skipped.append(f"{f} (its cache entry fails its checksums: {', '.join(bad)})")
+                    continue
             obj = _load_json(f)
             found = [obj] if _is_result(obj) else (
                 [o for o in obj if _is_result(o)] if isinstance(obj, list) else [])
@@ -72,6 +77,14 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
         skipped.append(f"{attack_runs} attack run records (rirl attack's cache entries; the "
                        "report counts the attack.json files of rirl attack --out)")
     return results, skipped
+
+
+def _damaged(entry: Path) -> list[str]:
+    """Files of a cache entry that no longer match its manifest (an edited or truncated entry
+    is not reported from)."""
+    from .cache import Cache
+
+    return Cache(entry.parent.parent).verify(entry)
 
 
 def _is_attack(obj) -> bool:

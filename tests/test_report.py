@@ -79,3 +79,27 @@ def test_a_point_reached_twice_counts_once_and_the_first_found_is_kept(tmp_path)
     frame = result_frame(collect_results([tmp_path])[0])
     assert len(frame) == 1 and frame.attrs["duplicates"] == 1
     assert frame["ile"].tolist() == [10.0]  # not the better of the two
+
+
+def test_report_skips_a_tampered_cache_entry(tmp_path):
+    import json
+    import shutil
+
+    from robust_irl_cli.cache import Cache
+    from robust_irl_cli.report import collect_results
+
+    cache = Cache(tmp_path / "c")
+    result = {"method": "mlt", "theta": {"a": 1.0}, "domain": "d", "ile": 0.0}
+    for key, ile in (("k1", 0.0), ("k2", 5.0)):
+        cache.put("learn", key, lambda tmp, i=ile: (tmp / "result.json").write_text(
+            json.dumps({**result, "ile": i})), version="1", config={}, seed=0, inputs=[])
+    found, skipped = collect_results([tmp_path / "c"])
+    assert len(found) == 2 and not skipped
+    f = tmp_path / "c" / "learn" / "k2" / "result.json"
+    f.write_text(f.read_text().replace("5.0", "0.5"))  # edited by hand
+    found, skipped = collect_results([tmp_path / "c"])
+    assert [r["ile"] for r in found] == [0.0]
+    assert len(skipped) == 1 and "fails its checksums: result.json" in skipped[0]
+    copy = tmp_path / "copy"
+    shutil.copytree(tmp_path / "c" / "learn" / "k1", copy)  # a copied-out entry is still checked
+    assert len(collect_results([copy])[0]) == 1
