@@ -4,6 +4,8 @@
 # each the learner observes, learns with every method and attacks (rirl attack). Every (run, method) outcome is cached, so a killed sweep resumes where it
 # stopped; --jobs runs that many patrols at once (the outcomes do not depend on it).
 #   pipelines/penetration.sh [--jobs N] [--fast] [--out DIR] [--cache-dir DIR]
+# Environment: RUNS (default 200), OBSERVATIONS (default "fused sound"), NOISES (default
+# "0.02 0.5 1.0 2.0") narrow the full sweep, e.g. OBSERVATIONS=sound RUNS=30.
 . "$(dirname "$0")/common.sh"
 parse_args penetration "$@"
 
@@ -12,7 +14,9 @@ if [ "$FAST" = 1 ]; then
   NOISES=(0.02 1.0); OBSERVATIONS=(fused); RUNS=3
   SETS=(--set attack.budget_seconds=240 --set attack.observe_seconds=100 --set learn.max_iter=15)
 else
-  NOISES=(0.02 0.5 1.0 2.0); OBSERVATIONS=(fused sound); RUNS=${RUNS:-200}
+  read -r -a NOISES <<< "${NOISES:-0.02 0.5 1.0 2.0}"
+  read -r -a OBSERVATIONS <<< "${OBSERVATIONS:-fused sound}"
+  RUNS=${RUNS:-200}
   SETS=()
 fi
 for obs in "${OBSERVATIONS[@]}"; do
