@@ -1,5 +1,5 @@
 """Killed and concurrent runs: SIGKILL `rirl ingest`, `rirl learn` and the --fast noise sweep
-at random moments (>= 20 times each), then check that no partial cache entry is ever read and
+at random moments (until >= 20 kills each really interrupted the process), then check that no partial cache entry is ever read and
 that the next run gives the same artifacts as an uninterrupted one; then 4 processes computing
 the same ingest and learn entries at once, and 2 sweeps sharing one cache.
 
@@ -58,18 +58,25 @@ def main() -> int:
     for kind in args.kinds:
         shared = work / f"shared-{kind}"
         rows = []
-        for i in range(args.kills):
+        span = spans[kind] * 0.9
+        i = 0
+        # until --kills trials really interrupted the process (a trial whose process ended
+        # before its kill still checks the cache, but does not count; the window then shrinks)
+        while sum(not r["finished_before_kill"] for r in rows) < args.kills and i < 4 * args.kills:
             fresh = i % 2 == 0
             tw = work / f"{kind}-{i}"
-            r = killrun.trial(kind, tw, log, rng, spans[kind] * 1.1, refs[kind], shared, fresh)
+            r = killrun.trial(kind, tw, log, rng, span, refs[kind], shared, fresh)
             rows.append(r)
+            i += 1
+            if r["finished_before_kill"]:
+                span *= 0.8
             if r["bad"] or not r["same"]:
                 failures += 1
                 print(f"  FAIL {kind} #{i}: {r}", flush=True)
             if kind == "sweep" or fresh:
                 shutil.rmtree(tw, ignore_errors=True)
         early = sum(r["finished_before_kill"] for r in rows)
-        print(f"{kind:<7} kills {len(rows)} (delays {min(r['delay'] for r in rows):.2f}-"
+        print(f"{kind:<7} trials {len(rows)}, real kills {len(rows) - early} (delays {min(r['delay'] for r in rows):.2f}-"
               f"{max(r['delay'] for r in rows):.2f} s; {early} ended before the kill), bad entries "
               f"{sum(len(r['bad']) for r in rows)}, temporaries left {sum(r['temporaries'] for r in rows)}, "
               f"results differing from uninterrupted {sum(not r['same'] for r in rows)}", flush=True)
