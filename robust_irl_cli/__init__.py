@@ -6,8 +6,9 @@ The Python API, math first (pure functions over numpy arrays):
 * planning: ``value_iteration``, ``policy_evaluation``, ``soft_backup``, ``occupancy``,
   ``expected_features``.
 * ``maxent_irl``: the M-step (maximum causal entropy IRL).
-* E-step and EM: ``smooth`` (exact forward-backward), ``gibbs_feature_expectations``,
-  ``robust_irl``.
+* E-step and EM: ``smooth`` (exact forward-backward), ``forward_messages``,
+  ``gibbs_feature_expectations`` (the paper's sampler), ``ffbs_feature_expectations``
+  (blocked forward-filter backward-sample), ``robust_irl``.
 * ``metrics``: ``ile``, ``normalized_ile``, ``evd``, ``policy_agreement``, ``score``.
 * domains: ``load_config`` then ``build_domain(config.domain)``.
 * the attack (``attack``): ``plan_route``, ``exposure``, ``forward_filter``,
@@ -30,6 +31,7 @@ _EXPORTS = {
     "expected_features": "planning", "occupancy": "planning", "policy_evaluation": "planning",
     "soft_backup": "planning", "value_iteration": "planning",
     "smooth": "estep", "gibbs_feature_expectations": "gibbs", "robust_irl": "em",
+    "ffbs_feature_expectations": "ffbs", "forward_messages": "estep",
     "plan_route": "attack", "exposure": "attack", "forward_filter": "attack",
     "unseen_probability": "attack",
 }

@@ -41,7 +41,8 @@ from .schema import to_mapping
 
 STAGE = "attack"
 VERSION = code_version("1", ("attack", "attack_stage", "learn_stage", "learning", "em", "estep",
-                             "maxent", "planning", "baselines", "observation", "sound"))
+                             "estep_kernels", "gibbs", "ffbs", "maxent", "planning", "baselines",
+                             "observation", "sound"))
 OUTCOMES = ("success", "seen", "out_of_time")
 LEARNED = ("robust", "mlt", "viterbi")
 

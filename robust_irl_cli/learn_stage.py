@@ -39,7 +39,8 @@ from .schema import to_mapping
 
 STAGE = "learn"
 # The code that computes a result is part of its cache key (see cache.code_version).
-VERSION = code_version("2", ("mdp", "planning", "maxent", "estep", "gibbs", "em", "baselines",
+VERSION = code_version("2", ("mdp", "planning", "maxent", "estep", "estep_kernels", "gibbs",
+                             "ffbs", "em", "baselines",
                              "observation", "sound", "metrics", "learning", "learn_stage"))
 
 
@@ -267,7 +268,7 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "noise_std_config": cfg.sound.noise_std,
         "noise_std_estimated": _json_float(data.info["pooled_noise_std"]),
         "gibbs_threshold": cfg.learn.gibbs_threshold
-        if outcome.method == "robust" and cfg.learn.estep == "gibbs" else None,
+        if outcome.method == "robust" and cfg.learn.estep in ("gibbs", "ffbs") else None,
         "l2": cfg.learn.l2,
         "seed": cfg.learn.seed,
         "log_seeds": _log_seeds(ing.meta),

@@ -5,7 +5,8 @@ holding them at any depth, or the JSON list ``rirl learn --json`` prints). Resul
 by ``domain, observation, estep, method, noise``; each group gives the number of seeds, the
 mean and a 95% Student-t confidence interval of ILE, EVD and policy agreement. Labels:
 ``observation`` names the sound likelihood when it is the paper's (``sound-params``,
-``fused-params``); ``estep`` carries the Gibbs threshold (``gibbs eps=0.001``); the oracle
+``fused-params``); ``estep`` carries the sampler's threshold (``gibbs eps=0.001``,
+``ffbs eps=0.01``); the oracle
 learns from the truth (``observation = truth``, ``estep = -``).
 """
 
@@ -113,8 +114,8 @@ def result_frame(results: list[dict]) -> pd.DataFrame:
         if r.get("sound_likelihood") == "params" and obs in ("sound", "fused"):
             obs = f"{obs}-params"
         estep = r.get("estep") or "-"
-        if estep == "gibbs" and r.get("gibbs_threshold") is not None:
-            estep = f"gibbs eps={r['gibbs_threshold']:g}"
+        if estep in ("gibbs", "ffbs") and r.get("gibbs_threshold") is not None:
+            estep = f"{estep} eps={r['gibbs_threshold']:g}"
         rows.append({
             "domain": r.get("domain", ""),
             "observation": obs,

@@ -124,3 +124,23 @@ def test_non_finite_numbers_are_flagged_and_written_as_null(tmp_path):
     assert "NaN" not in text and "Infinity" not in text
     back = json.loads(text)
     assert back["log_likelihood"] == [-3.0, None] and back["theta"]["turned_around"] is None
+
+
+def test_ffbs_estep_is_recorded_with_its_threshold(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from robust_irl_cli.cli import app
+    from robust_irl_cli.report import collect_results, result_frame
+
+    res = CliRunner().invoke(app, ["learn", "data/patrol.mcap", "--config", "configs/patrol.yaml",
+                                   "--estep", "ffbs", "-m", "robust", "--set", "learn.max_iter=3",
+                                   "--set", "learn.gibbs_threshold=0.01",
+                                   "--cache-dir", str(tmp_path), "--json", "-q"])
+    assert res.exit_code == 0, res.output
+    [r] = json.loads(res.stdout)
+    assert r["estep"] == "ffbs" and r["gibbs_threshold"] == 0.01
+    (tmp_path / "r.json").write_text(res.stdout)
+    frame = result_frame(collect_results([tmp_path / "r.json"])[0])
+    assert frame["estep"].tolist() == ["ffbs eps=0.01"]

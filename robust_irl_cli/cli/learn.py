@@ -51,7 +51,8 @@ def learn(
                      "default: learn.methods from the config)."),
     ] = None,
     estep: Annotated[
-        str | None, typer.Option("--estep", help="Robust-IRL's E-step: exact or gibbs.")
+        str | None, typer.Option("--estep", help="Robust-IRL's E-step: exact, gibbs (the "
+                                   "paper's single-site sampler) or ffbs (blocked, exact draws).")
     ] = None,
     observation: Annotated[
         str | None, typer.Option("--observation", help="sound, range or fused.")
