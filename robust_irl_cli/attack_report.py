@@ -29,7 +29,8 @@ def setting_label(attack: dict) -> str:
     """The attack settings that define an experiment (not the methods or the run count)."""
     return (f"observe {attack['observe_seconds']:g}s of {attack['budget_seconds']:g}s, "
             f"speed {attack['speed']:g} m/s, sight {attack['sight_range']:g} m, "
-            f"threshold {attack['threshold']:g}, {attack['at_deadline']}")
+            f"threshold {attack['threshold']:g}, {attack['at_deadline']}, "
+            f"{attack.get('model', 'soft')} model")
 
 
 def collect_attacks(paths: Iterable[str | Path]) -> list[tuple[Path, dict]]:

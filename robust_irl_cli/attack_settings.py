@@ -39,6 +39,11 @@ class AttackConfig:
     sight_range: float = spec(
         3.0, help="the patroller sees this far along its heading (metres; walls block)", min=0
     )
+    model: Literal["optimal", "soft"] = spec(
+        "optimal", help="the learner's model of the patroller: optimal acts optimally for the "
+        "learned reward (the oracle: for the true one), as the ILE assumes; soft is the learned "
+        "MaxEnt policy itself (pi_0 of the soft finite-horizon backup)",
+    )
     threshold: float = spec(
         0.95, help="leave when the probability of reaching the goal unseen reaches this",
         min=0, max=1,

@@ -7,9 +7,14 @@ are independent and each is reproducible on its own):
    (``attack.budget_seconds``), with every sensor of the config, into an MCAP log, and
    ingest it (through the cache, like any log);
 2. per method, the learner's model of the patroller: ``robust``, ``mlt`` and ``viterbi``
-   learn from the log's first ``attack.observe_seconds`` (the ``learn`` stage, cached) and
-   take the learned model's policy, the soft finite-horizon policy at the start of a
-   window (``pi_0`` of ``soft_backup(theta, H)``); ``oracle`` uses the true policy;
+   learn from the log's first ``attack.observe_seconds`` (the ``learn`` stage, cached).
+   With ``attack.model: optimal`` (the default) the learner takes the patroller to act as
+   the simulator's patroller does, but for the learned reward: ``expert_policy`` with the
+   learned theta in place of the true one (greedy in its Q*, or Boltzmann for a
+   ``simulate.policy: soft`` patroller), so a method with ILE 0 has the oracle's policy;
+   with ``soft`` it takes the learned MaxEnt model itself, the soft finite-horizon policy
+   at the start of a window (``pi_0`` of ``soft_backup(theta, H)``). ``oracle`` uses the
+   true policy;
 3. from the end of observation on, the learner filters the live sensor stream of the same
    log under its model (``attack.forward_filter``), computes the exact probability of
    reaching the goal unseen if it left now (``attack.unseen_probability``), and leaves at
@@ -23,6 +28,7 @@ cache entry (``run.json``), so an interrupted experiment resumes where it stoppe
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -90,18 +96,21 @@ def config_part(cfg: Config, method: str) -> dict:
 
 def _model_policy(method: str, cfg: Config, domain: Domain, entry: Path, cache: Cache,
                   observe: int) -> tuple[np.ndarray, dict]:
-    if method == "oracle":
-        from .logs.simulate import expert_policy
+    from .logs.simulate import expert_policy
 
+    if method == "oracle":
         return expert_policy(domain, cfg), {}
     from .learn_stage import learn
 
     [(result, where, _)] = learn(entry, cfg, [method], cache, epochs=observe)
     with np.load(where / "policy.npz", allow_pickle=False) as z:
-        soft = z["soft"]
+        soft, theta = z["soft"], z["theta"]
     info = {"theta": result["theta"], "ile": result.get("ile"),
             "learn_seconds": result.get("seconds")}
-    return soft[0], info
+    if cfg.attack.model == "soft":
+        return soft[0], info
+    learned = dataclasses.replace(domain, theta_true=np.asarray(theta, dtype=np.float64))
+    return expert_policy(learned, cfg), info
 
 
 def _entry_key(cfg: Config, method: str, seed: int, run: int) -> tuple[str, dict]:

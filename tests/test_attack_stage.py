@@ -159,3 +159,35 @@ def test_report_on_an_attack_cache_counts_learn_results_not_run_records(experime
     assert summary["results"] == 6  # robust and mlt learned on each of 3 patrols
     assert summary["attack_runs"] == 0  # outcomes are counted from attack.json only
     assert any(s.startswith("12 attack run records") for s in summary["skipped"])
+
+
+def test_a_learner_with_the_true_policy_decides_as_the_oracle(fast_cfg, experiment):
+    """Under attack.model=optimal the learner's model is the optimal policy of its learned
+    reward: where that equals the true policy, it leaves when the oracle does."""
+    import dataclasses
+
+    from robust_irl_cli.logs.simulate import expert_policy
+
+    _, records = experiment
+    domain = build_domain(fast_cfg.domain)
+    truth = expert_policy(domain, fast_cfg)
+    checked = 0
+    for r in records:
+        if r["method"] not in ("robust", "mlt"):
+            continue
+        theta = np.array([r["theta"][n] for n in domain.mdp.feature_names])
+        mine = expert_policy(dataclasses.replace(domain, theta_true=theta), fast_cfg)
+        oracle = next(o for o in records if o["run"] == r["run"] and o["method"] == "oracle")
+        if np.array_equal(mine, truth):
+            checked += 1
+            assert (r["departure_epoch"], r["outcome"]) == (oracle["departure_epoch"], oracle["outcome"])
+            assert r["predicted_unseen"] == pytest.approx(oracle["predicted_unseen"], abs=1e-12)
+    assert checked >= 1
+
+
+def test_soft_model_is_another_experiment(fast_cfg, experiment):
+    root, records = experiment
+    soft = load_config(CONFIG, FAST + ["attack.model=soft"])
+    again = run_attack(soft, 1, 5, ["robust"], Cache(root))
+    assert not again[0]["cache_hit"]  # its own cache entry, from the same learned reward
+    assert again[0]["theta"] == records[0]["theta"]
