@@ -110,8 +110,10 @@ def success_vs_noise(table: pd.DataFrame, domain: str, observation: str):
         x = g["noise"].to_numpy() if many else np.full(len(g), float(i))
         y = g["success_rate"].to_numpy()
         err = np.clip(np.vstack([y - g["ci_low"].to_numpy(), g["ci_high"].to_numpy() - y]), 0, None)
-        ax.errorbar(x, y, yerr=err, marker="o", capsize=4, label=names.get(m, m),
-                    color=colors.get(m))
+        # the oracle is drawn open and dashed: a learner that acts as it does lies on top of it
+        style = ({"marker": "s", "markersize": 10, "fillstyle": "none", "linestyle": "--"}
+                 if m == "oracle" else {"marker": "o"})
+        ax.errorbar(x, y, yerr=err, capsize=4, label=names.get(m, m), color=colors.get(m), **style)
     if many:
         _log_x(ax, t["noise"])
         ax.set_xlabel(NOISE_LABEL)
