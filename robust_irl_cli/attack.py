@@ -34,7 +34,7 @@ import scipy.sparse as sp
 from .domains import Domain
 from .domains.grid import shortest_path
 from .mdp import TabularMDP
-from .planning import check_initial, policy_matrix
+from .planning import check_initial
 
 # (d_row, d_col) for headings N, E, S, W: the patrol domain's state s = 4 j + h.
 _STEP = ((-1, 0), (0, 1), (1, 0), (0, -1))
@@ -127,14 +127,12 @@ def sight_lines(domain: Domain, sight_range: float) -> sp.csr_array:
 def exposure(domain: Domain, route: Route, sight_range: float) -> np.ndarray:
     """``v (K, S)`` bool: ``v[k, s]`` iff state ``s`` sees a cell the learner passes in its
     ``k``-th epoch en route."""
-    sees = sight_lines(domain, sight_range)
+    sees = sight_lines(domain, sight_range).astype(np.int64).tocsc()
     n_cols = domain.grid.shape[1]
     flat = route.cells[:, 0] * n_cols + route.cells[:, 1]
     out = np.zeros((route.epochs, domain.mdp.num_states), dtype=bool)
     for k, idx in enumerate(route.occupied):
-        cells = np.zeros((sees.shape[1], 1))
-        cells[flat[idx], 0] = 1.0
-        out[k] = (sees.astype(np.float64) @ cells)[:, 0] > 0
+        out[k] = np.asarray(sees[:, flat[idx]].sum(axis=1)).ravel() > 0
     return out
 
 
@@ -143,7 +141,8 @@ def unseen_probability(transitions: sp.csr_array, belief: np.ndarray,
     """Exact ``P(the learner reaches the goal unseen)`` for each belief (module docstring).
 
     Args:
-        transitions: ``P_pi`` ``(S, S)``, the patroller's state-to-state chain.
+        transitions: ``P_pi`` ``(S, S)``, the patroller's state-to-state chain
+            (``planning.policy_matrix(mdp, policy)``).
         belief: ``(S,)`` or ``(N, S)``, distributions over the patroller's state when the
             learner leaves.
         exposed: ``v (K, S)`` bool from ``exposure``.
@@ -231,11 +230,6 @@ def choose_departure(probability: np.ndarray, first: int, threshold: float,
     if at_deadline == "go":
         return AttackPlan(first + p.size - 1, float(p[-1]), False)
     return AttackPlan(-1, math.nan, False)
-
-
-def patroller_chain(mdp: TabularMDP, policy: np.ndarray) -> sp.csr_array:
-    """``P_pi (S, S)`` for a stationary policy ``(S, A)`` (planning.policy_matrix)."""
-    return policy_matrix(mdp, policy)
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:

@@ -97,7 +97,6 @@ def success_vs_noise(table: pd.DataFrame, domain: str, observation: str):
     if t.empty:
         return None
     setting = t["setting"].value_counts().sort_index().idxmax()
-    obs = observation
     t = t[t["setting"] == setting]
     names = {"oracle": "oracle (true policy)", "robust": "robust-IRL",
              "mlt": "most likely trajectory", "viterbi": "Viterbi hard-EM", "random": "random attack"}
@@ -124,7 +123,7 @@ def success_vs_noise(table: pd.DataFrame, domain: str, observation: str):
     ax.set_ylabel("success rate (reached the goal unseen)")
     n = int(t["runs"].min())
     ax.set_title(f"{domain}: penetrating the patrol, success rate (95% Wilson interval, "
-                 f">= {n} runs)\n{setting}; observation: {obs}", fontsize=9)
+                 f">= {n} runs)\n{setting}; observation: {observation}", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return fig

@@ -43,6 +43,7 @@ from .cache import Cache, code_version, stage_key
 from .config import Config
 from .domains import Domain, build_domain
 from .errors import UserError
+from .planning import policy_matrix
 from .schema import to_mapping
 
 STAGE = "attack"
@@ -179,7 +180,7 @@ def _compute(cfg: Config, domain: Domain, run: int, seed: int, methods: list[str
                                             np.arange(last))
             policy, extra = _model_policy(method, cfg, domain, entry, cache, first)
             beliefs = attack.forward_filter(domain.mdp, policy, log_e)
-            chain = attack.patroller_chain(domain.mdp, policy)
+            chain = policy_matrix(domain.mdp, policy)
             p = attack.unseen_probability(chain, beliefs[first:last + 1], exposed)
             plan = attack.choose_departure(p, first, cfg.attack.threshold, cfg.attack.at_deadline)
         if plan.departure < 0:
