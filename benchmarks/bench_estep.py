@@ -9,7 +9,7 @@ domain (configs/patrol.yaml) with 1,800 epochs (45 windows of 40), the exact E-s
 against two samplers, each run with ever tighter thresholds until its feature
 expectation is within 1e-2 (relative, max-norm) of the exact one: the paper's
 single-site Gibbs sampler (which mixes too slowly here to get there) and FFBS
-(``robust_irl_cli.ffbs``, exact draws of whole windows); and times a whole
+(``robust_irl_cli.inference.ffbs``, exact draws of whole windows); and times a whole
 ``robust_irl`` fit. Its emissions are synthetic: the true motion of each epoch has
 log-emission 0, every other motion -1, plus N(0, 0.5^2) noise (a low signal-to-noise
 stand-in for the sound model, which needs a log).
@@ -31,10 +31,10 @@ import warnings
 import numpy as np
 import scipy.sparse as sp
 
-from robust_irl_cli.estep import expected_feature_counts, smooth
-from robust_irl_cli.ffbs import ffbs_feature_expectations
-from robust_irl_cli.gibbs import gibbs_feature_expectations
-from robust_irl_cli.mdp import TabularMDP
+from robust_irl_cli.core.mdp import TabularMDP
+from robust_irl_cli.inference.ffbs import ffbs_feature_expectations
+from robust_irl_cli.inference.gibbs import gibbs_feature_expectations
+from robust_irl_cli.inference.smoothing import expected_feature_counts, smooth
 
 
 def random_sparse_mdp(states: int, actions: int, successors: int, features: int, seed: int):
@@ -96,12 +96,12 @@ def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=N
 def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
     from pathlib import Path
 
-    from robust_irl_cli.config import load_config
+    from robust_irl_cli.core.metrics import ile
+    from robust_irl_cli.core.planning import soft_backup, value_iteration
+    from robust_irl_cli.core.rollout import sample_trajectories
     from robust_irl_cli.domains import build_domain
-    from robust_irl_cli.em import robust_irl
-    from robust_irl_cli.metrics import ile
-    from robust_irl_cli.planning import soft_backup, value_iteration
-    from robust_irl_cli.rollout import sample_trajectories
+    from robust_irl_cli.irl.em import robust_irl
+    from robust_irl_cli.settings import load_config
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "patrol.yaml")
     dom = build_domain(cfg.domain)

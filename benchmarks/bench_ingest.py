@@ -55,7 +55,7 @@ def _peak_rss_mib() -> float:
 def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
     t_import = time.perf_counter()
     if kind.startswith("ingest"):  # imports (pandas, scipy, ...) are timed apart
-        import robust_irl_cli.logs.ingest  # noqa: F401
+        import robust_irl_cli.stages.ingest  # noqa: F401
     else:
         import mcap.reader  # noqa: F401
     import_s = time.perf_counter() - t_import
@@ -75,9 +75,9 @@ def _child(kind: str, log: str, cache: str, jobs: int) -> dict:
     else:
         import robust_irl_cli.logs.collect as collect_mod
         import robust_irl_cli.logs.epochs as epochs_mod
-        from robust_irl_cli.cache import Cache
-        from robust_irl_cli.config import load_config
-        from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
+        from robust_irl_cli.settings import load_config
+        from robust_irl_cli.stages.cache import Cache
+        from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
 
         parts = {"fits": 0.0, "scan_extraction": 0.0}
 
@@ -157,9 +157,9 @@ def main(argv=None) -> None:
         epochs = int(minutes * 60 / 2.0)
         import hashlib
 
-        from robust_irl_cli.config import load_config
         from robust_irl_cli.logs.simulate import SIMULATION_SECTIONS, write_log
-        from robust_irl_cli.schema import to_mapping
+        from robust_irl_cli.settings import load_config
+        from robust_irl_cli.settings.schema import to_mapping
 
         full = to_mapping(load_config(ROOT / "configs" / "patrol.yaml", OVERRIDES))
         tag = hashlib.sha256(json.dumps({k: full[k] for k in SIMULATION_SECTIONS}, sort_keys=True)

@@ -19,8 +19,8 @@ import tracemalloc
 import numpy as np
 import scipy.sparse as sp
 
-from robust_irl_cli.mdp import TabularMDP
-from robust_irl_cli.planning import dual_and_gradient
+from robust_irl_cli.core.mdp import TabularMDP
+from robust_irl_cli.core.planning import dual_and_gradient
 
 A, SUCC, H, K = 4, 3, 50, 4
 

@@ -22,18 +22,21 @@ from importlib import import_module
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "Config": "config", "load_config": "config",
+    "Config": "settings", "load_config": "settings",
     "Domain": "domains", "Geometry": "domains", "build_domain": "domains",
-    "MaxEntResult": "maxent", "maxent_irl": "maxent",
-    "TabularMDP": "mdp",
-    "evd": "metrics", "ile": "metrics", "normalized_ile": "metrics",
-    "policy_agreement": "metrics", "score": "metrics",
-    "expected_features": "planning", "occupancy": "planning", "policy_evaluation": "planning",
-    "soft_backup": "planning", "value_iteration": "planning",
-    "smooth": "estep", "gibbs_feature_expectations": "gibbs", "robust_irl": "em",
-    "ffbs_feature_expectations": "ffbs", "forward_messages": "estep",
-    "plan_route": "attack", "exposure": "attack", "forward_filter": "attack",
-    "unseen_probability": "attack",
+    "MaxEntResult": "irl.maxent", "maxent_irl": "irl.maxent",
+    "TabularMDP": "core.mdp",
+    "evd": "core.metrics", "ile": "core.metrics", "normalized_ile": "core.metrics",
+    "policy_agreement": "core.metrics", "score": "core.metrics",
+    "expected_features": "core.planning", "occupancy": "core.planning",
+    "policy_evaluation": "core.planning", "soft_backup": "core.planning",
+    "value_iteration": "core.planning",
+    "smooth": "inference.smoothing", "forward_messages": "inference.smoothing",
+    "gibbs_feature_expectations": "inference.gibbs",
+    "ffbs_feature_expectations": "inference.ffbs",
+    "robust_irl": "irl.em",
+    "plan_route": "domains.penetration", "exposure": "domains.penetration",
+    "forward_filter": "domains.penetration", "unseen_probability": "domains.penetration",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

@@ -11,7 +11,7 @@ import itertools
 
 import numpy as np
 
-from robust_irl_cli.mdp import TabularMDP
+from robust_irl_cli.core.mdp import TabularMDP
 
 
 def random_mdp(rng: np.random.Generator, s: int, a: int, k: int = 3, deterministic=False,

@@ -10,12 +10,12 @@ import pytest
 import scipy.sparse as sp
 from brute_force import random_mdp, random_policy
 
-from robust_irl_cli import attack
-from robust_irl_cli.config import load_config
+from robust_irl_cli.core.planning import policy_matrix
+from robust_irl_cli.core.rollout import sample_next_states
 from robust_irl_cli.domains import build_domain
-from robust_irl_cli.estep import support_log_emissions
-from robust_irl_cli.planning import policy_matrix
-from robust_irl_cli.rollout import sample_next_states
+from robust_irl_cli.domains import penetration as attack
+from robust_irl_cli.inference.smoothing import support_log_emissions
+from robust_irl_cli.settings import load_config
 
 CONFIG = "configs/patrol.yaml"
 

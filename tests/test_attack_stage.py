@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from robust_irl_cli import attack
-from robust_irl_cli.attack_stage import run_attack, run_seed, summarise, timing
-from robust_irl_cli.cache import Cache
 from robust_irl_cli.cli import app
-from robust_irl_cli.config import load_config
 from robust_irl_cli.domains import build_domain
+from robust_irl_cli.domains import penetration as attack
+from robust_irl_cli.settings import load_config
+from robust_irl_cli.stages.attack import run_attack, run_seed, summarise, timing
+from robust_irl_cli.stages.cache import Cache
 
 CONFIG = "configs/patrol.yaml"
 FAST = ["attack.budget_seconds=240", "attack.observe_seconds=100", "learn.max_iter=15"]
@@ -152,7 +152,7 @@ def test_report_pools_attack_runs_once_with_wilson_intervals(tmp_path):
 
 
 def test_report_on_an_attack_cache_counts_learn_results_not_run_records(experiment, tmp_path):
-    from robust_irl_cli.report import write_report
+    from robust_irl_cli.stages.report import write_report
 
     root, _ = experiment
     summary = write_report([root], tmp_path / "rep")

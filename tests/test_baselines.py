@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 from brute_force import enumerate_posterior, random_mdp, random_policy
 
-from robust_irl_cli.baselines import (
+from robust_irl_cli.core.planning import expected_features, soft_backup
+from robust_irl_cli.core.rollout import sample_trajectories
+from robust_irl_cli.irl.baselines import (
     feature_counts,
     most_likely_trajectory,
     oracle,
     viterbi,
     viterbi_irl,
 )
-from robust_irl_cli.planning import expected_features, soft_backup
-from robust_irl_cli.rollout import sample_trajectories
 
 
 @pytest.mark.parametrize("seed", range(6))

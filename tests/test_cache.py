@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from robust_irl_cli.cache import MANIFEST, Cache, default_root, sha256_file, stage_key
 from robust_irl_cli.cli import app
+from robust_irl_cli.stages.cache import MANIFEST, Cache, default_root, sha256_file, stage_key
 
 
 def test_key_depends_on_every_part():
@@ -200,7 +200,7 @@ def test_a_tampered_ingest_entry_is_recomputed_with_a_warning(tmp_path):
     samples[-100] ^= 0xFF
     (entry / "samples.npz").write_bytes(bytes(samples))
     from robust_irl_cli.errors import UserError
-    from robust_irl_cli.logs.ingest import load_ingest
+    from robust_irl_cli.stages.ingest import load_ingest
 
     with pytest.raises(UserError, match="samples.npz edited or truncated"):
         load_ingest(entry)
@@ -208,9 +208,9 @@ def test_a_tampered_ingest_entry_is_recomputed_with_a_warning(tmp_path):
 
 def test_a_tampered_learn_result_is_recomputed_through_the_cache(tmp_path):
     """learn_stage uses Cache.lookup: an edited result.json is not answered from the cache."""
-    from robust_irl_cli.config import load_config
-    from robust_irl_cli.learn_stage import learn
     from robust_irl_cli.logs.simulate import write_log
+    from robust_irl_cli.settings import load_config
+    from robust_irl_cli.stages.learn import learn
 
     cfg = load_config("configs/corridor.yaml", ["ingest.window=10", "learn.max_iter=3"])
     log = tmp_path / "c.mcap"
@@ -234,7 +234,7 @@ def test_a_tampered_learn_result_is_recomputed_through_the_cache(tmp_path):
 def test_temporaries_of_killed_processes_are_removed(tmp_path):
     import subprocess
 
-    from robust_irl_cli.cache import _HOST
+    from robust_irl_cli.stages.cache import _HOST
 
     c = Cache(tmp_path)
     key = stage_key("s", 1, {}, None, [])

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from robust_irl_cli.config import config_from_mapping, load_config
+from robust_irl_cli.core.planning import value_iteration
 from robust_irl_cli.domains import build_domain, greedy_route
 from robust_irl_cli.domains.grid import parse_map
 from robust_irl_cli.errors import ConfigError
-from robust_irl_cli.planning import value_iteration
+from robust_irl_cli.settings import config_from_mapping, load_config
 
 
 def _route(config):
@@ -76,8 +76,16 @@ def test_slip_rule_puts_point_nine_on_the_intended_action():
     ],
 )
 def test_config_errors_name_the_key(mapping, key):
+    """Bad keys are refused when the config is read; a bad map when the domain is built
+    (settings do not import the map parser), both naming the key."""
     with pytest.raises(ConfigError, match=key.replace(".", r"\.").replace("(", r"\(")):
-        config_from_mapping(mapping)
+        build_domain(config_from_mapping(mapping).domain)
+
+
+def test_bad_map_names_its_key():
+    cfg = config_from_mapping({"domain": {"kind": "patrol", "patrol": {"map": "###\n#.#\n###"}}})
+    with pytest.raises(ConfigError, match=r"^domain\.patrol\.map: .*hiding spot"):
+        build_domain(cfg.domain)
 
 
 def test_unknown_reward_feature_is_an_error():

@@ -7,10 +7,13 @@ import pytest
 from brute_force import random_mdp
 from scipy.optimize import check_grad
 
-from robust_irl_cli.baselines import oracle
-from robust_irl_cli.config import config_from_mapping
+from robust_irl_cli.core.metrics import ile
+from robust_irl_cli.core.planning import dual_and_gradient, soft_backup, value_iteration
+from robust_irl_cli.core.rollout import sample_trajectories
 from robust_irl_cli.domains import build_domain
-from robust_irl_cli.em import (
+from robust_irl_cli.inference.smoothing import expected_feature_counts, smooth, start_marginal
+from robust_irl_cli.irl.baselines import oracle
+from robust_irl_cli.irl.em import (
     ConvergenceMonitor,
     EMSettings,
     LogLikelihoodDecreaseWarning,
@@ -18,11 +21,8 @@ from robust_irl_cli.em import (
     expected_complete_log_likelihood,
     robust_irl,
 )
-from robust_irl_cli.estep import expected_feature_counts, smooth, start_marginal
-from robust_irl_cli.maxent import maxent_irl
-from robust_irl_cli.metrics import ile
-from robust_irl_cli.planning import dual_and_gradient, soft_backup, value_iteration
-from robust_irl_cli.rollout import sample_trajectories
+from robust_irl_cli.irl.maxent import maxent_irl
+from robust_irl_cli.settings import config_from_mapping
 
 
 def _posterior_problem(seed, deterministic, s=4, a=2, length=5, windows=3):

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 from brute_force import enumerate_posterior, random_mdp, random_policy
 
-from robust_irl_cli.estep import (
+from robust_irl_cli.core.planning import occupancy
+from robust_irl_cli.inference.smoothing import (
     expected_feature_counts,
     log_likelihood,
     smooth,
     start_marginal,
 )
-from robust_irl_cli.planning import occupancy
 
 
 def _case(seed, s, a, length, stationary):
@@ -32,8 +32,8 @@ def summation(request, monkeypatch):
     """Run a test with the probability-space path (emission factors stored for both passes,
     or recomputed in each), and with the log-space path with each way of summing over the
     support (small / large arrays)."""
-    import robust_irl_cli.estep as estep
-    import robust_irl_cli.estep_kernels as kernels
+    import robust_irl_cli.inference.kernels as kernels
+    import robust_irl_cli.inference.smoothing as estep
 
     if request.param == "fast-streamed":
         monkeypatch.setattr(kernels, "STORE_BYTES", -1)
@@ -202,7 +202,7 @@ def test_huge_emissions_on_impossible_motions_fall_back_to_log_space():
     """Action 0 is never taken, so its transitions' emissions cannot matter; at +900 nats
     they leave every other motion below the probability-space range (a normaliser
     underflows), and the window is recomputed in log space."""
-    import robust_irl_cli.estep_kernels as kernels
+    import robust_irl_cli.inference.kernels as kernels
 
     mdp, policy, le, action0 = _never_action_zero(4, 4)
     huge = le.copy()
@@ -229,7 +229,7 @@ def test_unreachable_state_with_huge_emissions_caps_backward_messages(summation)
     t[0] = 0.0
     t[0, :, 0] = 1.0
     t /= t.sum(axis=2, keepdims=True)
-    from robust_irl_cli.mdp import TabularMDP
+    from robust_irl_cli.core.mdp import TabularMDP
 
     mdp = TabularMDP(t, (rng.random((3, 2, 2)) < 0.5).astype(float), np.array([0.0, 0.5, 0.5]))
     length = 5
@@ -247,7 +247,7 @@ def test_unreachable_state_with_huge_emissions_caps_backward_messages(summation)
 def test_forward_messages_are_predictive_marginals(summation):
     """``alpha_i = P(z_i | o_0..o_{i-1})``: the last marginal of the window cut after epoch
     i with epoch i unobserved; and the log-likelihood is ``smooth``'s."""
-    from robust_irl_cli.estep import forward_messages
+    from robust_irl_cli.inference.smoothing import forward_messages
 
     rng = np.random.default_rng(12)
     mdp = random_mdp(rng, 3, 2)

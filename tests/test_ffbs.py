@@ -7,8 +7,8 @@ import pytest
 import scipy.stats as st
 from brute_force import chains, joint, random_mdp, random_policy
 
-from robust_irl_cli.estep import expected_feature_counts, smooth
-from robust_irl_cli.ffbs import ffbs_feature_expectations, sample_chains
+from robust_irl_cli.inference.ffbs import ffbs_feature_expectations, sample_chains
+from robust_irl_cli.inference.smoothing import expected_feature_counts, smooth
 
 
 def _problem(seed, s=3, a=2, length=5, windows=3, stationary=False):
@@ -118,8 +118,8 @@ def test_huge_epoch_offsets_do_not_change_the_draws():
 def test_em_with_the_ffbs_estep():
     """``robust_irl(estep="ffbs")``: its E-step estimates the exact feature expectations
     (within Monte Carlo error), and EM runs on it."""
-    from robust_irl_cli.em import robust_irl
-    from robust_irl_cli.planning import soft_backup
+    from robust_irl_cli.core.planning import soft_backup
+    from robust_irl_cli.irl.em import robust_irl
 
     mdp, _, le = _problem(5, length=6, windows=4)
     first = robust_irl(mdp, le, estep="ffbs", max_iter=0, gibbs_threshold=1e-4, seed=2)

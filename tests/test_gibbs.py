@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from brute_force import joint, random_mdp, random_policy
 
-from robust_irl_cli.estep import expected_feature_counts, smooth
-from robust_irl_cli.gibbs import full_conditional, gibbs_feature_expectations
+from robust_irl_cli.inference.gibbs import full_conditional, gibbs_feature_expectations
+from robust_irl_cli.inference.smoothing import expected_feature_counts, smooth
 
 
 def _problem(seed, s=3, a=2, length=5, windows=3, stationary=False):
@@ -25,7 +25,7 @@ def test_full_conditional_equals_brute_force(seed, length):
     dense = np.full((length, 3, 2, 3), -np.inf)
     dense[:, s, a, n] = le[0]
     # a chain of positive probability: from the prior
-    from robust_irl_cli.rollout import sample_trajectories
+    from robust_irl_cli.core.rollout import sample_trajectories
     traj = sample_trajectories(mdp, policy, 1, rng)
     states, actions = traj.states[0, :length], traj.actions[0]
     for node in range(length):

@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from robust_irl_cli.cache import Cache
 from robust_irl_cli.cli import app
-from robust_irl_cli.config import load_config
 from robust_irl_cli.domains import build_domain
-from robust_irl_cli.learn_stage import learn, learning_data
-from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
 from robust_irl_cli.logs.simulate import write_log
-from robust_irl_cli.observation import support_motions
+from robust_irl_cli.sensors.observation import support_motions
+from robust_irl_cli.settings import load_config
+from robust_irl_cli.stages.cache import Cache
+from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
+from robust_irl_cli.stages.learn import learn, learning_data
 
 runner = CliRunner()
 QUIET = ["--set", "sound.noise_std=0.0001", "--set", "ingest.window=20"]
@@ -105,10 +105,10 @@ def test_non_finite_numbers_are_flagged_and_written_as_null(tmp_path):
 
     import numpy as np
 
-    from robust_irl_cli.config import load_config
     from robust_irl_cli.domains import build_domain
-    from robust_irl_cli.learn_stage import LearningData, _result, _write
-    from robust_irl_cli.learning import MethodOutcome
+    from robust_irl_cli.irl.methods import MethodOutcome
+    from robust_irl_cli.settings import load_config
+    from robust_irl_cli.stages.learn import LearningData, _result, _write
 
     cfg = load_config("configs/corridor.yaml")
     domain = build_domain(cfg.domain)
@@ -119,7 +119,7 @@ def test_non_finite_numbers_are_flagged_and_written_as_null(tmp_path):
                             False, 0.1, {})
     result = _result(domain, cfg, SimpleNamespace(meta={}), data, outcome, "x.mcap")
     assert {"theta", "log_likelihood"} <= set(result["non_finite"])
-    _write(tmp_path, domain, cfg, data, outcome._replace(theta=np.array([1.0, 0.0])), result)
+    _write(tmp_path, domain, data, outcome._replace(theta=np.array([1.0, 0.0])), result)
     text = (tmp_path / "result.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
     back = json.loads(text)
@@ -132,7 +132,7 @@ def test_ffbs_estep_is_recorded_with_its_threshold(tmp_path):
     from typer.testing import CliRunner
 
     from robust_irl_cli.cli import app
-    from robust_irl_cli.report import collect_results, result_frame
+    from robust_irl_cli.stages.report import collect_results, result_frame
 
     res = CliRunner().invoke(app, ["learn", "data/patrol.mcap", "--config", "configs/patrol.yaml",
                                    "--estep", "ffbs", "-m", "robust", "--set", "learn.max_iter=3",

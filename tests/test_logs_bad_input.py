@@ -11,14 +11,14 @@ import pytest
 from mcap.writer import CompressionType, Writer
 from typer.testing import CliRunner
 
-from robust_irl_cli.cache import Cache
 from robust_irl_cli.cli import app
-from robust_irl_cli.config import load_config
 from robust_irl_cli.errors import UserError
 from robust_irl_cli.logs import ros2
-from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
 from robust_irl_cli.logs.mcap_read import scan_log
 from robust_irl_cli.logs.simulate import write_log
+from robust_irl_cli.settings import load_config
+from robust_irl_cli.stages.cache import Cache
+from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
 
 runner = CliRunner()
 NS = 1_000_000_000

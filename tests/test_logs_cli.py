@@ -88,7 +88,7 @@ def test_start_state_and_soft_policy(tmp_path):
                   "--set", "simulate.policy=soft", "--set", "simulate.temperature=5")
     assert res.exit_code == 0, res.output
     ing = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c", "--json", "-q")
-    from robust_irl_cli.logs.ingest import load_ingest
+    from robust_irl_cli.stages.ingest import load_ingest
 
     df = load_ingest(json.loads(ing.stdout)["entry"]).epochs
     assert df.loc[0, "true_state"] == 6  # c3+ is cell 3, heading +x
@@ -96,8 +96,8 @@ def test_start_state_and_soft_policy(tmp_path):
 
 
 def test_attachment_is_a_config_that_reproduces_the_log(tmp_path):
-    from robust_irl_cli.config import load_config
     from robust_irl_cli.logs.simulate import write_log
+    from robust_irl_cli.settings import load_config
 
     log = tmp_path / "a.mcap"
     res = _invoke("simulate", "configs/corridor.yaml", "--seed", 4, "--epochs", 12, "--out", log,

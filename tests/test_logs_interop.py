@@ -7,10 +7,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from robust_irl_cli.cache import Cache
-from robust_irl_cli.config import load_config
-from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
 from robust_irl_cli.logs.simulate import write_log
+from robust_irl_cli.settings import load_config
+from robust_irl_cli.stages.cache import Cache
+from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
 
 rosbags = pytest.importorskip("rosbags")
 from rosbags.highlevel import AnyReader  # noqa: E402

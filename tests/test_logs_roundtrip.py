@@ -9,10 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from robust_irl_cli.cache import Cache
-from robust_irl_cli.config import load_config
 from robust_irl_cli.domains import build_domain
-from robust_irl_cli.logs.ingest import ingest_logs, last_status, load_ingest
 from robust_irl_cli.logs.simulate import (
     expert_policy,
     expert_run,
@@ -20,7 +17,10 @@ from robust_irl_cli.logs.simulate import (
     motion_types,
     write_log,
 )
-from robust_irl_cli.sound import expected_fit_params
+from robust_irl_cli.sensors.sound import expected_fit_params
+from robust_irl_cli.settings import load_config
+from robust_irl_cli.stages.cache import Cache
+from robust_irl_cli.stages.ingest import ingest_entry, ingest_logs, load_ingest
 
 
 def _truth(cfg, result):
@@ -113,10 +113,10 @@ def test_same_seed_same_bytes_and_cache_hit(tmp_path):
     assert a.read_bytes() == b.read_bytes()
     assert a.read_bytes() != c.read_bytes()
     cache = Cache(tmp_path / "cache")
-    e1 = ingest_logs([a], cfg, cache)
-    assert last_status()["hit"] is False
-    e2 = ingest_logs([b], cfg, cache)  # same content, another file: same entry
-    assert last_status()["hit"] is True and e1 == e2
+    e1, hit1 = ingest_entry([a], cfg, cache)
+    assert hit1 is False
+    e2, hit2 = ingest_entry([b], cfg, cache)  # same content, another file: same entry
+    assert hit2 is True and e1 == e2
     # recomputing gives byte-identical artifacts
     e3 = ingest_logs([a], cfg, Cache(tmp_path / "cache2"))
     for name in ("epochs.csv", "samples.npz", "meta.json"):
@@ -126,7 +126,7 @@ def test_same_seed_same_bytes_and_cache_hit(tmp_path):
     cfg_w = load_config("configs/patrol.yaml", ["sound.raw_audio=true", "ingest.window=10"])
     assert ingest_logs([a], cfg_w, cache) != e1
     cfg_n = load_config("configs/patrol.yaml", ["sound.raw_audio=true", "sound.noise_std=0.5"])
-    assert ingest_logs([a], cfg_n, cache) == e1 and last_status()["hit"]
+    assert ingest_entry([a], cfg_n, cache) == (e1, True)
 
 
 def test_seed_changes_only_what_it_should(tmp_path):

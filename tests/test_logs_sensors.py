@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robust_irl_cli.cache import Cache
-from robust_irl_cli.config import load_config
 from robust_irl_cli.domains import build_domain
-from robust_irl_cli.logs.ingest import ingest_logs, load_ingest
 from robust_irl_cli.logs.simulate import write_log
+from robust_irl_cli.settings import load_config
+from robust_irl_cli.stages.cache import Cache
+from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
 
 
 def _ingest(tmp_path, over, epochs, seed=3, name="l.mcap"):

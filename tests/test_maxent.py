@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 from tiny import random_mdp
 
-from robust_irl_cli.config import load_config
+from robust_irl_cli.core.metrics import ile
+from robust_irl_cli.core.planning import expected_features, soft_backup
+from robust_irl_cli.core.rollout import feature_counts, sample_next_states, sample_trajectories
 from robust_irl_cli.domains import build_domain
-from robust_irl_cli.maxent import maxent_irl
-from robust_irl_cli.metrics import ile
-from robust_irl_cli.planning import expected_features, soft_backup
-from robust_irl_cli.rollout import feature_counts, sample_next_states, sample_trajectories
+from robust_irl_cli.irl.maxent import maxent_irl
+from robust_irl_cli.settings import load_config
 
 
 @pytest.mark.parametrize("seed", range(4))

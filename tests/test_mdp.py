@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from robust_irl_cli.mdp import TabularMDP
+from robust_irl_cli.core.mdp import TabularMDP
 
 
 def _valid(s=3, a=2, k=2):

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from robust_irl_cli.config import load_config
+from robust_irl_cli.core.metrics import evd, ile, normalized_ile, policy_agreement, score
+from robust_irl_cli.core.planning import policy_evaluation, value_iteration
 from robust_irl_cli.domains import build_domain
-from robust_irl_cli.metrics import evd, ile, normalized_ile, policy_agreement, score
-from robust_irl_cli.planning import policy_evaluation, value_iteration
+from robust_irl_cli.settings import load_config
 
 
 @pytest.fixture(scope="module", params=["configs/corridor.yaml", "configs/patrol.yaml"])

@@ -2,16 +2,16 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from robust_irl_cli.config import load_config
 from robust_irl_cli.domains import build_domain
-from robust_irl_cli.observation import (
+from robust_irl_cli.sensors.observation import (
     in_view_fraction,
     range_emissions,
     sound_params_emissions,
     sound_samples_emissions,
     support_motions,
 )
-from robust_irl_cli.sound import fit_sound_curve, motion_curve
+from robust_irl_cli.sensors.sound import fit_sound_curve, motion_curve
+from robust_irl_cli.settings import load_config
 
 LOUD = (1.0, 0.6, 0.3)
 

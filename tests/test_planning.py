@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from tiny import enumerate_trajectories, random_mdp
 
-from robust_irl_cli.planning import (
+from robust_irl_cli.core.planning import (
     dual_and_gradient,
     expected_features,
     occupancy,

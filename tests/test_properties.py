@@ -15,9 +15,9 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from robust_irl_cli import sound  # noqa: E402
-from robust_irl_cli.config import Config, load_config  # noqa: E402
 from robust_irl_cli.errors import ConfigError  # noqa: E402
+from robust_irl_cli.sensors import sound  # noqa: E402
+from robust_irl_cli.settings import Config, load_config  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from brute_force import random_mdp, random_policy  # noqa: E402
@@ -212,7 +212,7 @@ def test_any_text_is_a_config_or_one_config_error(tmp_path_factory, text):
 
 
 @pytest.mark.parametrize("tag", ["!!python/object/apply:os.system ['echo pwned']",
-                                 "!!python/object:robust_irl_cli.config.Config {}",
+                                 "!!python/object:robust_irl_cli.settings.Config {}",
                                  "!!python/name:os.system", "!!binary aGVsbG8="])
 def test_yaml_tags_that_construct_objects_are_refused(tmp_path, tag):
     p = tmp_path / "c.yaml"
@@ -245,7 +245,7 @@ def estep_cases(draw):
 @FAST
 @given(estep_cases())
 def test_smooth_marginals_are_distributions_for_any_finite_log_emissions(case):
-    from robust_irl_cli.estep import smooth
+    from robust_irl_cli.inference.smoothing import smooth
 
     mdp, policy, le = case
     post = smooth(mdp, policy, le)
@@ -261,7 +261,7 @@ def test_smooth_marginals_are_distributions_for_any_finite_log_emissions(case):
 @FAST
 @given(estep_cases(), st.floats(min_value=-1e6, max_value=1e6))
 def test_a_constant_added_to_an_epochs_log_emissions_only_shifts_the_likelihood(case, c):
-    from robust_irl_cli.estep import smooth
+    from robust_irl_cli.inference.smoothing import smooth
 
     mdp, policy, le = case
     assume(np.max(np.abs(le)) < 1e6)

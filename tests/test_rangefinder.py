@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from robust_irl_cli.rangefinder import (
+from robust_irl_cli.sensors.rangefinder import (
     background_ranges,
     cast_scan,
     extract_sightings,

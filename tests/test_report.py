@@ -7,7 +7,12 @@ from scipy import stats
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
-from robust_irl_cli.report import aggregate, collect_results, confidence_interval, result_frame
+from robust_irl_cli.stages.report import (
+    aggregate,
+    collect_results,
+    confidence_interval,
+    result_frame,
+)
 
 runner = CliRunner()
 
@@ -85,8 +90,8 @@ def test_report_skips_a_tampered_cache_entry(tmp_path):
     import json
     import shutil
 
-    from robust_irl_cli.cache import Cache
-    from robust_irl_cli.report import collect_results
+    from robust_irl_cli.stages.cache import Cache
+    from robust_irl_cli.stages.report import collect_results
 
     cache = Cache(tmp_path / "c")
     result = {"method": "mlt", "theta": {"a": 1.0}, "domain": "d", "ile": 0.0}

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from robust_irl_cli.sound import (
+from robust_irl_cli.sensors.sound import (
     SoundFit,
     curve_intensity,
     expected_fit_params,
@@ -356,7 +356,7 @@ def test_log_likelihood_params_matches_scipy():
 
 
 def test_params_likelihood_survives_a_numerically_indefinite_covariance():
-    from robust_irl_cli.sound import log_likelihood_params
+    from robust_irl_cli.sensors.sound import log_likelihood_params
 
     # nearly collinear (a, b, c): the smallest eigenvalue has lost its sign to rounding
     v = np.array([1.0, -2.0, 3.0])

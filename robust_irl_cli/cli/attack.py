@@ -69,8 +69,8 @@ def attack(
     if runs is not None:
         overrides.append(f"attack.runs={runs}")
     cfg = load(config, overrides)
-    from ..attack_stage import run_attack, summarise, write_outputs
-    from ..cache import Cache
+    from ..stages.attack import run_attack, summarise, write_outputs
+    from ..stages.cache import Cache
 
     def say(msg: str) -> None:
         if not quiet:

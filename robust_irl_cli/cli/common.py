@@ -10,8 +10,8 @@ from typing import Annotated, Any
 
 import typer
 
-from ..config import Config, load_config
 from ..errors import UserError
+from ..settings import Config, load_config
 
 ConfigArg = Annotated[
     Path, typer.Argument(help="The experiment config (YAML), e.g. configs/patrol.yaml.", show_default=False)
@@ -39,8 +39,17 @@ def user_errors():
 
 
 def load(config: Path, overrides: list[str] | None) -> Config:
+    """Read and validate a config, the domain's map included (built once to check it)."""
+    from ..domains import build_domain
+    from ..errors import ConfigError
+
     with user_errors():
-        return load_config(config, overrides or ())
+        cfg = load_config(config, overrides or ())
+        try:
+            build_domain(cfg.domain)
+        except ConfigError as exc:
+            raise ConfigError(f"{config}: {exc}") from None
+        return cfg
 
 
 def print_json(obj: Any) -> None:
@@ -69,7 +78,7 @@ ConfigOption = Annotated[
 
 def report_warnings(caught, say) -> None:
     """Print caught warnings one line each; EM's per-iteration decrease warnings as one summary."""
-    from ..em import LogLikelihoodDecreaseWarning
+    from ..irl.em import LogLikelihoodDecreaseWarning
 
     drops = [w for w in caught if issubclass(w.category, LogLikelihoodDecreaseWarning)]
     for w in caught:

@@ -8,8 +8,8 @@ from typing import Annotated
 import numpy as np
 import typer
 
+from ..core.planning import value_iteration
 from ..domains import Domain, build_domain, greedy_route
-from ..planning import value_iteration
 from .common import ConfigArg, JsonOption, SetOption, load, print_json, user_errors
 
 

@@ -69,8 +69,8 @@ def ingest(
     epoch, summarise sightings, join ground truth. Writes epochs.csv, samples.npz, meta.json and
     manifest.json into the cache; prints the result's directory on stdout."""
     cfg = load(config, set_)
-    from ..cache import Cache
-    from ..logs.ingest import ingest_logs, last_status, load_ingest
+    from ..stages.cache import Cache
+    from ..stages.ingest import ingest_entry, load_ingest
 
     def say(msg: str) -> None:
         if not quiet:
@@ -79,15 +79,15 @@ def ingest(
     with user_errors():
         _check_out(out, logs)
     with user_errors(), _os_errors(cache_dir, out):
-        entry = ingest_logs(logs, cfg, Cache(cache_dir), force=force, progress=say if verbose and not quiet else None,
-                             jobs=jobs)
-        status = last_status()
+        found = ingest_entry(logs, cfg, Cache(cache_dir), force=force,
+                             progress=say if verbose and not quiet else None, jobs=jobs)
+        entry = found.path
         result = load_ingest(entry)
         meta = result.meta
         if out is not None:
             Cache(cache_dir).copy_out(entry, out)
     if not quiet:
-        if status["hit"]:
+        if found.hit:
             typer.echo(f"ingest: cache hit: {entry}", err=True)
         skipped = [f"{s['topic']} ({s['reason']})" for src in meta["sources"] for s in src["skipped_channels"]]
         damaged = [f"{src['health']['messages_read']} messages from {src['path']}: "
@@ -111,7 +111,7 @@ def ingest(
             typer.echo(f"ingest: warning: salvaged {d}", err=True)
     where = out if out is not None else entry
     if json_:
-        print_json({"path": str(where), "entry": str(entry), "cache_hit": status["hit"],
+        print_json({"path": str(where), "entry": str(entry), "cache_hit": found.hit,
                     "epochs": meta["epochs"], "windows": meta["windows"],
                     "pooled_noise_std": meta["pooled_noise_std"]})
     else:

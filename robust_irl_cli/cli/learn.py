@@ -76,8 +76,8 @@ def learn(
     if method:
         overrides.append("learn.methods=[" + ",".join(method) + "]")
     cfg = load(config, overrides)
-    from ..cache import Cache
-    from ..learn_stage import learn as learn_stage
+    from ..stages.cache import Cache
+    from ..stages.learn import learn as learn_stage
 
     def say(msg: str) -> None:
         if not quiet:

@@ -27,7 +27,7 @@ def report(
     agreement_table.csv/.md (mean and 95% CI), attack runs (attack.json) into
     success_table.csv/.md (95% Wilson intervals), and draw the report's plots; prints the
     ILE and success tables."""
-    from ..report import to_markdown, write_report
+    from ..stages.report import to_markdown, write_report
 
     with user_errors():
         if fmt not in ("png", "svg", "pdf"):

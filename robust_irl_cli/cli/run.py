@@ -38,9 +38,9 @@ def run(
     import warnings
 
     cfg = load(config, set_)
-    from ..cache import Cache
-    from ..cli.learn import table
-    from ..run_stage import run as run_stage
+    from ..stages.cache import Cache
+    from ..stages.run import run as run_stage
+    from .learn import table
 
     def say(msg: str) -> None:
         if not quiet:

@@ -8,11 +8,15 @@ forward (blocked at the ends: the drone stays), turn around, hover. Features:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from ..config import DomainConfig
-from ..mdp import TabularMDP
-from . import Domain, Geometry, reward_vector, slip_transitions
+from ..core.mdp import TabularMDP
+from .base import Domain, Geometry, reward_vector, slip_transitions
+
+if TYPE_CHECKING:
+    from ..settings import DomainConfig
 
 ACTIONS = ("forward", "turn_around", "hover")
 FEATURES = ("moved_forward", "turned_around")

@@ -11,12 +11,16 @@ line of sight.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from ..config import DomainConfig
-from ..mdp import TabularMDP
-from . import Domain, Geometry, reward_vector, slip_transitions
+from ..core.mdp import TabularMDP
+from .base import Domain, Geometry, reward_vector, slip_transitions
 from .grid import cell_centre, field_of_view, parse_map
+
+if TYPE_CHECKING:
+    from ..settings import DomainConfig
 
 ACTIONS = ("forward", "turn_left", "turn_right", "stop")
 FEATURES = ("moved_forward", "turned")

@@ -19,8 +19,8 @@ from collections import Counter, deque
 
 import numpy as np
 
-from ..config import Config
 from ..domains import Domain
+from ..settings import Config
 from . import ros2
 
 SOUND_TYPES = {"std_msgs/Float32": "<f", "std_msgs/Float64": "<d"}
@@ -327,7 +327,7 @@ BATCH = 256  # foreground scans per extraction task
 def extract_batch(batch, background, origin, yaw, params) -> list[tuple[int, float, float]]:
     """Sightings ``(t, x, y)`` of a batch of ``(t, ranges, angle_min, angle_increment)`` scans
     (a module-level function so that a process pool can run it)."""
-    from ..rangefinder import extract_sightings
+    from ..sensors.rangefinder import extract_sightings
 
     out = []
     for t, ranges, angle_min, angle_inc in batch:
@@ -375,7 +375,7 @@ class _ScanSightings:
         self._extract(*item)
 
     def _flush(self) -> None:
-        from ..rangefinder import background_ranges
+        from ..sensors.rangefinder import background_ranges
 
         if not self.buffer:
             return

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..sound import SoundFit, fit_sound_curve
+from ..sensors.sound import SoundFit, fit_sound_curve
 
 
 class Stream(NamedTuple):

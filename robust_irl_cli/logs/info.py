@@ -13,8 +13,8 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from ..cache import sha256_file
-from ..logs.settings import TopicsConfig
+from ..hashing import sha256_file
+from ..settings import TopicsConfig
 from . import ros2
 from .collect import AUDIO_INFO_TYPES, AUDIO_TYPES, RANGE_TYPES, SCAN_TYPES, SOUND_TYPES
 from .mcap_read import scan_log

@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..config import Config
+from ..core.planning import value_iteration
 from ..domains import Domain, build_domain, motion_kinds
 from ..errors import ConfigError, UserError
-from ..planning import value_iteration
-from ..schema import to_mapping
-from ..sound import motion_curve
+from ..sensors.sound import motion_curve
+from ..settings import Config
+from ..settings.schema import to_mapping
 from . import ros2
 
 NS = 1_000_000_000
@@ -349,7 +349,7 @@ class _ScanSetup:
     meet the expert's body are re-cast with it."""
 
     def __init__(self, domain: Domain, cfg: Config):
-        from ..rangefinder import cast_scan
+        from ..sensors.rangefinder import cast_scan
 
         self.cast = cast_scan
         r = cfg.range

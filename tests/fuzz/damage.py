@@ -53,8 +53,8 @@ TIME_BOUND_S = 20.0  # per command and file
 
 
 def simulate(config: str, out: Path, epochs: int = 30, seed: int = 1, sets: tuple[str, ...] = ()) -> Path:
-    from robust_irl_cli.config import load_config
     from robust_irl_cli.logs.simulate import write_log
+    from robust_irl_cli.settings import load_config
 
     cfg = load_config(ROOT / "configs" / config, [f"simulate.epochs={epochs}", *sets])
     write_log(cfg, seed, out, epochs)

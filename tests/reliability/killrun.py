@@ -75,7 +75,7 @@ def kill_at(cmd: list[str], delay: float) -> tuple[int | None, str]:
 def check_cache(cache: Path) -> dict:
     """Every entry (a non-dot directory under a stage) has a manifest whose checksums hold.
     Returns counts: entries, temporaries left by kills (never read), bad entries."""
-    from robust_irl_cli.cache import MANIFEST, Cache
+    from robust_irl_cli.stages.cache import MANIFEST, Cache
 
     c = Cache(cache, warn=lambda m: None)
     out = {"entries": 0, "temporaries": 0, "bad": []}

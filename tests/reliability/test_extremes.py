@@ -94,7 +94,7 @@ def test_a_one_cell_map_is_a_clear_error_or_works(tmp_path):
 def test_a_1e5_epoch_window_through_the_exact_e_step():
     from brute_force import random_mdp, random_policy
 
-    from robust_irl_cli.estep import smooth
+    from robust_irl_cli.inference.smoothing import smooth
 
     rng = np.random.default_rng(0)
     mdp = random_mdp(rng, 3, 2)
@@ -106,10 +106,10 @@ def test_a_1e5_epoch_window_through_the_exact_e_step():
 
 @pytest.mark.parametrize("theta", [0.0, 1e6, 1e150, -1e300])
 def test_huge_or_zero_theta_plans_finitely(theta):
-    from robust_irl_cli.config import load_config
+    from robust_irl_cli.core.planning import soft_backup, value_iteration
     from robust_irl_cli.domains import build_domain
-    from robust_irl_cli.learning import scores
-    from robust_irl_cli.planning import soft_backup, value_iteration
+    from robust_irl_cli.irl.methods import scores
+    from robust_irl_cli.settings import load_config
 
     dom = build_domain(load_config("configs/corridor.yaml").domain)
     th = np.full(dom.mdp.num_features, theta)
@@ -122,9 +122,9 @@ def test_huge_or_zero_theta_plans_finitely(theta):
 
 
 def test_all_zero_features_learn_finitely(tmp_path):
-    from robust_irl_cli.config import load_config
-    from robust_irl_cli.learning import run_method
-    from robust_irl_cli.mdp import TabularMDP
+    from robust_irl_cli.core.mdp import TabularMDP
+    from robust_irl_cli.irl.methods import run_method
+    from robust_irl_cli.settings import load_config
 
     rng = np.random.default_rng(1)
     from brute_force import random_mdp

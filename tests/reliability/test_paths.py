@@ -77,8 +77,8 @@ def test_ingest_out_may_not_overwrite_an_input_log(tmp_path):
 
 
 def test_relative_paths_resolve_against_the_config_file(tmp_path, monkeypatch):
-    from robust_irl_cli.config import load_config
-    from robust_irl_cli.run_stage import resolve
+    from robust_irl_cli.settings import load_config
+    from robust_irl_cli.stages.run import resolve
 
     d = tmp_path / "exp" / "configs"
     d.mkdir(parents=True)

@@ -46,8 +46,11 @@ from typing import Literal, NamedTuple
 import numpy as np
 import scipy.optimize as opt
 
-from .baselines import DEFAULT_L2
-from .estep import (
+from ..core.mdp import TabularMDP
+from ..core.planning import soft_backup
+from ..inference.ffbs import ffbs_feature_expectations
+from ..inference.gibbs import gibbs_feature_expectations
+from ..inference.smoothing import (
     Posterior,
     check_initial,
     expected_feature_counts,
@@ -56,11 +59,8 @@ from .estep import (
     start_marginal,
     support_log_emissions,
 )
-from .ffbs import ffbs_feature_expectations
-from .gibbs import gibbs_feature_expectations
+from .baselines import DEFAULT_L2
 from .maxent import maxent_irl
-from .mdp import TabularMDP
-from .planning import soft_backup
 
 EStep = Literal["exact", "gibbs", "ffbs"]
 MStep = Literal["maxent", "exact"]

@@ -47,7 +47,7 @@ class LearnConfig:
     gibbs_max_sweeps: int = spec(20_000, help="Gibbs sweeps at most", min=1)
 
     def check(self, path: str) -> None:
-        from .errors import ConfigError
+        from ..errors import ConfigError
 
         p = f"{path}." if path else ""
         for m in self.methods:

@@ -34,9 +34,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .estep import forward_messages, last_epoch_log_factor, support_log_emissions
+from ..core.mdp import TabularMDP
 from .gibbs import GibbsResult, RunningAverage
-from .mdp import TabularMDP
+from .smoothing import forward_messages, last_epoch_log_factor, support_log_emissions
 
 
 class _Sampler(NamedTuple):

@@ -38,9 +38,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import estep_kernels as kernels
-from .mdp import TabularMDP
-from .planning import check_initial
+from ..core.mdp import TabularMDP
+from ..core.planning import check_initial
+from . import kernels
 
 __all__ = ["Posterior", "check_initial", "expected_feature_counts", "forward_messages",
            "last_epoch_log_factor", "log_likelihood", "policy_per_epoch", "smooth",

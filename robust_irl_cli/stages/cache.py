@@ -1,8 +1,9 @@
-"""A content-addressed cache of stage artifacts (DESIGN.md, "Artifacts and cache").
+"""A content-addressed cache of stage artifacts (docs/design.md, "Artifacts and cache").
 
 An entry lives in ``<root>/<stage>/<key>/``; its key is the SHA-256 of the canonical JSON
-of ``{stage, version, config, seed, inputs}``: the stage's name and version, the part of
-the config the stage uses, the seed, and the hashes of its inputs (file contents for
+of ``{stage, version, config, seed, inputs}``: the stage's name, its code version (derived
+from the source of every module it imports: ``stages.source.code_version``), the typed
+settings the stage receives, the seed, and the hashes of its inputs (file contents for
 logs, keys for upstream entries). Package versions and the git commit go into the
 entry's ``manifest.json``, not into the key.
 
@@ -34,7 +35,9 @@ import tempfile
 from collections.abc import Callable
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
+
+from ..hashing import sha256_file
 
 MANIFEST = "manifest.json"
 ENV_VAR = "RIRL_CACHE_DIR"
@@ -50,28 +53,6 @@ def stage_key(stage: str, version: str | int, config: Any, seed: int | None, inp
     parts = {"stage": stage, "version": str(version), "config": config, "seed": seed,
              "inputs": list(inputs)}
     return hashlib.sha256(canonical_json(parts).encode()).hexdigest()
-
-
-def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while True:
-            b = fh.read(block)
-            if not b:
-                return h.hexdigest()
-            h.update(b)
-
-
-def code_version(prefix: str, modules: tuple[str, ...]) -> str:
-    """A stage version that changes whenever the code computing the stage does:
-    ``prefix-`` and a hash of the source of ``robust_irl_cli.<module>`` for each module, so a
-    changed algorithm is recomputed rather than answered from the cache."""
-    import importlib
-
-    h = hashlib.sha256()
-    for name in modules:
-        h.update(Path(importlib.import_module(f"robust_irl_cli.{name}").__file__).read_bytes())
-    return f"{prefix}-{h.hexdigest()[:16]}"
 
 
 def default_root() -> Path:
@@ -128,6 +109,18 @@ def _alive(pid: int) -> bool:
 
 def _stderr_warning(message: str) -> None:
     print(f"rirl: warning: {message}", file=sys.stderr, flush=True)
+
+
+class CacheEntry(NamedTuple):
+    """An entry of the cache.
+
+    Attributes:
+        path: the entry's directory (its files and ``manifest.json``).
+        hit: True when it was found in the cache, False when it was computed now.
+    """
+
+    path: Path
+    hit: bool
 
 
 class Cache:
@@ -231,6 +224,18 @@ class Cache:
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+
+    def get_or_build(self, stage: str, key: str, build: Callable[[Path], None], *,
+                     version: str, config: Any, seed: int | None, inputs: list[str],
+                     force: bool = False) -> CacheEntry:
+        """The entry ``key`` of ``stage``: looked up, or (missing, damaged or ``force``) built
+        with ``build(tmpdir)`` and published. When another process publishes the same entry
+        first, its copy is the one returned (they are the same computation)."""
+        if not force and (found := self.lookup(stage, key)) is not None:
+            return CacheEntry(found, True)
+        path = self.put(stage, key, build, version=version, config=config, seed=seed,
+                        inputs=inputs, force=force)
+        return CacheEntry(path, False)
 
     def copy_out(self, path: str | Path, out: str | Path) -> Path:
         """Copy an entry's files (manifest included) into directory ``out``."""

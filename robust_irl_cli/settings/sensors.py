@@ -1,9 +1,4 @@
-"""Config sections of the sensor logs: ``sound``, ``range``, ``simulate``, ``topics``, ``ingest``.
-
-They are fields of ``Config`` (``robust_irl_cli/config.py``); every key can be set from
-the YAML file or with ``--set section.key=value``. This module imports only the schema
-helpers, so ``config.py`` can import it without a cycle.
-"""
+"""The sensor config sections: ``sound`` (the microphone) and ``range`` (the range finder)."""
 
 from __future__ import annotations
 
@@ -11,7 +6,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from ..errors import ConfigError
-from ..schema import spec
+from .schema import spec
 
 
 @dataclass(frozen=True)
@@ -110,65 +105,3 @@ class RangeConfig:
         p = f"{path}." if path else ""
         if self.scan_range_min >= self.scan_range_max:
             raise ConfigError(f"{p}scan_range_min: must be < scan_range_max")
-
-
-@dataclass(frozen=True)
-class SimulateConfig:
-    """``rirl simulate``: the expert's run. Time starts at ``start_time`` (a fixed
-    origin, never the wall clock) and epoch ``i`` spans ``[t_i, t_i + epoch_seconds)``."""
-
-    epochs: int = spec(400, help="decision epochs in the run", min=1)
-    epoch_seconds: float = spec(2.0, help="duration D of a decision epoch in seconds", min_exclusive=0)
-    policy: Literal["optimal", "soft"] = spec(
-        "optimal",
-        help="optimal: greedy in Q* under the true reward; soft: pi(a|s) ~ exp(Q*(s,a)/temperature)",
-    )
-    temperature: float = spec(0.5, help="soft policy temperature", min_exclusive=0)
-    start_state: str = spec("", help="first state's name; empty: drawn from the start distribution")
-    seed: int = spec(0, help="default seed (--seed overrides)", min=0)
-    start_time: float = spec(
-        1_700_000_000.0, help="log time of epoch 0 in seconds since the Unix epoch", min=0
-    )
-    frame_id: str = spec("map", help="frame_id of the ROS messages")
-
-
-@dataclass(frozen=True)
-class TopicsConfig:
-    """Topic names; the defaults match the simulator. Ingest reads each topic only if
-    its message type is one it understands (checked against the log's schema)."""
-
-    sound: str = spec("/rirl/sound_intensity", help="std_msgs/msg/Float32 intensity samples")
-    audio: str = spec("/rirl/audio", help="raw audio: audio_common_msgs AudioStamped or AudioData(Stamped)")
-    audio_info: str = spec(
-        "/rirl/audio_info", help="audio_common_msgs/msg/AudioInfo for ros-drivers' raw AudioData"
-    )
-    range: str = spec("/rirl/range_sighting", help="geometry_msgs/msg/PointStamped sightings")
-    scan: str = spec("/scan", help="sensor_msgs/msg/LaserScan")
-    ground_truth: str = spec("/rirl/ground_truth", help="JSON ground truth, one message per epoch")
-
-
-@dataclass(frozen=True)
-class IngestConfig:
-    """``rirl ingest``: cutting the run into epochs and windows, and what to read.
-
-    Epoch 0 starts at: the ground truth's first epoch if the log has one, else the
-    earliest message of the sensor topics used (``start: auto``); ``start_time``
-    (seconds) overrides both. Epoch ``i`` covers ``[t0 + i D, t0 + (i+1) D)``.
-    """
-
-    epoch_seconds: float | None = spec(
-        None, help="epoch duration D in seconds; empty: the log's own (a simulated log records it "
-        "in its rirl metadata), else simulate.epoch_seconds", min_exclusive=0
-    )
-    window: int = spec(40, help="epochs per learning window (H)", min=1)
-    start: Literal["auto", "ground_truth", "first_message"] = spec(
-        "auto", help="where epoch 0 starts (see above)"
-    )
-    start_time: float | None = spec(None, help="epoch 0's start in seconds (overrides start)")
-    min_samples: int = spec(8, help="fewest sound samples an epoch needs for a fit", min=4)
-    sound_source: Literal["auto", "intensity", "audio"] = spec(
-        "auto", help="auto: the Float32 intensity topic if the log has it, else raw audio"
-    )
-    range_source: Literal["auto", "sightings", "scan", "none"] = spec(
-        "auto", help="auto: PointStamped sightings if present, else LaserScan, else none"
-    )

@@ -31,10 +31,10 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from .domains import Domain
-from .domains.grid import shortest_path
-from .mdp import TabularMDP
-from .planning import check_initial
+from ..core.mdp import TabularMDP
+from ..core.planning import check_initial
+from .base import Domain
+from .grid import shortest_path
 
 # (d_row, d_col) for headings N, E, S, W: the patrol domain's state s = 4 j + h.
 _STEP = ((-1, 0), (0, 1), (1, 0), (0, -1))

@@ -7,24 +7,14 @@ Paths in the ``run`` section are relative to the config file's directory.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import UserError
-from .schema import spec
+from ..errors import UserError
 
 if TYPE_CHECKING:  # config imports this module for RunConfig
+    from ..settings import Config
     from .cache import Cache
-    from .config import Config
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """``run``: what ``rirl run`` learns from and where it reports."""
-
-    logs: tuple[str, ...] = spec((), help="MCAP logs to learn from (relative to the config file)")
-    out: str = spec("", help="report directory (relative to the config file; default runs/<domain>)")
 
 
 def resolve(config_path: Path, value: str) -> Path:
@@ -39,7 +29,7 @@ def run(config_path: Path, cfg: Config, cache: Cache, *, out: Path | None = None
         force: bool = False, fmt: str = "png", say: Callable[[str], None] = lambda m: None,
         progress=None) -> dict:
     """Ingest, learn and report; returns the report summary plus the learn results."""
-    from .learn_stage import learn
+    from .learn import learn
     from .report import write_report
 
     if not cfg.run.logs:

@@ -54,7 +54,7 @@ class AttackConfig:
     )
 
     def check(self, path: str) -> None:
-        from .errors import ConfigError
+        from ..errors import ConfigError
 
         p = f"{path}." if path else ""
         for m in self.methods:

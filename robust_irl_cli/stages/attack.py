@@ -38,18 +38,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import attack
-from .cache import Cache, code_version, stage_key
-from .config import Config
-from .domains import Domain, build_domain
-from .errors import UserError
-from .planning import policy_matrix
-from .schema import to_mapping
+from ..core.planning import policy_matrix
+from ..domains import Domain, build_domain
+from ..domains import penetration as attack
+from ..errors import UserError
+from ..settings import Config
+from ..settings.schema import to_mapping
+from .cache import Cache, stage_key
+from .source import code_version
 
 STAGE = "attack"
-VERSION = code_version("1", ("attack", "attack_stage", "learn_stage", "learning", "em", "estep",
-                             "estep_kernels", "gibbs", "ffbs", "maxent", "planning", "baselines",
-                             "observation", "sound"))
 OUTCOMES = ("success", "seen", "out_of_time")
 LEARNED = ("robust", "mlt", "viterbi")
 
@@ -97,11 +95,11 @@ def config_part(cfg: Config, method: str) -> dict:
 
 def _model_policy(method: str, cfg: Config, domain: Domain, entry: Path, cache: Cache,
                   observe: int) -> tuple[np.ndarray, dict]:
-    from .logs.simulate import expert_policy
+    from ..logs.simulate import expert_policy
 
     if method == "oracle":
         return expert_policy(domain, cfg), {}
-    from .learn_stage import learn
+    from .learn import learn
 
     [(result, where, _)] = learn(entry, cfg, [method], cache, epochs=observe)
     with np.load(where / "policy.npz", allow_pickle=False) as z:
@@ -116,7 +114,7 @@ def _model_policy(method: str, cfg: Config, domain: Domain, entry: Path, cache: 
 
 def _entry_key(cfg: Config, method: str, seed: int, run: int) -> tuple[str, dict]:
     part = config_part(cfg, method)
-    return stage_key(STAGE, VERSION, part, run_seed(seed, run), []), part
+    return stage_key(STAGE, code_version(__name__), part, run_seed(seed, run), []), part
 
 
 def attack_run(cfg: Config, run: int, seed: int, methods: list[str], cache: Cache,
@@ -124,18 +122,17 @@ def attack_run(cfg: Config, run: int, seed: int, methods: list[str], cache: Cach
     """Outcomes of one run for each method (cached per run and method)."""
     domain = build_domain(cfg.domain)
     keys = {m: _entry_key(cfg, m, seed, run) for m in methods}
+    found = {m: None if force else cache.lookup(STAGE, key) for m, (key, _) in keys.items()}
+    todo = [m for m in methods if found[m] is None]
+    computed = _compute(cfg, domain, run, seed, todo, cache) if todo else {}
     out = {}
-    for m, (key, _) in keys.items():
-        hit = None if force else cache.lookup(STAGE, key)
-        if hit is not None:
-            out[m] = {**json.loads((hit / "run.json").read_text()), "cache_hit": True}
-    todo = [m for m in methods if m not in out]
-    if todo:
-        for m, rec in _compute(cfg, domain, run, seed, todo, cache).items():
-            key, part = keys[m]
-            entry = cache.put(STAGE, key, lambda tmp, r=rec: _write(tmp, r), version=VERSION,
-                              config=part, seed=run_seed(seed, run), inputs=[], force=force)
-            out[m] = {**json.loads((entry / "run.json").read_text()), "cache_hit": False}
+    for m in methods:
+        key, part = keys[m]
+        record = computed.get(m)  # simulate-ingest-learn is shared by a run's methods: done once
+        entry = cache.get_or_build(STAGE, key, lambda tmp, r=record: _write(tmp, r),
+                                   version=code_version(__name__), config=part,
+                                   seed=run_seed(seed, run), inputs=[], force=force and m in todo)
+        out[m] = {**json.loads((entry.path / "run.json").read_text()), "cache_hit": entry.hit}
     return [out[m] for m in methods]
 
 
@@ -145,9 +142,9 @@ def _write(tmp: Path, record: dict) -> None:
 
 def _compute(cfg: Config, domain: Domain, run: int, seed: int, methods: list[str],
              cache: Cache) -> dict[str, dict]:
-    from .learn_stage import epoch_log_emissions
-    from .logs.ingest import ingest_logs, load_ingest
-    from .logs.simulate import write_log
+    from ..logs.simulate import write_log
+    from .ingest import ingest_logs, load_ingest
+    from .learn import epoch_log_emissions
 
     tm = timing(cfg, domain)
     sim_seed = run_seed(seed, run)

@@ -14,8 +14,8 @@ from typing import Literal
 import numpy as np
 import scipy.optimize as opt
 
-from .mdp import TabularMDP
-from .planning import dual_and_gradient
+from ..core.mdp import TabularMDP
+from ..core.planning import dual_and_gradient
 
 Method = Literal["lbfgs", "expgrad"]
 

@@ -13,10 +13,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .domains import build_domain, greedy_route
-from .errors import UserError
-from .estep import smooth
-from .planning import value_iteration
+from ..core.planning import value_iteration
+from ..domains import build_domain, greedy_route
+from ..errors import UserError
+from ..inference.smoothing import smooth
 
 
 class PositionPosterior(NamedTuple):
@@ -37,9 +37,9 @@ class PositionPosterior(NamedTuple):
 
 def position_posterior(learn_entry: str | Path, max_windows: int = 3) -> PositionPosterior:
     """Recompute the smoothed position posterior of the first windows of a learn entry."""
-    from .config import config_from_mapping
-    from .learn_stage import learning_data
-    from .logs.ingest import load_ingest
+    from ..settings import config_from_mapping
+    from .ingest import load_ingest
+    from .learn import learning_data
 
     entry = Path(learn_entry)
     manifest = json.loads((entry / "manifest.json").read_text())

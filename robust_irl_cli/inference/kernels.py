@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from .mdp import TabularMDP
+from ..core.mdp import TabularMDP
 
 TINY = 1e-250
 CAP = 1e300

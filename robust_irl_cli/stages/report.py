@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .errors import UserError
+from ..errors import UserError
 
 GROUP = ["domain", "observation", "estep", "method", "noise"]
 METRICS = {"ile": "ile", "evd": "evd", "agreement": "policy_agreement"}
@@ -203,9 +203,9 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
     Returns a summary: the number of results and attack runs counted, skipped files,
     tables and plot paths.
     """
+    from ..plots import report_plots as rp
+    from ..plots import save_figure
     from .attack_report import collect_attacks, run_frame, success_table, success_vs_noise
-    from .plots import report_plots as rp
-    from .plots import save_figure
 
     paths = list(paths)
     results, skipped = collect_results(paths)
@@ -259,7 +259,7 @@ def _slug(name: str) -> str:
 def _posterior_figure(results: list[dict], domain: str):
     """The position posterior of a robust-IRL result at the median noise, if its cache entry
     (and that entry's ingest input) can be found."""
-    from .plots import report_plots as rp
+    from ..plots import report_plots as rp
     from .posterior import position_posterior
 
     runs = [r for r in results if r.get("domain") == domain and r["method"] == "robust"

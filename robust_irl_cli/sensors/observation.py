@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .domains import MOTION_KINDS, MOVED, STATIONARY, TURNED, Domain, motion_kinds  # noqa: F401
+from ..domains import MOTION_KINDS, MOVED, STATIONARY, TURNED, Domain, motion_kinds  # noqa: F401
 from .sound import expected_fit_params, log_likelihood_params, log_likelihood_samples
 
 

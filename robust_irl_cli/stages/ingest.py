@@ -3,8 +3,8 @@
 Python API:
 
 * :func:`ingest_logs(paths, config, cache=None, force=False, progress=None)` -> the cache
-  entry's directory (a hit when the logs' contents and the config part it uses are
-  unchanged; ``last_status()`` says which).
+  entry's directory (a hit when the logs' contents, the config part it uses and the code
+  it runs are unchanged; :func:`ingest_entry` returns a ``CacheEntry`` that says which).
 * :func:`load_ingest(path)` -> :class:`IngestResult` (the epochs table, each epoch's sound
   samples and sightings, the meta dict).
 
@@ -24,7 +24,7 @@ Artifacts (in the entry):
 * ``meta.json``: sources (path, sha256, size, health), topics used and their counts, what
   was skipped and why, cleaning counts, fits by outcome, the pooled noise estimate, the
   true reward if the log carries one, the domain config, listener, epoch duration, window.
-* ``manifest.json``: see :mod:`robust_irl_cli.cache`.
+* ``manifest.json``: see :mod:`robust_irl_cli.stages.cache`.
 """
 
 from __future__ import annotations
@@ -39,30 +39,21 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..cache import Cache, code_version, sha256_file, stage_key
-from ..config import Config
 from ..domains import build_domain
 from ..errors import UserError
-from ..schema import to_mapping
-from ..sound import pooled_noise_std
-from . import epochs as ep
-from .collect import LogCollector
-from .mcap_read import scan_log
+from ..hashing import sha256_file
+from ..logs import epochs as ep
+from ..logs.collect import LogCollector
+from ..logs.mcap_read import scan_log
+from ..sensors.sound import pooled_noise_std
+from ..settings import Config
+from ..settings.schema import to_mapping
+from .cache import Cache, CacheEntry, stage_key
+from .source import code_version
 
 STAGE = "ingest"
-# The code that computes an entry is part of its cache key (see cache.code_version).
-VERSION = code_version("2", ("sound", "rangefinder", "logs.ros2", "logs.mcap_read", "logs.collect",
-                             "logs.epochs", "logs.ingest"))
 NS = 1_000_000_000
 MAX_EPOCHS_PER_MESSAGE = 4  # more epochs than this per message read: the times are damaged
-_last_status = {"hit": False, "path": None}
-
-
-def last_status() -> dict:
-    """Whether the last :func:`ingest_logs` call was a cache hit, and its entry."""
-    return dict(_last_status)
-
-
 def epoch_seconds(cfg: Config) -> float | None:
     """The configured epoch duration (None: the log's own, else ``simulate.epoch_seconds``)."""
     return cfg.ingest.epoch_seconds
@@ -82,8 +73,18 @@ def config_part(cfg: Config) -> dict:
 
 
 def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None = None, *,
-                force: bool = False, progress: Callable[[str], None] | None = None, jobs: int = 1) -> Path:
-    """Ingest ``paths`` under ``config`` into the cache; returns the entry's directory.
+                force: bool = False, progress: Callable[[str], None] | None = None,
+                jobs: int = 1) -> Path:
+    """Ingest ``paths`` under ``config`` into the cache; returns the entry's directory
+    (``ingest_entry`` also says whether it was a cache hit)."""
+    return ingest_entry(paths, config, cache, force=force, progress=progress, jobs=jobs).path
+
+
+def ingest_entry(paths: Sequence[str | Path], config: Config, cache: Cache | None = None, *,
+                 force: bool = False, progress: Callable[[str], None] | None = None,
+                 jobs: int = 1) -> CacheEntry:
+    """Ingest ``paths`` under ``config`` into the cache; returns the entry and whether it was
+    found there.
 
     ``jobs > 1`` fits epochs and extracts LaserScan sightings in that many worker processes;
     the artifacts are byte-identical whatever ``jobs`` is (it is not part of the key)."""
@@ -93,17 +94,14 @@ def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None
     cache = cache or Cache()
     sources = []
     for p in paths:
-        from .mcap_read import check_file
+        from ..logs.mcap_read import check_file
 
         path = check_file(p)
         sources.append({"path": str(path), "sha256": sha256_file(path), "size": path.stat().st_size})
     part = config_part(config)
     inputs = [s["sha256"] for s in sources]
-    key = stage_key(STAGE, VERSION, part, None, inputs)
-    hit = None if force else cache.lookup(STAGE, key)
-    if hit is not None:
-        _last_status.update(hit=True, path=str(hit))
-        return hit
+    version = code_version(__name__)
+    key = stage_key(STAGE, version, part, None, inputs)
 
     def build(tmp: Path) -> None:
         if jobs > 1:
@@ -116,9 +114,8 @@ def ingest_logs(paths: Sequence[str | Path], config: Config, cache: Cache | None
         else:
             _run(sources, config, tmp, say)
 
-    entry = cache.put(STAGE, key, build, version=VERSION, config=part, seed=None, inputs=inputs, force=force)
-    _last_status.update(hit=False, path=str(entry))
-    return entry
+    return cache.get_or_build(STAGE, key, build, version=version, config=part, seed=None,
+                              inputs=inputs, force=force)
 
 
 def _damage_note(report) -> str:
@@ -130,7 +127,7 @@ def _damage_note(report) -> str:
 
 
 def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserError:
-    from .info import _decoder_for
+    from ..logs.info import _decoder_for
 
     have = set()
     for c in report.channels.values():
@@ -361,7 +358,7 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
     )
     pooled = pooled_noise_std(all_fits)
     meta = {
-        "stage": STAGE, "version": VERSION, "rirl_version": __version__,
+        "stage": STAGE, "version": code_version(__name__), "rirl_version": __version__,
         "sources": metas,
         "epochs": len(table), "windows": int(table.groupby(["log", "window"]).ngroups) if len(table) else 0,
         "epoch_seconds": durations[0], "window": cfg.ingest.window,

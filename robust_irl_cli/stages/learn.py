@@ -21,27 +21,24 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .cache import Cache, code_version, stage_key
-from .config import Config
-from .domains import Domain, build_domain
-from .errors import UserError
-from .learning import MethodOutcome, run_method, scores
-from .logs.ingest import IngestResult, ingest_logs, load_ingest
-from .observation import (
+from ..core.planning import soft_backup, value_iteration
+from ..domains import Domain, build_domain
+from ..errors import UserError
+from ..irl.methods import MethodOutcome, run_method, scores
+from ..sensors.observation import (
     in_view_fraction,
     range_emissions,
     sound_params_emissions,
     sound_samples_emissions,
     support_motions,
 )
-from .planning import soft_backup, value_iteration
-from .schema import to_mapping
+from ..settings import Config
+from ..settings.schema import to_mapping
+from .cache import Cache, stage_key
+from .ingest import IngestResult, ingest_logs, load_ingest
+from .source import code_version
 
 STAGE = "learn"
-# The code that computes a result is part of its cache key (see cache.code_version).
-VERSION = code_version("2", ("mdp", "planning", "maxent", "estep", "estep_kernels", "gibbs",
-                             "ffbs", "em", "baselines",
-                             "observation", "sound", "metrics", "learning", "learn_stage"))
 
 
 class LearningData(NamedTuple):
@@ -225,23 +222,21 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
         part = config_part(cfg, method)
         if epochs is not None:
             part["epochs_limit"] = int(epochs)
-        key = stage_key(STAGE, VERSION, part, cfg.learn.seed, [input_key])
-        hit = None if force else cache.lookup(STAGE, key)
-        if hit is not None:
-            out.append((json.loads((hit / "result.json").read_text()), hit, True))
-            continue
-        if data is None:
-            observation = cfg.learn.observation
-            data = learning_data(domain, ing, cfg, observation, epochs)
-        outcome = run_method(domain.mdp, data.log_emissions, method, cfg.learn, data.truth,
-                             progress=(lambda p, m=method: progress(m, p)) if progress else None)
-        result = _result(domain, cfg, ing, data, outcome, input_path)
-        entry = cache.put(STAGE, key,
-                          lambda tmp, d=data, o=outcome, r=result: _write(tmp, domain, cfg, d, o, r),
-                          version=VERSION, config=part, seed=cfg.learn.seed, inputs=[input_key],
-                          force=force)
+        version = code_version(__name__)
+        key = stage_key(STAGE, version, part, cfg.learn.seed, [input_key])
+
+        def build(tmp: Path, method: str = method) -> None:
+            nonlocal data
+            if data is None:
+                data = learning_data(domain, ing, cfg, cfg.learn.observation, epochs)
+            outcome = run_method(domain.mdp, data.log_emissions, method, cfg.learn, data.truth,
+                                 progress=(lambda p: progress(method, p)) if progress else None)
+            _write(tmp, domain, data, outcome, _result(domain, cfg, ing, data, outcome, input_path))
+
+        entry = cache.get_or_build(STAGE, key, build, version=version, config=part,
+                                   seed=cfg.learn.seed, inputs=[input_key], force=force)
         # another process may have published the entry first: report what the cache holds
-        out.append((json.loads((entry / "result.json").read_text()), entry, False))
+        out.append((json.loads((entry.path / "result.json").read_text()), entry.path, entry.hit))
     return out
 
 
@@ -301,14 +296,14 @@ def _json_float(x):
     return x if math.isfinite(x) else None
 
 
-def _write(tmp: Path, domain: Domain, cfg: Config, data: LearningData, outcome: MethodOutcome,
+def _write(tmp: Path, domain: Domain, data: LearningData, outcome: MethodOutcome,
            result: dict) -> None:
     # allow_nan=False: a non-finite number is flagged (``non_finite``) and written as null
     (tmp / "result.json").write_text(json.dumps(result, indent=2, sort_keys=True,
                                                 allow_nan=False) + "\n")
     greedy = value_iteration(domain.mdp, outcome.theta, domain.discount).policy
     soft = soft_backup(domain.mdp, outcome.theta, data.info["window_length"]).policy
-    from .logs.ingest import save_npz
+    from .ingest import save_npz
 
     arrays = {"greedy": greedy.astype(np.int64), "soft": soft,
               "theta": np.asarray(outcome.theta, dtype=np.float64)}

@@ -17,12 +17,12 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from ..core.mdp import TabularMDP
+from ..core.metrics import score
+from ..errors import UserError
+from ..settings import METHODS, LearnConfig  # noqa: F401  (re-exported)
 from . import baselines
 from .em import EMProgress, robust_irl
-from .errors import UserError
-from .learn_settings import METHODS, LearnConfig  # noqa: F401  (re-exported)
-from .mdp import TabularMDP
-from .metrics import score
 
 Method = Literal["robust", "mlt", "viterbi", "oracle"]
 

@@ -51,8 +51,8 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from .estep import check_initial, last_epoch_log_factor, policy_per_epoch, support_log_emissions
-from .mdp import TabularMDP
+from ..core.mdp import TabularMDP
+from .smoothing import check_initial, last_epoch_log_factor, policy_per_epoch, support_log_emissions
 
 Init = Literal["viterbi", "prior"]
 
@@ -268,12 +268,12 @@ def _initial_chain(mdp, model: _Model, policy, initial, init, rng) -> np.ndarray
     a_count = mdp.num_actions
     if isinstance(init, str):
         if init == "viterbi":
-            from .baselines import viterbi
+            from ..irl.baselines import viterbi
 
             path = viterbi(mdp, policy, model.log_e, initial)
             return path.states * a_count + path.actions
         if init == "prior":
-            from .rollout import sample_trajectories
+            from ..core.rollout import sample_trajectories
 
             pi = policy_per_epoch(mdp, policy, length)
             traj = sample_trajectories(mdp, np.ascontiguousarray(pi), w_count, rng,

@@ -16,7 +16,7 @@ import types
 import typing
 from typing import Any, Literal, Union, get_args, get_origin
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 
 def spec(default: Any = dataclasses.MISSING, *, help: str = "", **bounds: float) -> Any:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .attack import wilson_interval
+from ..domains.penetration import wilson_interval
 
 GROUP = ["domain", "observation", "setting", "noise", "method"]
 ORDER = {"oracle": 0, "robust": 1, "mlt": 2, "viterbi": 3, "random": 4}
@@ -91,7 +91,7 @@ def success_vs_noise(table: pd.DataFrame, domain: str, observation: str):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .plots.report_plots import NOISE_LABEL, STYLE, _log_x
+    from ..plots.report_plots import NOISE_LABEL, STYLE, _log_x
 
     t = table[(table["domain"] == domain) & (table["observation"] == observation)]
     if t.empty:

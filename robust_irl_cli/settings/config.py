@@ -1,0 +1,28 @@
+"""The whole configuration: one frozen record per section."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .attack import AttackConfig
+from .domain import DomainConfig
+from .learn import LearnConfig
+from .logs import IngestConfig, SimulateConfig, TopicsConfig
+from .run import RunConfig
+from .schema import spec
+from .sensors import RangeConfig, SoundConfig
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole rirl configuration."""
+
+    domain: DomainConfig = spec(help="the expert's MDP")
+    sound: SoundConfig = spec(help="the microphone: loudness, sampling, noise (logs/settings.py)")
+    range: RangeConfig = spec(help="the range finder: sightings or LaserScan (logs/settings.py)")
+    simulate: SimulateConfig = spec(help="rirl simulate: the expert's run")
+    topics: TopicsConfig = spec(help="topic names in the logs")
+    ingest: IngestConfig = spec(help="rirl ingest: epochs, windows, sources")
+    learn: LearnConfig = spec(help="rirl learn: methods, E-step, M-step, observation model")
+    run: RunConfig = spec(help="rirl run: the logs to learn from and the report directory")
+    attack: AttackConfig = spec(help="rirl attack: the penetration experiment (patrol domain)")
