@@ -1,7 +1,7 @@
 """Brute-force enumeration of all hidden chains on tiny MDPs (test helper).
 
 Enumerates every ``z = ((s_0,a_0), ..., (s_{L-1},a_{L-1}))`` and every final state
-``s_L`` and evaluates the joint of DESIGN.md directly with dense arrays, so it shares
+``s_L`` and evaluates the joint of docs/design.md directly with dense arrays, so it shares
 no code with the smoother.
 """
 

@@ -1,4 +1,4 @@
-"""How good a learned reward is, judged by the behaviour it induces (DESIGN.md, "Metrics").
+"""How good a learned reward is, judged by the behaviour it induces (docs/design.md, "Metrics").
 
 All metrics plan with the discounted infinite-horizon MDP: ``pi_L`` is the greedy
 optimal policy for the learned reward, and values are computed under the *true*

@@ -1,6 +1,6 @@
 """Planning in a known tabular MDP: discounted (evaluation) and soft finite-horizon (learning).
 
-Conventions (DESIGN.md, "The model"):
+Conventions (docs/design.md, "The model"):
 
 * Learning uses finite-horizon maximum causal entropy with horizon H:
   ``V_H = 0``, ``Q_i(s,a) = r(s,a) + sum_s' T(s'|s,a) V_{i+1}(s')``,

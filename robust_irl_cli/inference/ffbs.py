@@ -2,7 +2,7 @@
 
 Where the paper's sampler (``gibbs``) resamples one node ``z_i = (s_i, a_i)`` at a time,
 FFBS draws a whole window's chain at once, exactly from its posterior given the current
-policy (the joint of ``estep``, DESIGN.md). With ``alpha_i`` the normalised predictive
+policy (the joint of ``estep``, docs/design.md). With ``alpha_i`` the normalised predictive
 messages of ``estep.forward_messages``::
 
     z_{L-1}         ~ alpha_{L-1}(z) f_{L-1}(z),         f_{L-1}(s,a) = sum_s' T(s'|s,a) e_{L-1}(s,a,s')

@@ -1,6 +1,6 @@
 """The paper's Gibbs E-step (Algorithm 3): sample the hidden chain node by node.
 
-The chain ``z_i = (s_i, a_i)`` has the joint of ``estep`` (DESIGN.md). Node ``z_i``'s
+The chain ``z_i = (s_i, a_i)`` has the joint of ``estep`` (docs/design.md). Node ``z_i``'s
 full conditional depends only on its Markov blanket ``z_{i-1}, z_{i+1}`` and the
 emissions of epochs ``i-1`` and ``i``::
 

@@ -1,6 +1,6 @@
 """Exact E-step: forward-backward smoothing over the hidden chain ``z_i = (s_i, a_i)``.
 
-The model (DESIGN.md, "E-step: the hidden chain"), for one window of L epochs::
+The model (docs/design.md, "E-step: the hidden chain"), for one window of L epochs::
 
     P(z, o) = p0(s_0) pi_0(a_0|s_0)
               prod_{i<L-1} T(s_{i+1}|s_i,a_i) e_i(s_i,a_i,s_{i+1}) pi_{i+1}(a_{i+1}|s_{i+1})

@@ -1,4 +1,4 @@
-"""Baselines and oracles (DESIGN.md, "Baselines and oracles").
+"""Baselines and oracles (docs/design.md, "Baselines and oracles").
 
 * ``most_likely_trajectory``: the paper's baseline. Per epoch the ``(s, a)`` that
   maximises ``P(o_i | s, a) = sum_s' T(s'|s,a) e_i(s,a,s')``, ignoring the chain and

@@ -1,4 +1,4 @@
-"""Robust-IRL by expectation-maximisation over the hidden chain (DESIGN.md, "EM").
+"""Robust-IRL by expectation-maximisation over the hidden chain (docs/design.md, "EM").
 
 Parameters: reward weights ``theta (K,)`` and start distribution ``p0 (S,)``; the
 expert's policy is the soft-optimal ``pi_i = soft_backup(mdp, theta, L).policy``
@@ -19,7 +19,7 @@ matching the ridge of ``maxent_irl``, whose dual is a per-window mean).
   ``Qbar(theta) = (1/W) sum_w sum_i sum_{s,a} gamma^w_i(s,a) log pi_i(a|s; theta)``
   minus ``l2/2 |theta|^2``:
 
-  - ``mstep="maxent"`` (the paper's and DESIGN.md's, the default): the MaxEnt dual
+  - ``mstep="maxent"`` (the paper's and docs/design.md's, the default): the MaxEnt dual
     ``maxent_irl(target = mean_w sum_i E[phi], start_distribution = p0)``. With
     deterministic transitions ``log pi_i(a_i|s_i) = r(s_i,a_i) + V_{i+1}(s_{i+1}) - V_i(s_i)``
     telescopes, so ``Qbar = theta . target - p0 . V_0 = -dual``: the two M-steps are the

@@ -1,6 +1,6 @@
 """Observation models: per-epoch log-emissions ``log e_i(s, a, s')`` on the transition's support.
 
-An epoch's observation depends on the motion that happened in it, ``s -> s'`` (DESIGN.md,
+An epoch's observation depends on the motion that happened in it, ``s -> s'`` (docs/design.md,
 "E-step"): the sound follows the expert's continuous path from ``pos(s)`` to ``pos(s')``,
 and a range sighting sees it somewhere along that path. The action matters only through
 the motion, so emissions are computed per *distinct motion* and scattered onto the

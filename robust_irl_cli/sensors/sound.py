@@ -1,6 +1,6 @@
 """Sound sensor math: the intensity curve of one epoch, its fit, and emissions.
 
-Model (DESIGN.md, "Sound"). Within one decision epoch the source moves at
+Model (docs/design.md, "Sound"). Within one decision epoch the source moves at
 constant velocity from ``p0`` to ``p1``; with the normalised time
 ``tau = (t - t_i) / D`` in ``[0, 1)`` and the listener at ``q``::
 
