@@ -100,7 +100,8 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
     from robust_irl_cli.core.planning import soft_backup, value_iteration
     from robust_irl_cli.core.rollout import sample_trajectories
     from robust_irl_cli.domains import build_domain
-    from robust_irl_cli.irl.em import robust_irl
+    from robust_irl_cli.irl.fit import robust_irl
+    from robust_irl_cli.irl.options import FitOptions
     from robust_irl_cli.settings import load_config
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "patrol.yaml")
@@ -128,7 +129,8 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
                                  seed=seed)
             spent += gsec
             err = np.abs(res.feature_expectation - exact).max() / np.abs(exact).max()
-            print(f"  {name}, threshold {threshold:g}: {gsec:.3f} s, {res.sweeps} sweeps, "
+            steps = res.sweeps if sampler is gibbs_feature_expectations else res.draws
+            print(f"  {name}, threshold {threshold:g}: {gsec:.3f} s, {steps} sweeps, "
                   f"relative error {err:.2e}, exact is {gsec / exact_s:.0f}x faster", flush=True)
             if err <= 1e-2:
                 print(f"  -> {name} reached 1e-2 in {gsec:.3f} s: exact is "
@@ -137,14 +139,14 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
         else:
             print(f"  -> {name} never reached 1e-2 ({spent:.1f} s over all thresholds; final "
                   f"error {err:.2e}): exact is faster by more than {gsec / exact_s:.0f}x")
-    for mstep in ("maxent", "exact"):
+    for optimizer, mstep in (("em", "maxent"), ("em", "exact"), ("lbfgs", "exact")):
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # mstep="maxent" is not monotone here; reported below
-            fit = robust_irl(mdp, le, mstep=mstep, max_iter=200, tol=1e-3)
+            fit = robust_irl(mdp, le, FitOptions(optimizer=optimizer, mstep=mstep, max_iter=200))
         drops = int(np.sum(np.diff(fit.objective) < -1e-9 * np.abs(fit.objective[:-1])))
         total = time.perf_counter() - t0
-        print(f"  robust_irl (exact E-step, mstep={mstep}): {total:.2f} s, {fit.iterations} "
+        print(f"  robust_irl ({optimizer}, mstep={mstep}): {total:.2f} s, {fit.iterations} "
               f"iterations, converged {fit.converged}, phases "
               f"{ {k: round(v, 2) for k, v in fit.seconds.items()} }, "
               f"ILE {ile(mdp, dom.theta_true, fit.theta, dom.discount):.3g}, J {fit.objective[0]:.1f} -> "

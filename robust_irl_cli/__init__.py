@@ -6,9 +6,11 @@ The Python API, math first (pure functions over numpy arrays):
 * planning: ``value_iteration``, ``policy_evaluation``, ``soft_backup``, ``occupancy``,
   ``expected_features``.
 * ``maxent_irl``: the M-step (maximum causal entropy IRL).
-* E-step and EM: ``smooth`` (exact forward-backward), ``forward_messages``,
+* E-step: ``smooth`` (exact forward-backward), ``forward_messages``, ``prepare_emissions``,
   ``gibbs_feature_expectations`` (the paper's sampler), ``ffbs_feature_expectations``
-  (blocked forward-filter backward-sample), ``robust_irl``.
+  (blocked forward-filter backward-sample).
+* Robust-IRL: ``robust_irl(mdp, log_emissions, FitOptions(...))`` (L-BFGS on the marginal
+  likelihood, or EM).
 * ``metrics``: ``ile``, ``normalized_ile``, ``evd``, ``policy_agreement``, ``score``.
 * domains: ``load_config`` then ``build_domain(config.domain)``.
 * the attack (``attack``): ``plan_route``, ``exposure``, ``forward_filter``,
@@ -34,7 +36,7 @@ _EXPORTS = {
     "smooth": "inference.smoothing", "forward_messages": "inference.smoothing",
     "gibbs_feature_expectations": "inference.gibbs",
     "ffbs_feature_expectations": "inference.ffbs",
-    "robust_irl": "irl.em",
+    "robust_irl": "irl.fit", "FitOptions": "irl.options", "prepare_emissions": "inference.smoothing",
     "plan_route": "domains.penetration", "exposure": "domains.penetration",
     "forward_filter": "domains.penetration", "unseen_probability": "domains.penetration",
 }

@@ -15,12 +15,12 @@ from robust_irl_cli.inference.smoothing import expected_feature_counts, smooth, 
 from robust_irl_cli.irl.baselines import oracle
 from robust_irl_cli.irl.em import (
     ConvergenceMonitor,
-    EMSettings,
     LogLikelihoodDecreaseWarning,
     exact_mstep,
     expected_complete_log_likelihood,
-    robust_irl,
 )
+from robust_irl_cli.irl.fit import robust_irl
+from robust_irl_cli.irl.options import FitOptions
 from robust_irl_cli.irl.maxent import maxent_irl
 from robust_irl_cli.settings import config_from_mapping
 
@@ -87,8 +87,9 @@ def test_em_objective_never_decreases(seed, mstep, deterministic):
         warnings.simplefilter("error", LogLikelihoodDecreaseWarning)
         for l2, iters in ((1e-2, 25), (0.0, 10)):  # l2 = 0: theta may run off, keep it short
             seen = []
-            res = robust_irl(mdp, le, mstep=mstep, l2=l2, max_iter=iters, tol=1e-12,
-                             callback=seen.append, mstep_max_iter=100)
+            res = robust_irl(mdp, le, FitOptions(optimizer="em", mstep=mstep, l2=l2,
+                                                 max_iter=iters, tol=1e-12, mstep_max_iter=100),
+                             callback=seen.append)
             _assert_monotone(res.objective)
             assert res.objective[-1] > res.objective[0]
             penalty = np.array([3 * l2 / 2 * p.theta @ p.theta for p in seen])
@@ -116,7 +117,11 @@ def test_monitor_warns_on_a_drop_and_converges():
         quiet.report(1.0)
         quiet.report(0.0)
     with pytest.raises(ValueError):
-        EMSettings(estep="sampled")
+        FitOptions(estep="sampled")
+    with pytest.raises(ValueError, match="lbfgs"):
+        FitOptions(optimizer="lbfgs", estep="gibbs")
+    assert FitOptions(estep="gibbs").resolved_optimizer == "em"
+    assert FitOptions().resolved_optimizer == "lbfgs"
 
 
 def _corridor(length=6, windows=8, epochs=20, seed=0):
@@ -140,8 +145,8 @@ def test_informative_emissions_recover_the_oracle(mstep, estep):
     dom, traj, le = _corridor()
     orc = oracle(dom.mdp, traj.states, traj.actions)
     assert ile(dom.mdp, dom.theta_true, orc.theta, dom.discount) == 0.0
-    res = robust_irl(dom.mdp, le, mstep=mstep, estep=estep, max_iter=20, tol=1e-8,
-                     gibbs_threshold=1e-2)
+    res = robust_irl(dom.mdp, le, FitOptions(optimizer="em", mstep=mstep, estep=estep,
+                                             max_iter=20, tol=1e-8, gibbs_threshold=1e-2))
     assert ile(dom.mdp, dom.theta_true, res.theta, dom.discount) == 0.0
     np.testing.assert_allclose(res.feature_expectation, orc.target, rtol=1e-9)
     start = np.bincount(traj.states[:, 0], minlength=dom.mdp.num_states) / len(traj.states)
@@ -155,8 +160,9 @@ def test_restarts_seeding_and_callback():
     mdp = random_mdp(rng, 4, 2)
     le = rng.normal(scale=2.0, size=(2, 5, mdp.nnz))
     seen = []
-    a = robust_irl(mdp, le, mstep="exact", restarts=2, seed=7, max_iter=6, callback=seen.append)
-    b = robust_irl(mdp, le, mstep="exact", restarts=2, seed=7, max_iter=6)
+    options = FitOptions(optimizer="em", mstep="exact", restarts=2, seed=7, max_iter=6)
+    a = robust_irl(mdp, le, options, callback=seen.append)
+    b = robust_irl(mdp, le, options)
     np.testing.assert_array_equal(a.theta, b.theta)
     np.testing.assert_array_equal(a.objective, b.objective)
     assert a.restart_objectives.shape == (3,)
@@ -164,15 +170,16 @@ def test_restarts_seeding_and_callback():
     assert {p.restart for p in seen} == {0, 1, 2}
     assert [p.iteration for p in seen if p.restart == a.best_restart] == list(range(a.iterations + 1))
     assert a.policy.shape == (5, 4, 2) and set(a.seconds) == {"planning", "estep", "mstep", "total"}
-    with pytest.raises(ValueError, match="horizon"):
-        robust_irl(mdp, le, horizon=7)
+    with pytest.raises(ValueError, match="theta0"):
+        robust_irl(mdp, le, options, theta0=np.zeros(7))
 
 
 def test_gibbs_em_is_seeded():
     rng = np.random.default_rng(8)
     mdp = random_mdp(rng, 3, 2)
     le = rng.normal(scale=2.0, size=(2, 5, mdp.nnz))
-    runs = [robust_irl(mdp, le, estep="gibbs", seed=s, max_iter=3, gibbs_threshold=1e-2)
+    runs = [robust_irl(mdp, le, FitOptions(estep="gibbs", seed=s, max_iter=3,
+                                           gibbs_threshold=1e-2))
             for s in (4, 4, 5)]
     np.testing.assert_array_equal(runs[0].theta, runs[1].theta)
     np.testing.assert_array_equal(runs[0].feature_expectation, runs[1].feature_expectation)
@@ -186,7 +193,8 @@ def test_maxent_mstep_can_decrease_the_likelihood_with_stochastic_transitions():
     mdp = random_mdp(rng, 4, 2)
     le = rng.normal(scale=2.0, size=(3, 6, mdp.nnz))
     with pytest.warns(LogLikelihoodDecreaseWarning):
-        res = robust_irl(mdp, le, mstep="maxent", max_iter=3, tol=1e-12)
+        res = robust_irl(mdp, le, FitOptions(optimizer="em", mstep="maxent", max_iter=3,
+                                             tol=1e-12))
     assert res.objective[1] < res.objective[0]
-    exact = robust_irl(mdp, le, mstep="exact", max_iter=3, tol=1e-12)
+    exact = robust_irl(mdp, le, FitOptions(optimizer="em", mstep="exact", max_iter=3, tol=1e-12))
     assert exact.objective[1] >= exact.objective[0]

@@ -7,6 +7,7 @@ from brute_force import enumerate_posterior, random_mdp, random_policy
 from robust_irl_cli.core.planning import occupancy
 from robust_irl_cli.inference.smoothing import (
     expected_feature_counts,
+    forward_messages,
     log_likelihood,
     smooth,
     start_marginal,
@@ -32,15 +33,22 @@ def summation(request, monkeypatch):
     """Run a test with the probability-space path (emission factors stored for both passes,
     or recomputed in each), and with the log-space path with each way of summing over the
     support (small / large arrays)."""
-    import robust_irl_cli.inference.kernels as kernels
-    import robust_irl_cli.inference.smoothing as estep
+    from functools import partial
+    from types import SimpleNamespace
 
+    import robust_irl_cli.inference.kernels as kernels
+
+    implementation = "scaled"
     if request.param == "fast-streamed":
         monkeypatch.setattr(kernels, "STORE_BYTES", -1)
     elif request.param != "fast":
-        monkeypatch.setattr(estep, "_FAST", False)
+        implementation = "log"
         monkeypatch.setattr(kernels, "SMALL", 10**12 if request.param == "log-reduceat" else -1)
-    return request.param
+    return SimpleNamespace(
+        name=request.param,
+        smooth=partial(smooth, implementation=implementation),
+        log_likelihood=partial(log_likelihood, implementation=implementation),
+        forward_messages=partial(forward_messages, implementation=implementation))
 
 
 @pytest.mark.parametrize("seed,s,a,length,stationary", CASES)
@@ -50,12 +58,12 @@ def test_smooth_equals_brute_force(seed, s, a, length, stationary, summation):
     ss, aa, nn = mdp.support()
     support_form = dense[:, ss, aa, nn]
     for le in (dense, support_form):
-        post = smooth(mdp, policy, le, p0)
+        post = summation.smooth(mdp, policy, le, p0)
         np.testing.assert_allclose(post.marginals, marg, rtol=0, atol=1e-10)
         assert abs(post.log_likelihood - ll) < 1e-10
         np.testing.assert_allclose(post.transition_counts, trans[ss, aa, nn], atol=1e-10)
-        assert abs(log_likelihood(mdp, policy, le, p0) - ll) < 1e-10
-        lean = smooth(mdp, policy, le, p0, transition_counts=False)
+        assert abs(summation.log_likelihood(mdp, policy, le, p0) - ll) < 1e-10
+        lean = summation.smooth(mdp, policy, le, p0, transition_counts=False)
         assert lean.transition_counts is None
         np.testing.assert_allclose(lean.marginals, marg, rtol=0, atol=1e-10)
         assert abs(lean.log_likelihood - ll) < 1e-10
@@ -66,9 +74,9 @@ def test_batched_equals_per_window(summation):
     mdp = random_mdp(rng, 3, 2)
     policy = random_policy(rng, 3, 2, 4)
     les = rng.normal(size=(5, 4, mdp.nnz)) * 3
-    post = smooth(mdp, policy, les)
+    post = summation.smooth(mdp, policy, les)
     for w in range(5):
-        single = smooth(mdp, policy, les[w])
+        single = summation.smooth(mdp, policy, les[w])
         np.testing.assert_allclose(post.marginals[w], single.marginals, atol=1e-12)
         assert abs(post.log_likelihood[w] - single.log_likelihood) < 1e-10
         marg, ll, _, _, _ = enumerate_posterior(
@@ -182,7 +190,7 @@ def test_epoch_offsets_only_shift_the_log_likelihood(summation):
     policy = random_policy(rng, 4, 2, 6)
     le = rng.normal(scale=2.0, size=(3, 6, mdp.nnz))
     offsets = rng.uniform(-3000, 3000, size=(3, 6))
-    base, moved = smooth(mdp, policy, le), smooth(mdp, policy, le + offsets[..., None])
+    base, moved = summation.smooth(mdp, policy, le), summation.smooth(mdp, policy, le + offsets[..., None])
     np.testing.assert_allclose(moved.marginals, base.marginals, atol=1e-12)
     np.testing.assert_allclose(moved.transition_counts, base.transition_counts, atol=1e-12)
     np.testing.assert_allclose(moved.log_likelihood, base.log_likelihood + offsets.sum(axis=1),
@@ -236,7 +244,7 @@ def test_unreachable_state_with_huge_emissions_caps_backward_messages(summation)
     policy = random_policy(rng, 3, 2, length)
     le = rng.normal(size=(length, mdp.nnz))
     le[:, mdp.support()[0] == 0] = 500.0
-    post = smooth(mdp, policy, le)
+    post = summation.smooth(mdp, policy, le)
     marg, ll, trans, _, _ = enumerate_posterior(mdp, policy, _dense(mdp, le), mdp.initial)
     np.testing.assert_allclose(post.marginals, marg, atol=1e-10)
     assert abs(post.log_likelihood - ll) < 1e-10 * abs(ll)
@@ -247,18 +255,17 @@ def test_unreachable_state_with_huge_emissions_caps_backward_messages(summation)
 def test_forward_messages_are_predictive_marginals(summation):
     """``alpha_i = P(z_i | o_0..o_{i-1})``: the last marginal of the window cut after epoch
     i with epoch i unobserved; and the log-likelihood is ``smooth``'s."""
-    from robust_irl_cli.inference.smoothing import forward_messages
 
     rng = np.random.default_rng(12)
     mdp = random_mdp(rng, 3, 2)
     length = 5
     policy = random_policy(rng, 3, 2, length)
     le = rng.normal(scale=2.0, size=(2, length, mdp.nnz))
-    alpha, ll = forward_messages(mdp, policy, le)
+    alpha, ll = summation.forward_messages(mdp, policy, le)
     assert alpha.shape == (2, length, 3, 2)
-    np.testing.assert_allclose(ll, smooth(mdp, policy, le).log_likelihood, rtol=1e-12)
+    np.testing.assert_allclose(ll, summation.smooth(mdp, policy, le).log_likelihood, rtol=1e-12)
     for i in range(length):
         cut = le[:, : i + 1].copy()
         cut[:, i] = 0.0
-        np.testing.assert_allclose(alpha[:, i], smooth(mdp, policy[: i + 1], cut).marginals[:, i],
+        np.testing.assert_allclose(alpha[:, i], summation.smooth(mdp, policy[: i + 1], cut).marginals[:, i],
                                    atol=1e-12)

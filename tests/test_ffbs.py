@@ -65,7 +65,7 @@ def test_agrees_with_exact_within_monte_carlo_error():
     exact = expected_feature_counts(mdp, post)
     res = ffbs_feature_expectations(mdp, policy, le, threshold=2e-5, seed=1)
     assert res.converged
-    trace = res.sweep_features
+    trace = res.draw_features
     se = trace.std(axis=0, ddof=1) / np.sqrt(len(trace))  # i.i.d. draws
     assert np.all(np.abs(res.feature_expectation - exact) <= 3 * se + 1e-12), (
         res.feature_expectation, exact, se)
@@ -84,10 +84,10 @@ def test_same_seed_same_result_and_seed_matters():
     a = ffbs_feature_expectations(mdp, policy, le, threshold=1e-3, seed=5)
     b = ffbs_feature_expectations(mdp, policy, le, threshold=1e-3, seed=5)
     c = ffbs_feature_expectations(mdp, policy, le, threshold=1e-3, seed=6)
-    np.testing.assert_array_equal(a.sweep_features, b.sweep_features)
+    np.testing.assert_array_equal(a.draw_features, b.draw_features)
     np.testing.assert_array_equal(a.marginals, b.marginals)
-    assert a.sweeps == b.sweeps
-    assert not np.array_equal(a.sweep_features[:20], c.sweep_features[:20])
+    assert a.draws == b.draws
+    assert not np.array_equal(a.draw_features[:20], c.draw_features[:20])
 
 
 def test_stopping_rule_and_cap():
@@ -96,13 +96,13 @@ def test_stopping_rule_and_cap():
         moves = []
         res = ffbs_feature_expectations(mdp, policy, le, threshold=1e-3, seed=0, patience=4,
                                         batch=batch, callback=lambda sweep, d, m=moves: m.append(d))
-        assert res.converged and res.sweeps == len(res.sweep_features) == len(moves) + 1
+        assert res.converged and res.draws == len(res.draw_features) == len(moves) + 1
         assert all(d < 1e-3 for d in moves[-4:]) and not moves[-5] < 1e-3
-        np.testing.assert_allclose(res.feature_expectation, res.sweep_features.mean(axis=0),
+        np.testing.assert_allclose(res.feature_expectation, res.draw_features.mean(axis=0),
                                    atol=1e-10)
     capped = ffbs_feature_expectations(mdp, policy, le, threshold=1e-9, seed=0, max_sweeps=30,
                                        batch=8)
-    assert not capped.converged and capped.sweeps == 30 == len(capped.sweep_features)
+    assert not capped.converged and capped.draws == 30 == len(capped.draw_features)
 
 
 def test_huge_epoch_offsets_do_not_change_the_draws():
@@ -119,15 +119,17 @@ def test_em_with_the_ffbs_estep():
     """``robust_irl(estep="ffbs")``: its E-step estimates the exact feature expectations
     (within Monte Carlo error), and EM runs on it."""
     from robust_irl_cli.core.planning import soft_backup
-    from robust_irl_cli.irl.em import robust_irl
+    from robust_irl_cli.irl.fit import robust_irl
+    from robust_irl_cli.irl.options import FitOptions
 
     mdp, _, le = _problem(5, length=6, windows=4)
-    first = robust_irl(mdp, le, estep="ffbs", max_iter=0, gibbs_threshold=1e-4, seed=2)
+    first = robust_irl(mdp, le, FitOptions(estep="ffbs", max_iter=0, gibbs_threshold=1e-4,
+                                            seed=2))
     policy = soft_backup(mdp, np.zeros(mdp.num_features), 6).policy
     exact = expected_feature_counts(mdp, smooth(mdp, policy, le))
     res = ffbs_feature_expectations(mdp, policy, le, threshold=1e-4)
-    se = res.sweep_features.std(axis=0, ddof=1) / np.sqrt(len(res.sweep_features))
+    se = res.draw_features.std(axis=0, ddof=1) / np.sqrt(len(res.draw_features))
     assert np.all(np.abs(first.feature_expectation - exact) <= 4 * se)
-    fit = robust_irl(mdp, le, estep="ffbs", max_iter=5, gibbs_threshold=1e-3, seed=2)
+    fit = robust_irl(mdp, le, FitOptions(estep="ffbs", max_iter=5, gibbs_threshold=1e-3, seed=2))
     assert fit.iterations == 5 and np.all(np.isfinite(fit.theta))
     assert np.all(np.isfinite(fit.log_likelihood))

@@ -35,8 +35,32 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.mdp import TabularMDP
-from .gibbs import GibbsResult, RunningAverage
+from .gibbs import RunningAverage
 from .smoothing import forward_messages, last_epoch_log_factor, support_log_emissions
+
+
+class FFBSResult(NamedTuple):
+    """Outcome of ``ffbs_feature_expectations``: Monte Carlo estimates from i.i.d. exact
+    draws of whole windows from ``P(z | o)``.
+
+    Attributes:
+        feature_expectation: the mean of ``mean_w sum_i phi`` over the draws, ``(K,)``
+            (estimates ``smoothing.expected_feature_counts``).
+        draws: draws made per window (one "sweep" of the stopping rule each).
+        converged: whether the stopping rule fired before ``max_sweeps``.
+        marginals: empirical ``P(s_i=s, a_i=a | o)`` over the draws, ``(W, L, S, A)``
+            (``(L, S, A)`` for one window).
+        draw_features: ``mean_w sum_i phi`` of every draw, ``(T, K)``, i.i.d.
+        states, actions: the last draw, ``(W, L)`` int (``(L,)`` for one window).
+    """
+
+    feature_expectation: np.ndarray
+    draws: int
+    converged: bool
+    marginals: np.ndarray
+    draw_features: np.ndarray
+    states: np.ndarray
+    actions: np.ndarray
 
 
 class _Sampler(NamedTuple):
@@ -139,7 +163,7 @@ def ffbs_feature_expectations(
     patience: int = 5,
     batch: int = 32,
     callback: Callable[[int, float], None] | None = None,
-) -> GibbsResult:
+) -> FFBSResult:
     """Monte Carlo feature expectations of the hidden chain from exact FFBS draws.
 
     Args:
@@ -151,7 +175,7 @@ def ffbs_feature_expectations(
         batch: sweeps drawn per vectorised batch (changes which random numbers a sweep
             uses, not the estimator).
     Returns:
-        ``gibbs.GibbsResult``; ``sweep_features`` are i.i.d., ``states, actions`` the last draw.
+        ``FFBSResult``.
     """
     if threshold <= 0:
         raise ValueError(f"threshold: must be > 0, got {threshold}")
@@ -180,12 +204,12 @@ def ffbs_feature_expectations(
     counts /= len(avg.trace)
     marginals = counts.reshape(w_count, length, mdp.num_states, a_count)
     last = z[:, -1]
-    return GibbsResult(
+    return FFBSResult(
         feature_expectation=avg.mean,
-        sweeps=sweep,
+        draws=sweep,
         converged=avg.converged,
         marginals=marginals if batched else marginals[0],
-        sweep_features=np.array(avg.trace),
+        draw_features=np.array(avg.trace),
         states=last // a_count if batched else last[0] // a_count,
         actions=last % a_count if batched else last[0] % a_count,
     )

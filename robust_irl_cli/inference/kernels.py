@@ -40,7 +40,7 @@ TINY = 1e-250
 CAP = 1e300
 
 
-def _log(x: np.ndarray) -> np.ndarray:
+def log_nonneg(x: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore"):
         return np.log(x)
 
@@ -276,7 +276,7 @@ def row_logsumexp(sup: Support, values: np.ndarray) -> np.ndarray:
     m[~np.isfinite(m)] = 0.0
     x = flat - np.repeat(m, sup.row_len, axis=1)
     np.exp(x, out=x)
-    return (_log(_sum_rows(sup, x)) + m).reshape(values.shape[:-1] + (len(sup.row_len),))
+    return (log_nonneg(_sum_rows(sup, x)) + m).reshape(values.shape[:-1] + (len(sup.row_len),))
 
 
 def _impossible(windows: np.ndarray, bad: np.ndarray, epoch: int, where: str = "") -> None:
@@ -315,7 +315,7 @@ def log_forward(sup: Support, le, log_pi, log_p0, windows, store: bool = True):
         pred = _sum_next(sup, terms)  # (W, S): mass arriving in s'
         c = pred.sum(axis=1)  # pi_{i+1}(.|s') sums to 1
         _impossible(windows, np.flatnonzero(~(c > 0)), i + 1)
-        log_pred = _log(pred) - np.log(c)[:, None]
+        log_pred = log_nonneg(pred) - np.log(c)[:, None]
         log_alpha = (log_pred[:, :, None] + log_pi[i + 1][None]).reshape(w_count, sa)
         loglik += np.log(c) + shift[:, 0]
     if store:
@@ -386,4 +386,4 @@ def _logsumexp_last(x: np.ndarray) -> np.ndarray:
     total = np.zeros_like(m)
     for k in range(x.shape[-1]):
         total += np.exp(x[..., k] - m)
-    return _log(total) + m
+    return log_nonneg(total) + m

@@ -34,7 +34,8 @@ factors O(L * nnz) when they are kept (at most ``STORE_BYTES`` for all windows).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -42,12 +43,14 @@ from ..core.mdp import TabularMDP
 from ..core.planning import check_initial
 from . import kernels
 
-__all__ = ["Posterior", "check_initial", "expected_feature_counts", "forward_messages",
+__all__ = ["Emissions", "Posterior", "prepare_emissions", "check_initial", "expected_feature_counts", "forward_messages",
            "last_epoch_log_factor", "log_likelihood", "policy_per_epoch", "smooth",
            "start_marginal", "support_log_emissions"]
 
-# False: every window through the log-space path (the reference; tests compare the two)
-_FAST = True
+Implementation = Literal["scaled", "log"]
+"""How the messages are computed: ``"scaled"`` (the default) in probability space with
+per-epoch shifts, redoing in log space only the windows it cannot vouch for; ``"log"``
+every window in log space (the reference the tests compare against; slower)."""
 
 
 class Posterior(NamedTuple):
@@ -69,7 +72,36 @@ class Posterior(NamedTuple):
 
     marginals: np.ndarray
     log_likelihood: np.ndarray | float
-    transition_counts: np.ndarray
+    transition_counts: np.ndarray | None
+
+
+class Emissions(NamedTuple):
+    """Log-emissions checked once, with the probability-space factors of every epoch, for
+    many E-steps under different policies (a fit). Pass it wherever ``log_emissions`` goes.
+
+    Attributes:
+        log_e: ``(W, L, nnz)`` support form.
+        batched: whether the input had a window axis.
+        shift: ``(W, L)`` each epoch's maximum (``kernels.epoch_shifts``).
+        factors: ``(L, W, nnz)`` ``T exp(log_e - shift)`` per epoch, or None when larger
+            than ``kernels.STORE_BYTES`` (then computed in each pass).
+        blocks: the block-diagonal work matrices (``kernels.blocks``).
+    """
+
+    log_e: np.ndarray
+    batched: bool
+    shift: np.ndarray
+    factors: np.ndarray | None
+    blocks: kernels.Blocks
+
+
+def prepare_emissions(mdp: TabularMDP, log_emissions: np.ndarray | Emissions) -> Emissions:
+    """``log_emissions`` (any form ``smooth`` takes) checked and factored once."""
+    if isinstance(log_emissions, Emissions):
+        return log_emissions
+    le, batched = support_log_emissions(mdp, log_emissions)
+    b, shift = kernels.blocks(mdp, le.shape[0]), kernels.epoch_shifts(le)
+    return Emissions(le, batched, shift, kernels.factors(b, le, shift), b)
 
 
 class _Prepared(NamedTuple):
@@ -79,11 +111,29 @@ class _Prepared(NamedTuple):
     pi: np.ndarray  # (L, S, A), rows summing to 1 (a broadcast view if stationary)
     p0: np.ndarray  # (S,), summing to 1
     batched: bool
+    emissions: Emissions | None  # prepared factors, if the caller passed them
 
 
-def _log(x: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore"):
-        return np.log(x)
+def _scaled_then_log(
+    w_count: int,
+    implementation: Implementation,
+    scaled: Callable[[], tuple[np.ndarray, np.ndarray]],
+    in_log_space: Callable[[np.ndarray], np.ndarray],
+) -> np.ndarray:
+    """The one driver of the E-step's passes: ``scaled()`` returns ``(log P(o) (W,), ok (W,))``
+    for all windows; each window it cannot vouch for (``ok`` False), or every window when
+    ``implementation == "log"``, is redone by ``in_log_space(redo)``, which writes its
+    outputs for the windows ``redo`` and returns their ``log P(o)``. Returns ``(W,)``."""
+    if implementation not in ("scaled", "log"):
+        raise ValueError(f"implementation: expected 'scaled' or 'log', got {implementation!r}")
+    if implementation == "scaled":
+        loglik, ok = scaled()
+    else:
+        loglik, ok = np.zeros(w_count), np.zeros(w_count, dtype=bool)
+    redo = np.flatnonzero(~ok)
+    if redo.size:
+        loglik[redo] = in_log_space(redo)
+    return loglik
 
 
 def support_log_emissions(mdp: TabularMDP, log_emissions: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -135,7 +185,11 @@ def policy_per_epoch(mdp: TabularMDP, policy: np.ndarray, length: int) -> np.nda
 
 
 def _prepare(mdp, policy, log_emissions, initial) -> _Prepared:
-    le, batched = support_log_emissions(mdp, log_emissions)
+    prepared = log_emissions if isinstance(log_emissions, Emissions) else None
+    if prepared is not None:
+        le, batched = prepared.log_e, prepared.batched
+    else:
+        le, batched = support_log_emissions(mdp, log_emissions)
     pi = policy_per_epoch(mdp, policy, le.shape[1])
     p0 = check_initial(mdp, initial)
     # exact distributions (inputs are checked to 1e-8), so forward normalisers are plain sums
@@ -143,14 +197,24 @@ def _prepare(mdp, policy, log_emissions, initial) -> _Prepared:
         pi = np.broadcast_to(pi[0] / pi[0].sum(axis=-1, keepdims=True), pi.shape)
     else:
         pi = pi / pi.sum(axis=-1, keepdims=True)
-    return _Prepared(le, pi, p0 / p0.sum(), batched)
+    return _Prepared(le, pi, p0 / p0.sum(), batched, prepared)
+
+
+def _scaled_inputs(mdp: TabularMDP, prep: _Prepared) -> tuple:
+    """``(blocks, shift, factors)`` of the probability-space path: the prepared ones, or
+    computed now."""
+    if prep.emissions is not None:
+        e = prep.emissions
+        return e.blocks, e.shift, e.factors
+    b, shift = kernels.blocks(mdp, prep.log_e.shape[0]), kernels.epoch_shifts(prep.log_e)
+    return b, shift, kernels.factors(b, prep.log_e, shift)
 
 
 def _log_inputs(prep: _Prepared) -> tuple[np.ndarray, np.ndarray]:
     """``(log pi (L, S, A), log p0 (S,))`` for the log-space path."""
     if prep.pi.strides[0] == 0:
-        return np.broadcast_to(_log(prep.pi[0]), prep.pi.shape), _log(prep.p0)
-    return _log(prep.pi), _log(prep.p0)
+        return np.broadcast_to(kernels.log_nonneg(prep.pi[0]), prep.pi.shape), kernels.log_nonneg(prep.p0)
+    return kernels.log_nonneg(prep.pi), kernels.log_nonneg(prep.p0)
 
 
 def last_epoch_log_factor(mdp: TabularMDP, log_e_last: np.ndarray) -> np.ndarray:
@@ -167,6 +231,7 @@ def smooth(
     initial: np.ndarray | None = None,
     *,
     transition_counts: bool = True,
+    implementation: Implementation = "scaled",
 ) -> Posterior:
     """Exact posterior marginals and log-likelihood of the hidden chain (forward-backward).
 
@@ -178,6 +243,7 @@ def smooth(
         initial: ``p0 (S,)``; defaults to ``mdp.initial``.
         transition_counts: also compute ``Posterior.transition_counts`` (else None; it
             costs about a third more time).
+        implementation: ``"scaled"`` or ``"log"`` (see ``Implementation``).
     Returns:
         ``Posterior`` (batched if the input was batched).
 
@@ -195,22 +261,23 @@ def smooth(
     s_count, a_count = mdp.num_states, mdp.num_actions
     marg = np.empty((w_count, length, s_count * a_count))
     counts = np.zeros((w_count, nnz)) if transition_counts else None
-    ok = np.zeros(w_count, dtype=bool)
-    loglik = np.zeros(w_count)
-    if _FAST:
-        b, shift = kernels.blocks(mdp, w_count), kernels.epoch_shifts(le)
-        stored = kernels.factors(b, le, shift)
+
+    def scaled():
+        b, shift, stored = _scaled_inputs(mdp, prep)
         loglik, ok = kernels.prob_forward(b, le, shift, prep.pi, prep.p0, marg, stored)
         kernels.prob_backward(b, le, shift, prep.pi, marg, ok, counts, stored)
-        del stored
-    redo = np.flatnonzero(~ok)
-    if redo.size:
+        return loglik, ok
+
+    def in_log_space(redo):
         log_pi, log_p0 = _log_inputs(prep)
         m, ll, c = kernels.log_smooth(kernels.support(mdp), le[redo], log_pi, log_p0, redo,
                                       transition_counts)
-        marg[redo], loglik[redo] = m, ll
-        if transition_counts:
+        marg[redo] = m
+        if counts is not None:
             counts[redo] = c
+        return ll
+
+    loglik = _scaled_then_log(w_count, implementation, scaled, in_log_space)
     marg = marg.reshape(w_count, length, s_count, a_count)
     if not prep.batched:
         return Posterior(marg[0], float(loglik[0]), None if counts is None else counts[0])
@@ -222,21 +289,27 @@ def log_likelihood(
     policy: np.ndarray,
     log_emissions: np.ndarray,
     initial: np.ndarray | None = None,
+    *,
+    implementation: Implementation = "scaled",
 ) -> np.ndarray | float:
     """``log P(o_0..o_{L-1})`` per window ``(W,)`` (a float for one window): the forward
     pass of ``smooth`` alone (same arguments)."""
     prep = _prepare(mdp, policy, log_emissions, initial)
     le = prep.log_e
-    ok = np.zeros(le.shape[0], dtype=bool)
-    loglik = np.zeros(le.shape[0])
-    if _FAST:
-        loglik, ok = kernels.prob_forward(kernels.blocks(mdp, le.shape[0]), le,
-                                          kernels.epoch_shifts(le), prep.pi, prep.p0)
-    redo = np.flatnonzero(~ok)
-    if redo.size:
+
+    def scaled():
+        if prep.emissions is None:  # one pass: factors computed as it goes
+            return kernels.prob_forward(kernels.blocks(mdp, le.shape[0]), le,
+                                        kernels.epoch_shifts(le), prep.pi, prep.p0)
+        b, shift, stored = _scaled_inputs(mdp, prep)
+        return kernels.prob_forward(b, le, shift, prep.pi, prep.p0, stored=stored)
+
+    def in_log_space(redo):
         log_pi, log_p0 = _log_inputs(prep)
-        loglik[redo] = kernels.log_forward(kernels.support(mdp), le[redo], log_pi, log_p0,
-                                           redo, store=False)[1]
+        return kernels.log_forward(kernels.support(mdp), le[redo], log_pi, log_p0, redo,
+                                   store=False)[1]
+
+    loglik = _scaled_then_log(le.shape[0], implementation, scaled, in_log_space)
     return loglik if prep.batched else float(loglik[0])
 
 
@@ -245,6 +318,8 @@ def forward_messages(
     policy: np.ndarray,
     log_emissions: np.ndarray,
     initial: np.ndarray | None = None,
+    *,
+    implementation: Implementation = "scaled",
 ) -> tuple[np.ndarray, np.ndarray | float]:
     """The forward pass of ``smooth`` (same arguments), keeping its messages.
 
@@ -256,17 +331,21 @@ def forward_messages(
     le = prep.log_e
     w_count, length, _ = le.shape
     alpha = np.empty((w_count, length, mdp.num_states * mdp.num_actions))
-    ok = np.zeros(w_count, dtype=bool)
-    loglik = np.zeros(w_count)
-    if _FAST:
-        loglik, ok = kernels.prob_forward(kernels.blocks(mdp, w_count), le,
-                                          kernels.epoch_shifts(le), prep.pi, prep.p0, alpha)
-    redo = np.flatnonzero(~ok)
-    if redo.size:
+
+    def scaled():
+        if prep.emissions is None:
+            return kernels.prob_forward(kernels.blocks(mdp, w_count), le,
+                                        kernels.epoch_shifts(le), prep.pi, prep.p0, alpha)
+        b, shift, stored = _scaled_inputs(mdp, prep)
+        return kernels.prob_forward(b, le, shift, prep.pi, prep.p0, alpha, stored)
+
+    def in_log_space(redo):
         log_pi, log_p0 = _log_inputs(prep)
-        log_alpha, loglik[redo] = kernels.log_forward(kernels.support(mdp), le[redo], log_pi,
-                                                      log_p0, redo)
+        log_alpha, ll = kernels.log_forward(kernels.support(mdp), le[redo], log_pi, log_p0, redo)
         alpha[redo] = np.exp(log_alpha)
+        return ll
+
+    loglik = _scaled_then_log(w_count, implementation, scaled, in_log_space)
     alpha = alpha.reshape(w_count, length, mdp.num_states, mdp.num_actions)
     return (alpha, loglik) if prep.batched else (alpha[0], float(loglik[0]))
 

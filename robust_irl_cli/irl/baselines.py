@@ -35,8 +35,8 @@ from ..inference.smoothing import (
 )
 from ..inference.viterbi import ViterbiPath, viterbi  # noqa: F401  (viterbi_irl decodes with it)
 from .maxent import MaxEntResult, maxent_irl
+from .options import DEFAULT_L2
 
-DEFAULT_L2 = 1e-2
 
 
 class BaselineResult(NamedTuple):

@@ -1,9 +1,10 @@
 """Learning from per-epoch log-emissions: Robust-IRL (EM) and the baselines, then scoring.
 
 Pure functions over arrays; the stage that reads ingest artifacts and writes results is
-``learn_stage``. Methods:
+``stages.learn``. Methods:
 
-* ``robust``: EM over the hidden chain (``em.robust_irl``), exact or Gibbs E-step.
+* ``robust``: Robust-IRL over the hidden chain (``fit.robust_irl``: L-BFGS on the
+  marginal likelihood, or EM with any E-step).
 * ``mlt``: the paper's most likely trajectory baseline (``baselines.most_likely_trajectory``).
 * ``viterbi``: hard EM on the jointly most likely chain (``baselines.viterbi_irl``).
 * ``oracle``: MaxEnt IRL on the true trajectories (needs ground truth).
@@ -20,11 +21,13 @@ import numpy as np
 from ..core.mdp import TabularMDP
 from ..core.metrics import score
 from ..errors import UserError
-from ..settings import METHODS, LearnConfig  # noqa: F401  (re-exported)
 from . import baselines
-from .em import EMProgress, robust_irl
+from .fit import robust_irl
+from .options import FitOptions
+from .records import FitProgress
 
 Method = Literal["robust", "mlt", "viterbi", "oracle"]
+METHODS: tuple[str, ...] = ("robust", "mlt", "viterbi", "oracle")
 
 
 class MethodOutcome(NamedTuple):
@@ -55,38 +58,36 @@ def run_method(
     mdp: TabularMDP,
     log_emissions: np.ndarray,
     method: str,
-    cfg: LearnConfig,
+    options: FitOptions,
     truth: tuple[np.ndarray, np.ndarray] | None = None,
-    progress: Callable[[EMProgress], None] | None = None,
+    progress: Callable[[FitProgress], None] | None = None,
 ) -> MethodOutcome:
     """Learn ``theta`` from ``log_emissions (W, L, nnz)`` with one method.
 
+    ``options`` are robust-IRL's (the baselines use its ``l2``);
     ``truth = (states (W, L+1), actions (W, L))`` is needed by ``oracle`` only.
     """
     start = time.perf_counter()
     if method == "robust":
-        res = robust_irl(
-            mdp, log_emissions, estep=cfg.estep, mstep=cfg.mstep, restarts=cfg.restarts,
-            seed=cfg.seed, l2=cfg.l2, max_iter=cfg.max_iter, tol=cfg.tol, callback=progress,
-            gibbs_threshold=cfg.gibbs_threshold, gibbs_burn_in=cfg.gibbs_burn_in,
-            gibbs_max_sweeps=cfg.gibbs_max_sweeps,
-        )
+        res = robust_irl(mdp, log_emissions, options, callback=progress)
         return MethodOutcome(
             method, res.theta, np.asarray(res.log_likelihood), int(res.iterations),
             bool(res.converged), time.perf_counter() - start,
             {"phase_seconds": {k: float(v) for k, v in res.seconds.items()},
-             "best_restart": int(res.best_restart)},
+             "best_restart": int(res.best_restart), "optimizer": res.optimizer,
+             "estep_evaluations": int(res.evaluations)},
             np.asarray(res.initial, dtype=np.float64),
         )
+    l2 = options.l2
     if method == "mlt":
-        res = baselines.most_likely_trajectory(mdp, log_emissions, l2=cfg.l2)
+        res = baselines.most_likely_trajectory(mdp, log_emissions, l2=l2)
     elif method == "viterbi":
-        res = baselines.viterbi_irl(mdp, log_emissions, l2=cfg.l2)
+        res = baselines.viterbi_irl(mdp, log_emissions, l2=l2)
     elif method == "oracle":
         if truth is None:
             raise UserError("method oracle needs ground truth (true_state, true_action), "
                             "which this input does not carry")
-        res = baselines.oracle(mdp, truth[0], truth[1], l2=cfg.l2)
+        res = baselines.oracle(mdp, truth[0], truth[1], l2=l2)
     else:
         raise UserError(f"unknown method {method!r} (methods: {', '.join(METHODS)})")
     fit = res.fit

@@ -1,4 +1,9 @@
-"""The ``learn`` config section (kept apart from the learning code so configs load fast)."""
+"""The ``learn`` config section.
+
+The fit's options mirror ``irl.options.FitOptions`` (the math does not import settings);
+their defaults are the same, which a test checks, so the API and ``rirl learn`` run the
+same fit unless told otherwise.
+"""
 
 from __future__ import annotations
 
@@ -20,6 +25,11 @@ class LearnConfig:
     observation: Literal["sound", "range", "fused"] = spec(
         "fused", help="which sensors the emissions use: sound, range, or both (fused)"
     )
+    optimizer: Literal["auto", "lbfgs", "em"] = spec(
+        "auto", help="robust-IRL's optimiser: lbfgs (quasi-Newton on the marginal likelihood "
+        "with its exact gradient; needs estep exact), em, or auto (lbfgs with the exact "
+        "E-step, em with a sampled one)"
+    )
     estep: Literal["exact", "gibbs", "ffbs"] = spec(
         "exact", help="robust-IRL's E-step: exact forward-backward, the paper's Gibbs sampler, "
         "or ffbs (exact draws of whole windows; the gibbs_* settings apply, burn-in aside)"
@@ -32,24 +42,29 @@ class LearnConfig:
     l2: float = spec(
         0.01, help="ridge on theta (keeps it finite for a deterministic expert)", min=0
     )
-    max_iter: int = spec(100, help="EM iterations at most", min=1)
+    max_iter: int = spec(100, help="iterations at most (EM: M-steps; lbfgs: quasi-Newton "
+                         "steps)", min=1)
     tol: float = spec(
-        1e-2, help="EM stops when its objective (log-likelihood minus the ridge) changes by "
-        "less than this between iterations", min_exclusive=0,
+        1e-6, help="convergence, relative: EM stops when its objective (log-likelihood minus "
+        "the ridge) changes by less than tol * max(1, |objective|); lbfgs when the gradient's "
+        "largest entry is below tol per window and epoch", min_exclusive=0,
     )
-    restarts: int = spec(0, help="extra EM runs from random theta; the best likelihood wins", min=0)
+    restarts: int = spec(0, help="extra fits from random theta; the best objective wins", min=0)
     seed: int = spec(0, help="seed for restarts and the Gibbs sampler", min=0)
     gibbs_threshold: float = spec(
         1e-3, help="Gibbs stops when the running feature expectation moves less (relative)",
         min_exclusive=0,
     )
     gibbs_burn_in: int = spec(20, help="Gibbs sweeps discarded before averaging", min=0)
-    gibbs_max_sweeps: int = spec(20_000, help="Gibbs sweeps at most", min=1)
+    gibbs_max_sweeps: int = spec(20_000, help="Gibbs sweeps at most", min=2)
 
     def check(self, path: str) -> None:
         from ..errors import ConfigError
 
         p = f"{path}." if path else ""
+        if self.optimizer == "lbfgs" and self.estep != "exact":
+            raise ConfigError(f"{p}optimizer: lbfgs needs the exact E-step's gradient; with "
+                              f"estep {self.estep} use optimizer em (or auto)")
         for m in self.methods:
             if m not in METHODS:
                 raise ConfigError(f"{p}methods: unknown method {m!r} (methods: {', '.join(METHODS)})")

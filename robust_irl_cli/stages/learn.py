@@ -25,6 +25,7 @@ from ..core.planning import soft_backup, value_iteration
 from ..domains import Domain, build_domain
 from ..errors import UserError
 from ..irl.methods import MethodOutcome, run_method, scores
+from ..irl.options import FitOptions
 from ..sensors.observation import (
     in_view_fraction,
     range_emissions,
@@ -191,20 +192,26 @@ def _true_theta(domain: Domain, meta: dict) -> np.ndarray | None:
     return np.array([float(reward.get(n, 0.0)) for n in names])
 
 
+def fit_options(cfg: Config) -> FitOptions:
+    """Robust-IRL's options from the ``learn`` section, field by field by name."""
+    return FitOptions.from_mapping(to_mapping(cfg.learn))
+
+
 def config_part(cfg: Config, method: str) -> dict:
-    """The config this stage's output depends on (the cache key's config)."""
+    """The settings this stage's output depends on (the cache key's config): the sections it
+    reads (domain, learn, sound, range) whole, but for what a method cannot use: the
+    baselines do not run robust-IRL's fit (every ``FitOptions`` field but ``l2`` dropped),
+    the oracle reads no observations, and ``methods`` only lists what to run."""
     learn = to_mapping(cfg.learn)
     learn.pop("methods")
     if method != "robust":
-        for k in ("estep", "mstep", "max_iter", "tol", "restarts", "gibbs_threshold",
-                  "gibbs_burn_in", "gibbs_max_sweeps"):
-            learn.pop(k)
+        for name in FitOptions.__dataclass_fields__:
+            if name not in ("l2", "seed"):
+                learn.pop(name, None)
     if method == "oracle":
         learn.pop("observation")
-    sound = {k: getattr(cfg.sound, k) for k in ("k_move", "k_turn", "k_stop", "likelihood", "model_noise")}
-    rng = {k: getattr(cfg.range, k) for k in ("noise_std", "detect_prob", "rate_hz", "unseen")}
     return {"method": method, "domain": to_mapping(cfg.domain), "learn": learn,
-            "sound": sound, "range": rng}
+            "sound": to_mapping(cfg.sound), "range": to_mapping(cfg.range)}
 
 
 def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache | None = None, *,
@@ -229,7 +236,8 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
             nonlocal data
             if data is None:
                 data = learning_data(domain, ing, cfg, cfg.learn.observation, epochs)
-            outcome = run_method(domain.mdp, data.log_emissions, method, cfg.learn, data.truth,
+            outcome = run_method(domain.mdp, data.log_emissions, method, fit_options(cfg),
+                                 data.truth,
                                  progress=(lambda p: progress(method, p)) if progress else None)
             _write(tmp, domain, data, outcome, _result(domain, cfg, ing, data, outcome, input_path))
 
@@ -259,6 +267,7 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "observation": cfg.learn.observation if outcome.method != "oracle" else "truth",
         "estep": cfg.learn.estep if outcome.method == "robust" else None,
         "mstep": cfg.learn.mstep if outcome.method == "robust" else None,
+        "optimizer": outcome.details.get("optimizer"),
         "sound_likelihood": cfg.sound.likelihood,
         "noise_std_config": cfg.sound.noise_std,
         "noise_std_estimated": _json_float(data.info["pooled_noise_std"]),

@@ -76,18 +76,26 @@ def _resolve(module: str, node: ast.ImportFrom) -> str:
 
 @cache
 def imports_of(module: str) -> frozenset[str]:
-    """The package modules ``module`` imports directly (see the module docstring)."""
+    """The package modules ``module`` imports directly (see the module docstring).
+
+    A module named in an import statement counts, and so do the packages above it, except
+    ``module``'s own packages: they are already running when it is imported (an edge to them
+    would make every package that re-exports its submodules a cycle). A module that names
+    its own package explicitly (``from . import name``) does get that edge."""
     tree = ast.parse(module_path(module).read_bytes(), filename=str(module_path(module)))
     known = package_modules()
+    own = _with_parents(module)
     found: set[str] = set()
     for node in _import_nodes(tree):
         if isinstance(node, ast.Import):
-            targets = [alias.name for alias in node.names]
+            named = [alias.name for alias in node.names]
         else:
             target = _resolve(module, node)
-            targets = [target] + [f"{target}.{alias.name}" for alias in node.names]
-        for t in targets:
-            found |= {m for m in _with_parents(t) if m in known}
+            named = [target] + [f"{target}.{alias.name}" for alias in node.names]
+            named = [target] + [n for n in named[1:] if n in known]
+        for name in named:
+            found |= {name} & known
+            found |= (_with_parents(name) - own - {name}) & known
     found.discard(module)
     return frozenset(found)
 
@@ -98,14 +106,18 @@ def import_graph() -> dict[str, frozenset[str]]:
 
 
 def dependencies(module: str) -> list[str]:
-    """``module`` and every package module it imports, transitively (sorted)."""
-    seen = set(_with_parents(module)) & package_modules()
+    """``module`` and every package module that importing it runs, transitively: what it
+    imports and the packages above each of those (sorted)."""
+    known = package_modules()
+    seen = _with_parents(module) & known
     todo = list(seen)
     while todo:
-        for dep in imports_of(todo.pop()):
-            if dep not in seen:
-                seen.add(dep)
-                todo.append(dep)
+        current = todo.pop()
+        for dep in imports_of(current):
+            for m in _with_parents(dep) & known:
+                if m not in seen:
+                    seen.add(m)
+                    todo.append(m)
     return sorted(seen)
 
 
