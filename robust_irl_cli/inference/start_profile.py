@@ -1,0 +1,246 @@
+"""The E-step with the start distribution profiled out: smoothing under the best ``p0``.
+
+For a policy pi, the windows' likelihood is a mixture over the start state,
+``P(o^w) = sum_s p0(s) b_w(s)`` with ``b_w(s) = P(o^w | s_0 = s)``, and the backward
+messages do not depend on ``p0``. So one pass backward gives every ``b_w``; the ``p0``
+that maximises ``sum_w log P(o^w)`` (over the states ``allowed``, the mixture-weight
+problem, concave) is then found without touching the chain again (``best_start``); and
+one pass forward from that ``p0``, combined with the stored backward messages, gives the
+posterior marginals under it. Cost: one ``smooth`` (the two passes in the other order).
+
+This is what makes the profile likelihood ``F(theta) = max_p0 log P(o | theta, p0)`` as
+cheap as ``log P(o | theta, p0)``: by the envelope theorem its gradient is the one at
+``(theta, p0*(theta))``, which the marginals returned here give (``irl.marginal``).
+
+Probability space with per-epoch scaling, as ``smoothing``: backward messages are scaled
+by their maximum, forward ones normalised. A window where that cannot vouch for the
+result (a normaliser below ``kernels.TINY``) is redone in log space.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..core.mdp import TabularMDP
+from . import kernels
+from .smoothing import Emissions, Posterior, _log_inputs, _prepare, _scaled_inputs
+
+
+class StartProfile(NamedTuple):
+    """Smoothing under the best start distribution.
+
+    Attributes:
+        posterior: ``Posterior`` under ``initial`` (``transition_counts`` None); batched
+            like the input.
+        initial: ``p0* (S,)``, the maximiser of ``sum_w log P(o^w | p0)`` over
+            distributions on the allowed states.
+        log_start_likelihood: ``log b_w(s) = log P(o^w | s_0 = s)`` ``(W, S)`` (``-inf``
+            where the observations exclude the start state).
+    """
+
+    posterior: Posterior
+    initial: np.ndarray
+    log_start_likelihood: np.ndarray
+
+
+def best_start(log_b: np.ndarray, allowed: np.ndarray, guess: np.ndarray | None = None,
+               tol: float = 1e-10, max_iter: int = 5_000) -> np.ndarray:
+    """``argmax_p sum_w log sum_s p(s) b_w(s)`` over distributions on ``allowed (S,)`` bool,
+    from ``log_b (W, S)``. The EM fixed point ``p <- p * mean_w b_w / (p . b_w)`` (monotone),
+    accelerated by SQUAREM (Varadhan and Roland 2008: two fixed-point steps, an
+    extrapolation along them, one more step; kept only where it does not lower the
+    objective), from ``guess`` (uniform on ``allowed`` if None or outside it), until a
+    step gains less than ``tol`` nats. The problem is concave, so this is the maximum.
+    Returns ``(S,)``."""
+    allowed = np.asarray(allowed, dtype=bool)
+    if not allowed.any():
+        raise ValueError("best_start: no allowed start state")
+    lb = np.where(allowed, log_b, -np.inf)
+    m = np.max(lb, axis=1, keepdims=True)
+    if not np.all(np.isfinite(m)):
+        bad = int(np.flatnonzero(~np.isfinite(m[:, 0]))[0])
+        raise ValueError(f"observations have probability 0 from every allowed start "
+                         f"(window {bad})")
+    b = np.exp(lb - m)[:, allowed]  # (W, n), each row's maximum 1
+    p = None if guess is None else np.asarray(guess, dtype=np.float64)[allowed]
+    if p is None or not np.all(p >= 0) or p.sum() <= 0:
+        p = np.full(b.shape[1], 1.0 / b.shape[1])
+    p = p / p.sum()
+    for _ in range(b.shape[1] + 1):
+        p = _squarem(b, p, tol, max_iter)
+        # KKT: a zero weight must not want to grow (its gradient mean_w b/(p.b) <= 1);
+        # the guess's zeros stay zero under the fixed point, so revive those that do
+        grow = (p == 0) & ((b / (b @ p)[:, None]).mean(axis=0) > 1 + 1e-9)
+        if not grow.any():
+            break
+        p = np.where(grow, 1e-6, p)
+        p /= p.sum()
+    out = np.zeros(log_b.shape[1])
+    out[allowed] = p
+    return out
+
+
+def _squarem(b: np.ndarray, p: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
+    """SQUAREM on the mixture-weight fixed point (see ``best_start``); ``b (W, n)``."""
+
+    def step(q):
+        q = q * (b / (b @ q)[:, None]).mean(axis=0)
+        q[q < 1e-250] = 0.0  # no subnormals: a weight this small is zero for good
+        return q / q.sum()
+
+    def value(q):
+        return float(np.sum(np.log(b @ q)))
+
+    f = value(p)
+    for _ in range(max_iter):
+        p1 = step(p)
+        p2 = step(p1)
+        r, v = p1 - p, p2 - 2 * p1 + p
+        norm_v = np.linalg.norm(v)
+        q, fq = p2, value(p2)
+        if norm_v > 0:
+            a = min(-np.linalg.norm(r) / norm_v, -1.0)
+            jump = np.maximum(p - 2 * a * r + a * a * v, 0.0)
+            jump = step(jump / jump.sum())
+            if (fj := value(jump)) > fq:
+                q, fq = jump, fj
+        if fq - f < tol:
+            return q if fq >= f else p
+        p, f = q, fq
+    return p
+
+
+def _scaled_backward(b, le, shift, pi, beta, stored, ok) -> np.ndarray:
+    """Backward messages scaled by their maximum into ``beta (W, L, S*A)``; returns the log
+    scales ``(W, L)`` (shift plus log maximum per epoch). ``b_w(s) = exp(sum_i scale_wi)
+    u_0^w(s)`` with ``u_0 = sum_a pi_0 beta_0``. Clears ``ok`` where the messages vanish."""
+    w_count, length, _ = le.shape
+    s_count, a_count = pi.shape[1:]
+    u = np.ones((w_count, s_count))
+    log_scale = shift.copy()
+    for i in range(length - 1, -1, -1):
+        kernels._load(b, le, shift, stored, i)
+        v = (b.by_row @ u.ravel()).reshape(w_count, -1)
+        c = kernels._guard(v.max(axis=1), ok)
+        v /= c[:, None]
+        log_scale[:, i] += np.log(c)
+        beta[:, i] = v
+        u = np.einsum("wsa,sa->ws", v.reshape(w_count, s_count, a_count), pi[i])
+    return log_scale
+
+
+def _start_likelihood(beta0: np.ndarray, pi0: np.ndarray, log_scale: np.ndarray) -> np.ndarray:
+    """``log b_w (W, S)`` from the scaled ``beta_0 (W, S*A)`` and the scales ``(W, L)``."""
+    w_count = beta0.shape[0]
+    u0 = np.einsum("wsa,sa->ws", beta0.reshape(w_count, *pi0.shape), pi0)
+    return kernels.log_nonneg(u0) + log_scale.sum(axis=1)[:, None]
+
+
+def _scaled_forward(b, le, shift, pi, p0, beta, stored, log_scale, ok) -> np.ndarray:
+    """Overwrite ``beta (W, L, S*A)`` with the marginals ``gamma_i ∝ alpha_i beta_i`` under
+    ``p0 (S,)``; returns ``log P(o^w) (W,)`` from the forward normalisers. Clears ``ok``
+    where a normaliser falls below ``kernels.TINY``."""
+    w_count, length, _ = le.shape
+    s_count = pi.shape[1]
+    alpha = np.repeat((p0[:, None] * pi[0]).reshape(1, -1), w_count, axis=0)
+    loglik = log_scale[:, -1].copy()
+    for i in range(length):
+        g = beta[:, i]
+        np.multiply(g, alpha, out=g)
+        total = kernels._guard(g.sum(axis=1), ok)
+        g /= total[:, None]
+        if i == length - 1:
+            loglik += np.log(total)
+            break
+        kernels._load(b, le, shift, stored, i)
+        pred = (b.by_next @ alpha.ravel()).reshape(w_count, s_count)
+        c = kernels._guard(pred.sum(axis=1), ok)
+        pred /= c[:, None]
+        loglik += np.log(c) + shift[:, i]
+        alpha = (pred[:, :, None] * pi[i + 1]).reshape(w_count, -1)
+    return loglik
+
+
+def _log_space_start_likelihood(mdp, prep, windows) -> np.ndarray:
+    """``log b_w (n, S)`` for the given windows, in log space (smoothing under a uniform
+    start: ``b_w(s) = P_u(o^w) P_u(s_0 = s | o^w) / u(s)``)."""
+    log_pi, _ = _log_inputs(prep)
+    s_count = mdp.num_states
+    log_u = np.full(s_count, -np.log(s_count))
+    marg, ll, _ = kernels.log_smooth(kernels.support(mdp), prep.log_e[windows], log_pi, log_u,
+                                     windows, False)
+    start = marg[:, 0].reshape(len(windows), s_count, -1).sum(axis=2)
+    return kernels.log_nonneg(start) - log_u + ll[:, None]
+
+
+def smooth_best_start(
+    mdp: TabularMDP,
+    policy: np.ndarray,
+    log_emissions: np.ndarray | Emissions,
+    allowed: np.ndarray | None = None,
+    guess: np.ndarray | None = None,
+) -> StartProfile:
+    """Posterior marginals under the start distribution that maximises the likelihood.
+
+    Args:
+        mdp, policy, log_emissions: as ``smoothing.smooth``.
+        allowed: ``(S,)`` bool, the states ``p0`` may give mass to (default: those of
+            ``mdp.initial``).
+        guess: a start for ``best_start``'s fixed point (e.g. the last fit step's p0).
+
+    A window is trusted to the scaled passes when neither loses its normaliser and the
+    forward pass's ``log P(o^w)`` agrees with ``log sum_s p0(s) b_w(s)`` from the backward
+    one (to 1e-9 relative: a backward message that underflowed where the forward mass
+    went shows there); any other window is redone in log space, and ``p0`` solved again.
+    """
+    allowed = mdp.initial > 0 if allowed is None else np.asarray(allowed, dtype=bool)
+    prep = _prepare(mdp, policy, log_emissions, None)
+    w_count, length, _ = prep.log_e.shape
+    in_log_space = np.zeros(w_count, dtype=bool)
+    log_b_log = np.zeros((w_count, mdp.num_states))  # rows of windows in log space
+    while True:
+        marg, log_b, p0, ok = _scaled_passes(mdp, prep, allowed, guess, in_log_space,
+                                             log_b_log)
+        newly = ~ok & ~in_log_space
+        if not newly.any():
+            break
+        log_b_log[newly] = _log_space_start_likelihood(mdp, prep, np.flatnonzero(newly))
+        in_log_space |= newly
+    if in_log_space.any():
+        redo = np.flatnonzero(in_log_space)
+        log_pi, log_p0 = _log_inputs(prep._replace(p0=p0))
+        marg[redo] = kernels.log_smooth(kernels.support(mdp), prep.log_e[redo], log_pi,
+                                        log_p0, redo, False)[0]
+    with np.errstate(divide="ignore"):
+        loglik = _logsumexp_rows(log_b + np.log(p0))
+    marg = marg.reshape(w_count, length, mdp.num_states, mdp.num_actions)
+    if not prep.batched:
+        return StartProfile(Posterior(marg[0], float(loglik[0]), None), p0, log_b[0])
+    return StartProfile(Posterior(marg, loglik, None), p0, log_b)
+
+
+def _scaled_passes(mdp, prep, allowed, guess, in_log_space, log_b_log):
+    """Backward, best start, forward in probability space; windows ``in_log_space`` take
+    their ``log b`` from ``log_b_log``. Returns ``(marg, log_b, p0, ok)``."""
+    w_count, length, _ = prep.log_e.shape
+    b, shift, stored = _scaled_inputs(mdp, prep)
+    marg = np.empty((w_count, length, mdp.num_states * mdp.num_actions))
+    ok = np.ones(w_count, dtype=bool)
+    log_scale = _scaled_backward(b, prep.log_e, shift, prep.pi, marg, stored, ok)
+    log_b = _start_likelihood(marg[:, 0], prep.pi[0], log_scale)
+    if (~ok & ~in_log_space).any():  # their log b first: p0 depends on every window's
+        return marg, log_b, None, ok
+    log_b[in_log_space] = log_b_log[in_log_space]
+    p0 = best_start(log_b, allowed, guess)
+    forward_ll = _scaled_forward(b, prep.log_e, shift, prep.pi, p0, marg, stored, log_scale, ok)
+    with np.errstate(divide="ignore"):
+        mixture_ll = _logsumexp_rows(log_b + np.log(p0))
+    ok &= np.abs(forward_ll - mixture_ll) <= 1e-9 * np.maximum(1.0, np.abs(mixture_ll))
+    return marg, log_b, p0, ok
+
+
+def _logsumexp_rows(x: np.ndarray) -> np.ndarray:
+    m = np.max(x, axis=1)
+    return m + np.log(np.exp(x - m[:, None]).sum(axis=1))
