@@ -18,8 +18,8 @@ class Config:
     """A whole rirl configuration."""
 
     domain: DomainConfig = spec(help="the expert's MDP")
-    sound: SoundConfig = spec(help="the microphone: loudness, sampling, noise (logs/settings.py)")
-    range: RangeConfig = spec(help="the range finder: sightings or LaserScan (logs/settings.py)")
+    sound: SoundConfig = spec(help="the microphone: loudness, sampling, noise")
+    range: RangeConfig = spec(help="the range finder: sightings or LaserScan")
     simulate: SimulateConfig = spec(help="rirl simulate: the expert's run")
     topics: TopicsConfig = spec(help="topic names in the logs")
     ingest: IngestConfig = spec(help="rirl ingest: epochs, windows, sources")
