@@ -126,3 +126,43 @@ def test_profile_gradient_matches_finite_differences(seed):
         assert f(theta) >= fixed.objective - 1e-9
         sb = soft_backup(mdp, theta, 6)
         assert fixed.policy.shape == sb.policy.shape
+
+
+def _flat_corridor(seed: int, tmp_path):
+    """A corridor log at sound noise 4x its loudest reading: a flat likelihood."""
+    from robust_irl_cli.domains import build_domain
+    from robust_irl_cli.logs.simulate import write_log
+    from robust_irl_cli.settings import load_config
+    from robust_irl_cli.stages.cache import Cache
+    from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
+    from robust_irl_cli.stages.learn import learning_data
+    from paths import CONFIGS
+
+    cfg = load_config(CONFIGS / "corridor.yaml", ["sound.noise_std=1.24"])
+    log = tmp_path / f"corridor-{seed}.mcap"
+    write_log(cfg, seed, log, epochs=320)
+    domain = build_domain(cfg.domain)
+    ing = load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "cache")))
+    return domain, learning_data(domain, ing, cfg, cfg.learn.observation).log_emissions
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_the_default_fit_reaches_the_maximum_on_a_flat_likelihood(seed, tmp_path):
+    """The default fit (from theta = 0, its own p0, the configured ridge) ends within 0.01
+    nats of the best of four starts, the truth among them. (EM from 0 stopped 0.17-0.56
+    nats short on such logs; benchmarks/bench_fit.py --flat runs six seeds, one of which
+    has two maxima 0.016 nats apart.)"""
+    from robust_irl_cli.irl.fit import robust_irl
+    from robust_irl_cli.irl.options import FitOptions
+
+    domain, le = _flat_corridor(seed, tmp_path)
+    default = robust_irl(domain.mdp, le)
+    assert default.converged and default.optimizer == "lbfgs"
+    starts = [domain.theta_true, np.array([2.0, -2.0]), np.array([-2.0, 2.0])]
+    tight = FitOptions(tol=1e-9, max_iter=500)
+    best = max(robust_irl(domain.mdp, le, tight, theta0=t).objective[-1] for t in starts)
+    assert default.objective[-1] >= max(best, default.objective[-1]) - 0.01
+    # the objective reported is J at the returned theta and its own p0
+    check = marginal_objective(domain.mdp, prepare_emissions(domain.mdp, le), default.theta,
+                               default.initial, 0.01)
+    assert abs(check.objective - default.objective[-1]) < 1e-6

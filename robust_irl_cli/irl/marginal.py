@@ -92,8 +92,10 @@ def lbfgs_fit(mdp: TabularMDP, emissions: Emissions, theta: np.ndarray, p0: np.n
     ``options.learn_initial`` is False) by L-BFGS from ``theta (K,)``.
 
     Stops when the gradient's largest entry is below ``tol`` per window and epoch
-    (``tol * W * L``), when an iteration lowers ``-F`` by less than ``tol * 1e-4`` relative,
-    or after ``max_iter`` iterations (``converged`` False then).
+    (``tol * W * L``; with the curvature of a flat likelihood, about ``W l2``, that leaves
+    less than ``(tol L)^2 W / (2 l2)`` nats), or after ``max_iter`` iterations
+    (``converged`` False then). Not on a small change of F: on a flat ridge the steps are
+    small long before the top.
     """
     w_count, length, _ = emissions.log_e.shape
     seconds = {"evaluation": 0.0}
@@ -133,7 +135,7 @@ def lbfgs_fit(mdp: TabularMDP, emissions: Emissions, theta: np.ndarray, p0: np.n
     res = opt.minimize(fun, x0, jac=True, method="L-BFGS-B", callback=record,
                        options={"maxiter": options.max_iter, "maxcor": 20,
                                 "gtol": options.tol * w_count * length,
-                                "ftol": options.tol * 1e-4})
+                                "ftol": 1e-15})
     best = evaluate(res.x)
     if trace[-1] != (best.log_likelihood, best.objective):
         trace.append((best.log_likelihood, best.objective))

@@ -36,9 +36,8 @@ class FitOptions:
         l2: ridge (Gaussian prior) on theta, per window.
         max_iter: iterations at most (EM: M-steps; L-BFGS: quasi-Newton steps).
         tol: convergence, relative: the fit stops when an iteration changes the penalised
-            objective by less than ``tol * max(1, |J|)`` (EM) or when the gradient's largest
-            entry falls below ``tol`` per window and epoch, or the relative change below
-            ``tol * 1e-4`` (L-BFGS).
+            objective by less than ``tol * max(1, |J|)`` (EM), or when the gradient's
+            largest entry falls below ``tol`` per window and epoch (L-BFGS).
         restarts: extra fits from ``theta ~ N(0, restart_scale^2 I)``; the best objective wins.
         restart_scale: the standard deviation of the restarts' theta.
         learn_initial: re-estimate the start distribution (else keep the one given).
