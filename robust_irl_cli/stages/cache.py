@@ -37,6 +37,7 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from ..errors import UserError
 from ..hashing import sha256_file
 
 MANIFEST = "manifest.json"
@@ -129,6 +130,22 @@ class Cache:
     def __init__(self, root: str | Path | None = None, warn: Callable[[str], None] | None = None):
         self.root = Path(root) if root is not None else default_root()
         self.warn = warn or _stderr_warning
+
+    @classmethod
+    def of_entry(cls, entry: str | Path, warn: Callable[[str], None] | None = None
+                 ) -> tuple[Cache, dict]:
+        """The cache an entry directory lives in, and the entry's manifest. Raises
+        ``UserError`` when ``entry`` is not a cache entry (no manifest, or one that names
+        another stage or key than the entry's place)."""
+        entry = Path(entry)
+        try:
+            manifest = json.loads((entry / MANIFEST).read_text())
+        except (OSError, ValueError):
+            raise UserError(f"{entry}: not a cache entry (no readable {MANIFEST})") from None
+        if (manifest.get("stage"), manifest.get("key")) != (entry.parent.name, entry.name):
+            raise UserError(f"{entry}: not in a cache (its manifest names "
+                            f"{manifest.get('stage')}/{manifest.get('key')})")
+        return cls(entry.parent.parent, warn), manifest
 
     def entry_dir(self, stage: str, key: str) -> Path:
         return self.root / stage / key

@@ -7,7 +7,6 @@ smoother gives ``P(cell_i | o)`` for every epoch, to draw against the true path.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import NamedTuple
 
@@ -17,6 +16,7 @@ from ..core.planning import value_iteration
 from ..domains import build_domain, greedy_route
 from ..errors import UserError
 from ..inference.smoothing import smooth
+from .cache import Cache
 
 
 class PositionPosterior(NamedTuple):
@@ -42,10 +42,11 @@ def position_posterior(learn_entry: str | Path, max_windows: int = 3) -> Positio
     from .learn import learning_data
 
     entry = Path(learn_entry)
-    manifest = json.loads((entry / "manifest.json").read_text())
-    ingest_dir = entry.parent.parent / "ingest" / manifest["inputs"][0]
-    if not (ingest_dir / "manifest.json").is_file():
-        raise UserError(f"{entry}: its ingest entry {ingest_dir} is not in this cache")
+    cache, manifest = Cache.of_entry(entry)
+    ingest_dir = cache.lookup("ingest", manifest["inputs"][0])
+    if ingest_dir is None:
+        raise UserError(f"{entry}: its ingest entry {manifest['inputs'][0][:12]} is not in "
+                        f"the cache {cache.root} (or fails its checksums)")
     part = manifest["config"]
     cfg = config_from_mapping({"domain": part["domain"], "sound": part["sound"],
                                "range": part["range"], "learn": part["learn"] | {"methods": ["robust"]}})
