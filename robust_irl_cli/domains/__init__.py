@@ -9,12 +9,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from .base import (
-    MOTION_KINDS,
-    MOVED,
-    STATIONARY,
-    TURNED,
     Domain,
     Geometry,
+    Motion,
     greedy_route,
     motion_kinds,
     reward_vector,
@@ -34,5 +31,5 @@ def build_domain(cfg: DomainConfig) -> Domain:
     return build_patrol(cfg)
 
 
-__all__ = ["MOTION_KINDS", "MOVED", "STATIONARY", "TURNED", "Domain", "Geometry", "build_domain",
-           "greedy_route", "motion_kinds", "reward_vector", "slip_transitions"]
+__all__ = ["Domain", "Geometry", "Motion", "build_domain", "greedy_route", "motion_kinds",
+           "reward_vector", "slip_transitions"]

@@ -4,6 +4,7 @@ the corridor and the patrol build it from."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -68,16 +69,33 @@ class Domain:
         return int(t.indices[lo + int(np.argmax(t.data[lo:hi]))])
 
 
-MOVED, TURNED, STATIONARY = 0, 1, 2
-MOTION_KINDS = ("moved", "turned", "stationary")
+class Motion(IntEnum):
+    """What the expert did within an epoch: the one motion vocabulary of the simulator, the
+    observation models and the config. It picks the sound's loudness (the config's
+    ``sound.k_move``, ``k_turn``, ``k_stop``: ``Motion.gain_key``) and is written in the
+    simulator's ground truth (``Motion.label``)."""
+
+    MOVE = 0  # the position changed
+    TURN = 1  # same place, another heading
+    STOP = 2  # neither
+
+    @property
+    def label(self) -> str:
+        """``"move"``, ``"turn"`` or ``"stop"``."""
+        return self.name.lower()
+
+    @property
+    def gain_key(self) -> str:
+        """The config key of its loudness, e.g. ``"k_move"``."""
+        return f"k_{self.label}"
 
 
 def motion_kinds(geometry: Geometry, s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
-    """The motion of each ``s -> s'``: MOVED (positions differ), TURNED (same place, heading
-    differs) or STATIONARY; it picks the sound's loudness. Same shape as ``s``."""
+    """The ``Motion`` of each ``s -> s'`` as int: MOVE (positions differ), TURN (same place,
+    heading differs) or STOP. Same shape as ``s``."""
     moved = np.any(np.abs(geometry.positions[s_next] - geometry.positions[s]) > 1e-12, axis=-1)
     turn = np.angle(np.exp(1j * (geometry.headings[s_next] - geometry.headings[s])))
-    return np.where(moved, MOVED, np.where(np.abs(turn) > 1e-9, TURNED, STATIONARY))
+    return np.where(moved, Motion.MOVE, np.where(np.abs(turn) > 1e-9, Motion.TURN, Motion.STOP))
 
 
 def slip_transitions(next_state: np.ndarray, slip: float) -> sp.csr_array:

@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..domains import MOTION_KINDS, MOVED, STATIONARY, TURNED, Domain, motion_kinds  # noqa: F401
+from ..domains import Domain, motion_kinds
 from .sound import expected_fit_params, log_likelihood_params, log_likelihood_samples
 
 
@@ -27,8 +27,7 @@ class Motions(NamedTuple):
     Attributes:
         start: ``(M, 2)`` metres, ``pos(s)``.
         end: ``(M, 2)`` metres, ``pos(s')``.
-        kind: ``(M,)`` int, MOVED (positions differ), TURNED (same place, heading
-            differs) or STATIONARY.
+        kind: ``(M,)`` int, the ``domains.Motion`` of each (MOVE, TURN or STOP).
         end_state_in_view, start_state_in_view: ``(M,)`` bool.
         index: ``(nnz,)`` int, the motion of each support entry.
     """
@@ -71,7 +70,7 @@ def sound_samples_emissions(
     ``r_m^2`` from ``sound.motion_curve`` and ``k_m = loudness[kind_m]``.
 
     Args:
-        loudness: ``(3,)`` source loudness for moved, turned, stationary motions.
+        loudness: ``(3,)`` source loudness per ``Motion`` (move, turn, stop), by its value.
         taus, intensities: per epoch, the samples' normalised times in [0, 1) and values.
         sigma: the microphone's noise std (the pooled estimate from ingest).
     Returns:

@@ -48,6 +48,7 @@ from .cache import Cache, stage_key
 from .source import code_version
 
 STAGE = "attack"
+RUN_KIND = "attack_run"  # run.json's "kind"
 OUTCOMES = ("success", "seen", "out_of_time")
 LEARNED = ("robust", "mlt", "viterbi")
 
@@ -187,7 +188,8 @@ def _compute(cfg: Config, domain: Domain, run: int, seed: int, methods: list[str
                                         exposed)
             outcome = "seen" if seen_at >= 0 else "success"
         records[method] = {
-            "run": int(run), "seed": int(seed), "log_seed": sim_seed, "method": method,
+            "kind": RUN_KIND, "run": int(run), "seed": int(seed), "log_seed": sim_seed,
+            "method": method,
             "outcome": outcome, "departure_epoch": int(plan.departure),
             "departure_seconds": None if plan.departure < 0
             else round(plan.departure * tm["epoch_seconds"], 6),

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.planning import soft_backup, value_iteration
-from ..domains import Domain, build_domain
+from ..domains import Domain, Motion, build_domain
 from ..errors import UserError
 from ..irl.methods import MethodOutcome, run_method, scores
 from ..irl.options import FitOptions
@@ -40,6 +40,7 @@ from .ingest import IngestResult, ingest_logs, load_ingest
 from .source import code_version
 
 STAGE = "learn"
+RESULT_KIND = "learn_result"  # result.json's "kind": what the report reads as a learn result
 
 
 class LearningData(NamedTuple):
@@ -135,7 +136,7 @@ def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observat
     log_e = np.zeros((len(rows), domain.mdp.nnz))
     sigma = float(ing.meta.get("pooled_noise_std", math.nan))
     if observation in ("sound", "fused"):
-        loud = (cfg.sound.k_move, cfg.sound.k_turn, cfg.sound.k_stop)
+        loud = tuple(getattr(cfg.sound, m.gain_key) for m in Motion)
         listener = np.asarray(ing.meta.get("listener", domain.geometry.listener), dtype=float)
         if cfg.sound.likelihood == "samples":
             if not math.isfinite(sigma) or sigma <= 0:
@@ -261,7 +262,8 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
     return {
         "method": outcome.method,
         "domain": domain.name,
-        "kind": domain.kind,
+        "kind": RESULT_KIND,
+        "domain_kind": domain.kind,
         "input": [str(p) for p in input_path] if isinstance(input_path, (list, tuple))
         else str(input_path),
         "observation": cfg.learn.observation if outcome.method != "oracle" else "truth",
