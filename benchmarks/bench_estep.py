@@ -114,7 +114,8 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
     true = ((traj.states[:, :-1] * mdp.num_actions + traj.actions) * mdp.num_states
             + traj.states[:, 1:])
     rng = np.random.default_rng(seed + 1)
-    le = np.where(true[..., None] == key, 0.0, -1.0) + rng.normal(scale=0.5, size=true.shape + (mdp.nnz,))
+    le = (np.where(true[..., None] == key, 0.0, -1.0)
+          + rng.normal(scale=0.5, size=true.shape + (mdp.nnz,)))
     policy = soft_backup(mdp, dom.theta_true, epochs).policy
     print(f"patrol: S={mdp.num_states} A={mdp.num_actions} nnz={mdp.nnz}, W={windows} x L={epochs}")
     post, exact_s, peak = timed(smooth, mdp, policy, le, transition_counts=False)
@@ -149,8 +150,9 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
         print(f"  robust_irl ({optimizer}, mstep={mstep}): {total:.2f} s, {fit.iterations} "
               f"iterations, converged {fit.converged}, phases "
               f"{ {k: round(v, 2) for k, v in fit.seconds.items()} }, "
-              f"ILE {ile(mdp, dom.theta_true, fit.theta, dom.discount):.3g}, J {fit.objective[0]:.1f} -> "
-              f"max {fit.objective.max():.1f} -> final {fit.objective[-1]:.1f}, {drops} decreasing steps")
+              f"ILE {ile(mdp, dom.theta_true, fit.theta, dom.discount):.3g}, "
+              f"J {fit.objective[0]:.1f} -> max {fit.objective.max():.1f} -> "
+              f"final {fit.objective[-1]:.1f}, {drops} decreasing steps")
 
 
 def main() -> None:

@@ -36,7 +36,8 @@ _EXPORTS = {
     "smooth": "inference.smoothing", "forward_messages": "inference.smoothing",
     "gibbs_feature_expectations": "inference.gibbs",
     "ffbs_feature_expectations": "inference.ffbs",
-    "robust_irl": "irl.fit", "FitOptions": "irl.options", "prepare_emissions": "inference.smoothing",
+    "robust_irl": "irl.fit", "FitOptions": "irl.options",
+    "prepare_emissions": "inference.smoothing",
     "plan_route": "domains.penetration", "exposure": "domains.penetration",
     "forward_filter": "domains.penetration", "unseen_probability": "domains.penetration",
 }

@@ -20,6 +20,17 @@ MATH = ("core", "inference", "irl", "domains", "sensors")
 IO_LIBRARIES = ("yaml", "pandas", "matplotlib", "mcap", "mcap_ros2", "typer")
 
 
+def _pop_component(stack: list, on: set, v) -> list:
+    """Pop the strongly connected component rooted at ``v`` off the Tarjan stack."""
+    comp = []
+    while True:
+        w = stack.pop()
+        on.discard(w)
+        comp.append(w)
+        if w == v:
+            return comp
+
+
 def _cycles(graph: dict) -> list[list[str]]:
     """Strongly connected components with more than one module (Tarjan)."""
     index, low, stack, on, found = {}, {}, [], set(), []
@@ -35,13 +46,7 @@ def _cycles(graph: dict) -> list[list[str]]:
             elif w in on:
                 low[v] = min(low[v], index[w])
         if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
+            comp = _pop_component(stack, on, v)
             if len(comp) > 1:
                 found.append(sorted(comp))
 
@@ -74,7 +79,8 @@ def test_the_graph_counts_imports_in_functions_and_skips_type_checking():
 def test_the_math_imports_no_settings_stages_or_io(layer):
     above = (".settings", ".stages", ".logs", ".cli", ".plots")
     for module in sorted(m for m in source.package_modules() if m.startswith(f"{PKG}.{layer}")):
-        bad = [d for d in source.dependencies(module) if d.startswith(tuple(PKG + a for a in above))]
+        bad = [d for d in source.dependencies(module)
+               if d.startswith(tuple(PKG + a for a in above))]
         assert not bad, f"{module} reaches {bad}"
 
 
@@ -102,7 +108,8 @@ def test_settings_import_only_the_schema_and_errors():
 def test_api_and_cli_share_the_fit_defaults():
     cli = LearnConfig()
     shared = [f.name for f in dataclasses.fields(FitOptions) if hasattr(cli, f.name)]
-    assert {"optimizer", "estep", "mstep", "l2", "max_iter", "tol", "gibbs_max_sweeps"} <= set(shared)
+    assert {"optimizer", "estep", "mstep", "l2", "max_iter", "tol",
+            "gibbs_max_sweeps"} <= set(shared)
     for name in shared:
         assert getattr(FitOptions(), name) == getattr(cli, name), name
 

@@ -130,13 +130,14 @@ def test_profile_gradient_matches_finite_differences(seed):
 
 def _flat_corridor(seed: int, tmp_path):
     """A corridor log at sound noise 4x its loudest reading: a flat likelihood."""
+    from paths import CONFIGS
+
     from robust_irl_cli.domains import build_domain
     from robust_irl_cli.logs.simulate import write_log
     from robust_irl_cli.settings import load_config
     from robust_irl_cli.stages.cache import Cache
     from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
     from robust_irl_cli.stages.learn import learning_data
-    from paths import CONFIGS
 
     cfg = load_config(CONFIGS / "corridor.yaml", ["sound.noise_std=1.24"])
     log = tmp_path / f"corridor-{seed}.mcap"

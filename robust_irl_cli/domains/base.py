@@ -108,7 +108,8 @@ def slip_transitions(next_state: np.ndarray, slip: float) -> sp.csr_array:
     else:
         probs = np.full((a_count, a_count), slip / (a_count - 1))
         np.fill_diagonal(probs, 1.0 - slip)
-    rows = np.repeat(np.arange(s_count * a_count), a_count)  # (s, intended a) repeated per executed a'
+    # (s, intended a) repeated per executed a'
+    rows = np.repeat(np.arange(s_count * a_count), a_count)
     executed = np.tile(np.arange(a_count), s_count * a_count)
     intended = np.tile(np.repeat(np.arange(a_count), a_count), s_count)
     states = np.repeat(np.arange(s_count), a_count * a_count)
@@ -130,7 +131,8 @@ def reward_vector(cfg: DomainConfig, feature_names: tuple[str, ...]) -> np.ndarr
     return np.array([cfg.reward.get(name, 0.0) for name in feature_names])
 
 
-def greedy_route(domain: Domain, policy: np.ndarray, start: int | None = None, max_steps: int = 100_000):
+def greedy_route(domain: Domain, policy: np.ndarray, start: int | None = None,
+                 max_steps: int = 100_000):
     """Follow a deterministic policy through most likely successors until a state repeats.
 
     Args:

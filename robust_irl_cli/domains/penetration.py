@@ -79,7 +79,8 @@ def plan_route(domain: Domain, speed: float, epoch_seconds: float) -> Route:
     """The shortest hallway path from 'H' to 'G' walked at ``speed`` m/s (patrol domain)."""
     grid = domain.grid
     if grid is None:
-        raise ValueError("the attack needs a map with a hiding spot and a goal (domain.kind: patrol)")
+        raise ValueError("the attack needs a map with a hiding spot and a goal "
+                         "(domain.kind: patrol)")
     if speed <= 0 or epoch_seconds <= 0:
         raise ValueError("speed and epoch_seconds must be positive")
     walk = grid.walkable.copy()
@@ -194,7 +195,8 @@ def forward_filter(mdp: TabularMDP, policy: np.ndarray, log_emissions: np.ndarra
         raise ValueError(f"log_emissions: expected (L, nnz={mdp.nnz}), got {log_e.shape}")
     pi = np.asarray(policy, dtype=np.float64)
     if pi.shape != (mdp.num_states, mdp.num_actions):
-        raise ValueError(f"policy: expected (S, A) = {(mdp.num_states, mdp.num_actions)}, got {pi.shape}")
+        raise ValueError(f"policy: expected (S, A) = {(mdp.num_states, mdp.num_actions)}, "
+                         f"got {pi.shape}")
     with np.errstate(divide="ignore"):
         log_move = np.log(pi[s, a]) + np.log(t.data)
     beliefs = np.empty((log_e.shape[0] + 1, mdp.num_states))

@@ -5,7 +5,7 @@ FFBS draws a whole window's chain at once, exactly from its posterior given the 
 policy (the joint of ``estep``, docs/design.md). With ``alpha_i`` the normalised predictive
 messages of ``estep.forward_messages``::
 
-    z_{L-1}         ~ alpha_{L-1}(z) f_{L-1}(z),         f_{L-1}(s,a) = sum_s' T(s'|s,a) e_{L-1}(s,a,s')
+    z_{L-1}         ~ alpha_{L-1}(z) f_{L-1}(z),   f_{L-1}(s,a) = sum_s' T(s'|s,a) e_{L-1}(s,a,s')
     z_i | z_{i+1}   ~ alpha_i(z) T(s_{i+1}|z) e_i(z, s_{i+1})      (i = L-2, ..., 0)
 
 (``pi_{i+1}(a_{i+1}|s_{i+1})`` does not depend on ``z_i`` and drops out). The candidates

@@ -190,7 +190,8 @@ def _candidates(model: _Model, z: np.ndarray, nodes: np.ndarray) -> tuple[np.nda
         s_c = model.s_next[j]
         cand_s = np.repeat(s_c, a_count, axis=2)  # (W, n, m*A)
         cand_a = np.tile(np.arange(a_count), width)[None, None, :] + 0 * cand_s
-        logw = np.repeat(entry, a_count, axis=2) + model.log_pi[nodes[None, :, None], cand_s, cand_a]
+        logw = (np.repeat(entry, a_count, axis=2)
+                + model.log_pi[nodes[None, :, None], cand_s, cand_a])
     cand = cand_s * a_count + cand_a
     epochs = np.broadcast_to(nodes[None, :, None], cand.shape)
     last = epochs == length - 1
@@ -325,7 +326,8 @@ def gibbs_feature_expectations(
     w_count, length, _ = model.log_e.shape
     z = _initial_chain(mdp, model, policy, initial, init, rng)
     a_count, sa = mdp.num_actions, mdp.num_states * mdp.num_actions
-    blocks = [np.array([0])] + [b for b in (np.arange(2, length, 2), np.arange(1, length, 2)) if b.size]
+    blocks = [np.array([0])] + [b for b in (np.arange(2, length, 2), np.arange(1, length, 2))
+                                if b.size]
     counts = np.zeros((w_count, length, sa))
     wi = (np.arange(w_count)[:, None], np.arange(length)[None, :])
     phi = mdp.features

@@ -78,7 +78,8 @@ def blocks(mdp: TabularMDP, w_count: int) -> Blocks:
 
 
 def epoch_shifts(le: np.ndarray) -> np.ndarray:
-    """``m[w, i] = max_j le[w, i, j]`` (0 where an epoch is all ``-inf``): ``(W, L, nnz) -> (W, L)``."""
+    """``m[w, i] = max_j le[w, i, j]`` (0 where an epoch is all ``-inf``):
+    ``(W, L, nnz) -> (W, L)``."""
     m = np.max(le, axis=2)
     m[~np.isfinite(m)] = 0.0
     return m
@@ -328,7 +329,8 @@ def log_forward(sup: Support, le, log_pi, log_p0, windows, store: bool = True):
 
 
 def log_smooth(sup: Support, le, log_pi, log_p0, windows, transition_counts: bool):
-    """Forward-backward in log space: ``(gamma (W, L, S*A), log P(o) (W,), counts (W, nnz) or None)``."""
+    """Forward-backward in log space:
+    ``(gamma (W, L, S*A), log P(o) (W,), counts (W, nnz) or None)``."""
     log_alpha, loglik = log_forward(sup, le, log_pi, log_p0, windows)
     w_count, length, nnz = le.shape
     s_count, a_count = log_pi.shape[1:]

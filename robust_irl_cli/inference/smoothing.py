@@ -43,9 +43,10 @@ from ..core.mdp import TabularMDP
 from ..core.planning import check_initial
 from . import kernels
 
-__all__ = ["Emissions", "Posterior", "prepare_emissions", "check_initial", "expected_feature_counts", "forward_messages",
-           "last_epoch_log_factor", "log_likelihood", "policy_per_epoch", "smooth",
-           "start_marginal", "support_log_emissions"]
+__all__ = ["Emissions", "Posterior", "prepare_emissions", "check_initial",
+           "expected_feature_counts", "forward_messages", "last_epoch_log_factor",
+           "log_likelihood", "policy_per_epoch", "smooth", "start_marginal",
+           "support_log_emissions"]
 
 Implementation = Literal["scaled", "log"]
 """How the messages are computed: ``"scaled"`` (the default) in probability space with
@@ -213,7 +214,8 @@ def _scaled_inputs(mdp: TabularMDP, prep: _Prepared) -> tuple:
 def _log_inputs(prep: _Prepared) -> tuple[np.ndarray, np.ndarray]:
     """``(log pi (L, S, A), log p0 (S,))`` for the log-space path."""
     if prep.pi.strides[0] == 0:
-        return np.broadcast_to(kernels.log_nonneg(prep.pi[0]), prep.pi.shape), kernels.log_nonneg(prep.p0)
+        return (np.broadcast_to(kernels.log_nonneg(prep.pi[0]), prep.pi.shape),
+                kernels.log_nonneg(prep.p0))
     return kernels.log_nonneg(prep.pi), kernels.log_nonneg(prep.p0)
 
 

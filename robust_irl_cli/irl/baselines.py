@@ -38,7 +38,6 @@ from .maxent import MaxEntResult, maxent_irl
 from .options import DEFAULT_L2
 
 
-
 class BaselineResult(NamedTuple):
     """A reward fitted to one trajectory per window.
 
@@ -67,7 +66,8 @@ def empirical_start(mdp: TabularMDP, start_states: np.ndarray) -> np.ndarray:
     return counts / counts.sum()
 
 
-def _fit(mdp, states, actions, horizon, l2, **kwargs) -> tuple[np.ndarray, np.ndarray, MaxEntResult]:
+def _fit(mdp, states, actions, horizon, l2,
+         **kwargs) -> tuple[np.ndarray, np.ndarray, MaxEntResult]:
     target = feature_counts(mdp, states, actions)
     p0 = empirical_start(mdp, np.atleast_2d(states)[:, 0])
     fit = maxent_irl(mdp, target, horizon, l2=l2, start_distribution=p0, **kwargs)
@@ -153,7 +153,8 @@ def viterbi_irl(
         raise ValueError(f"max_iter: must be >= 1, got {max_iter}")
     le, _ = support_log_emissions(mdp, log_emissions)
     length = le.shape[1]
-    pi = np.full((mdp.num_states, mdp.num_actions), 1.0 / mdp.num_actions) if policy is None else policy
+    pi = (np.full((mdp.num_states, mdp.num_actions), 1.0 / mdp.num_actions) if policy is None
+          else policy)
     previous = None
     theta = None
     for iteration in range(1, max_iter + 1):

@@ -171,7 +171,8 @@ def exact_mstep(
 
     scale = max(1.0, float(gamma.shape[0]))
     res = opt.minimize(fun, np.asarray(theta_init, dtype=np.float64), jac=True, method="L-BFGS-B",
-                       options={"maxiter": max_iter, "gtol": tol * scale, "ftol": 0.0, "maxcor": 20})
+                       options={"maxiter": max_iter, "gtol": tol * scale, "ftol": 0.0,
+                                "maxcor": 20})
     start_value = fun(np.asarray(theta_init, dtype=np.float64))[0]
     return res.x if res.fun <= start_value else np.asarray(theta_init, dtype=np.float64)
 

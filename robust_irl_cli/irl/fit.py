@@ -4,8 +4,8 @@
 ``J(theta, p0) = sum_w log P(o^w | theta, p0) - W l2/2 |theta|^2`` over the reward
 weights and the start distribution, by L-BFGS with the exact gradient
 (``optimizer="lbfgs"``, chosen by ``"auto"`` with the exact E-step: ``irl.marginal``) or
-by EM (``optimizer="em"``: ``irl.em``; the only choice with the sampled E-steps). Both climb the same J; the
-emission factors are computed once per fit.
+by EM (``optimizer="em"``: ``irl.em``; the only choice with the sampled E-steps). Both
+climb the same J; the emission factors are computed once per fit.
 """
 
 from __future__ import annotations

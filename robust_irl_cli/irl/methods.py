@@ -94,11 +94,13 @@ def run_method(
     return MethodOutcome(
         method, res.theta, np.zeros(0), int(res.iterations),
         bool(fit.converged), time.perf_counter() - start,
-        {"mstep_iterations": int(fit.iterations), "feature_gap": [float(x) for x in fit.feature_gap]},
+        {"mstep_iterations": int(fit.iterations),
+         "feature_gap": [float(x) for x in fit.feature_gap]},
     )
 
 
-def scores(mdp: TabularMDP, theta_true: np.ndarray | None, theta: np.ndarray, discount: float) -> dict:
+def scores(mdp: TabularMDP, theta_true: np.ndarray | None, theta: np.ndarray,
+           discount: float) -> dict:
     """ILE, normalised ILE, EVD and policy agreement, or ``{}`` without a true reward."""
     if theta_true is None:
         return {}

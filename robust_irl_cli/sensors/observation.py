@@ -45,7 +45,8 @@ class Motions(NamedTuple):
 
 
 def support_motions(domain: Domain) -> Motions:
-    """Group the support entries of ``domain.mdp`` by motion ``(pos(s), heading(s), pos(s'), heading(s'))``."""
+    """Group the support entries of ``domain.mdp`` by motion
+    ``(pos(s), heading(s), pos(s'), heading(s'))``."""
     s, _, s_next = domain.mdp.support()
     geo = domain.geometry
     pair = s * domain.mdp.num_states + s_next
@@ -128,7 +129,8 @@ def in_view_fraction(motions: Motions, domain: Domain, points: int = 16) -> np.n
     seen = np.zeros((rows, int(cells[:, 1].max()) + 1), dtype=bool)
     seen[cells[domain.geometry.in_view, 0], cells[domain.geometry.in_view, 1]] = True
     tau = (np.arange(points) + 0.5) / points
-    path = motions.start[:, None, :] + tau[None, :, None] * (motions.end - motions.start)[:, None, :]
+    path = (motions.start[:, None, :]
+            + tau[None, :, None] * (motions.end - motions.start)[:, None, :])
     col = np.clip(np.floor(path[..., 0] / size).astype(np.int64), 0, seen.shape[1] - 1)
     row = np.clip(rows - 1 - np.floor(path[..., 1] / size).astype(np.int64), 0, rows - 1)
     return seen[row, col].mean(axis=1)

@@ -29,7 +29,8 @@ class CorridorConfig:
 
     length: int = spec(20, help="number of cells in the corridor", min=2)
     listener: tuple[float, float] = spec(
-        (-1.0, 1.0), help="listener position (x, y) in metres; cell i is centred at x=(i+0.5)*cell_size"
+        (-1.0, 1.0),
+        help="listener position (x, y) in metres; cell i is centred at x=(i+0.5)*cell_size",
     )
 
 
@@ -56,7 +57,9 @@ class DomainConfig:
         0.1, help="probability that another action than the intended one happens, "
         "shared equally among the others", min=0, max=1,
     )
-    discount: float = spec(0.95, help="discount gamma for evaluation (ILE, EVD)", min=0, max=0.999999)
+    discount: float = spec(
+        0.95, help="discount gamma for evaluation (ILE, EVD)", min=0, max=0.999999
+    )
     reward: dict[str, float] = spec(
         {}, help="true reward weights by feature name (features missing here weigh 0)"
     )

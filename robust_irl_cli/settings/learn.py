@@ -67,4 +67,5 @@ class LearnConfig:
                               f"estep {self.estep} use optimizer em (or auto)")
         for m in self.methods:
             if m not in METHODS:
-                raise ConfigError(f"{p}methods: unknown method {m!r} (methods: {', '.join(METHODS)})")
+                raise ConfigError(f"{p}methods: unknown method {m!r} "
+                                  f"(methods: {', '.join(METHODS)})")

@@ -15,10 +15,13 @@ class SimulateConfig:
     origin, never the wall clock) and epoch ``i`` spans ``[t_i, t_i + epoch_seconds)``."""
 
     epochs: int = spec(400, help="decision epochs in the run", min=1)
-    epoch_seconds: float = spec(2.0, help="duration D of a decision epoch in seconds", min_exclusive=0)
+    epoch_seconds: float = spec(
+        2.0, help="duration D of a decision epoch in seconds", min_exclusive=0
+    )
     policy: Literal["optimal", "soft"] = spec(
         "optimal",
-        help="optimal: greedy in Q* under the true reward; soft: pi(a|s) ~ exp(Q*(s,a)/temperature)",
+        help="optimal: greedy in Q* under the true reward; "
+        "soft: pi(a|s) ~ exp(Q*(s,a)/temperature)",
     )
     temperature: float = spec(0.5, help="soft policy temperature", min_exclusive=0)
     start_state: str = spec("", help="first state's name; empty: drawn from the start distribution")
@@ -35,7 +38,9 @@ class TopicsConfig:
     its message type is one it understands (checked against the log's schema)."""
 
     sound: str = spec("/rirl/sound_intensity", help="std_msgs/msg/Float32 intensity samples")
-    audio: str = spec("/rirl/audio", help="raw audio: audio_common_msgs AudioStamped or AudioData(Stamped)")
+    audio: str = spec(
+        "/rirl/audio", help="raw audio: audio_common_msgs AudioStamped or AudioData(Stamped)"
+    )
     audio_info: str = spec(
         "/rirl/audio_info", help="audio_common_msgs/msg/AudioInfo for ros-drivers' raw AudioData"
     )

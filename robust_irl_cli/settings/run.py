@@ -12,4 +12,6 @@ class RunConfig:
     """``run``: what ``rirl run`` learns from and where it reports."""
 
     logs: tuple[str, ...] = spec((), help="MCAP logs to learn from (relative to the config file)")
-    out: str = spec("", help="report directory (relative to the config file; default runs/<domain>)")
+    out: str = spec(
+        "", help="report directory (relative to the config file; default runs/<domain>)"
+    )

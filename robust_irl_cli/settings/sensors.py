@@ -23,10 +23,14 @@ class SoundConfig:
     epoch (``random``), sampled every ``1 / sample_rate_hz`` seconds.
     """
 
-    k_move: float = spec(1.0, help="loudness of a moving source (intensity at 1 m)", min_exclusive=0)
+    k_move: float = spec(
+        1.0, help="loudness of a moving source (intensity at 1 m)", min_exclusive=0
+    )
     k_turn: float = spec(0.6, help="loudness of a turning source", min_exclusive=0)
     k_stop: float = spec(0.3, help="loudness of a stationary source", min_exclusive=0)
-    sample_rate_hz: float = spec(20.0, help="intensity samples per second", min_exclusive=0, max=100000)
+    sample_rate_hz: float = spec(
+        20.0, help="intensity samples per second", min_exclusive=0, max=100000
+    )
     coverage: float = spec(
         0.5, help="fraction of each epoch that has samples", min_exclusive=0, max=1
     )
@@ -53,7 +57,8 @@ class SoundConfig:
         "paper's Gaussian in (a, b, c) space",
     )
     model_noise: float = spec(
-        1e-3, help="params likelihood: std of the model noise Sigma_0 = model_noise^2 I (m^2)", min=0
+        1e-3, help="params likelihood: std of the model noise Sigma_0 = model_noise^2 I (m^2)",
+        min=0,
     )
 
 
@@ -73,26 +78,36 @@ class RangeConfig:
     enabled: bool = spec(True, help="simulate the range finder at all")
     rate_hz: float = spec(5.0, help="sightings (or scans) per second", min_exclusive=0, max=10000)
     noise_std: float = spec(0.05, help="position noise std of a sighting in metres", min=0)
-    detect_prob: float = spec(0.9, help="probability that an in-view expert is sighted", min=0, max=1)
+    detect_prob: float = spec(
+        0.9, help="probability that an in-view expert is sighted", min=0, max=1
+    )
     unseen: Literal["none", "negative"] = spec(
         "none", help="learning: an unseen epoch carries no information, or negative information"
     )
     laser_scan: bool = spec(False, help="simulate raw LaserScan messages instead of sightings")
     scan_beams: int = spec(360, help="beams per scan", min=2)
-    scan_fov_deg: float = spec(360.0, help="scan field of view in degrees", min_exclusive=0, max=360)
+    scan_fov_deg: float = spec(
+        360.0, help="scan field of view in degrees", min_exclusive=0, max=360
+    )
     scan_yaw_deg: float = spec(0.0, help="direction of the scan's centre beam (0 = east)")
     scan_range_min: float = spec(0.05, help="shortest valid range in metres", min=0)
     scan_range_max: float = spec(
         5.0, help="longest valid range in metres (keep it at domain.patrol.view_range so that the "
         "scanner sees what the learner's field of view says)", min_exclusive=0,
     )
-    scan_noise_std: float = spec(0.005, help="std of the Gaussian noise on each beam's range", min=0)
-    body_radius: float = spec(0.2, help="radius of the expert's body seen by the scanner (m)", min_exclusive=0)
+    scan_noise_std: float = spec(
+        0.005, help="std of the Gaussian noise on each beam's range", min=0
+    )
+    body_radius: float = spec(
+        0.2, help="radius of the expert's body seen by the scanner (m)", min_exclusive=0
+    )
     scan_min_gap: float = spec(
         0.3, help="ingest: a beam at least this much shorter than the background is foreground (m)",
         min_exclusive=0,
     )
-    scan_min_beams: int = spec(2, help="ingest: fewest foreground beams that make a sighting", min=1)
+    scan_min_beams: int = spec(
+        2, help="ingest: fewest foreground beams that make a sighting", min=1
+    )
     scan_cluster_gap: float = spec(
         0.3, help="ingest: largest gap between neighbouring foreground points of one cluster (m)",
         min_exclusive=0,

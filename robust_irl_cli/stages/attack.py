@@ -161,7 +161,8 @@ def _compute(cfg: Config, domain: Domain, run: int, seed: int, methods: list[str
     if len(df) != tm["budget"] or not ing.has_ground_truth:
         raise UserError(f"attack: the simulated log of run {run} gave {len(df)} epochs, "
                         f"expected {tm['budget']} with ground truth")
-    states = np.append(df["true_state"].to_numpy(), df["true_next_state"].to_numpy()[-1]).astype(np.int64)
+    states = np.append(df["true_state"].to_numpy(),
+                       df["true_next_state"].to_numpy()[-1]).astype(np.int64)
     route = attack.plan_route(domain, cfg.attack.speed, tm["epoch_seconds"])
     exposed = attack.exposure(domain, route, cfg.attack.sight_range)
     first, last = tm["observe"], tm["last_departure"]

@@ -49,7 +49,8 @@ def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, default=str)
 
 
-def stage_key(stage: str, version: str | int, config: Any, seed: int | None, inputs: list[str]) -> str:
+def stage_key(stage: str, version: str | int, config: Any, seed: int | None,
+              inputs: list[str]) -> str:
     """The cache key (hex SHA-256) of one stage run."""
     parts = {"stage": stage, "version": str(version), "config": config, "seed": seed,
              "inputs": list(inputs)}
@@ -227,7 +228,8 @@ class Cache:
                 os.replace(final, trash / "entry")
                 shutil.rmtree(trash, ignore_errors=True)
             elif final.exists() and not (final / MANIFEST).is_file():
-                shutil.rmtree(final, ignore_errors=True)  # a leftover without manifest: not an entry
+                # a leftover without manifest: not an entry
+                shutil.rmtree(final, ignore_errors=True)
             elif final.exists() and (bad := self.verify(final)):
                 self._discard(final, bad)  # damaged since lookup: replace it
             try:

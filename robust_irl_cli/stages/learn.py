@@ -81,7 +81,8 @@ def resolve_input(path, cfg: Config, cache: Cache, force: bool = False,
             key = h.hexdigest()
         return ing, key
     if p.suffix.lower() in (".json", ".csv"):
-        raise UserError(f"{p}: expected a log (.mcap) or an ingest directory, not a file of results")
+        raise UserError(f"{p}: expected a log (.mcap) or an ingest directory, "
+                        "not a file of results")
     entry = ingest_logs([p], cfg, cache, force=force, progress=say)
     return load_ingest(entry), json.loads((entry / "manifest.json").read_text())["key"]
 

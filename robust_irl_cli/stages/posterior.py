@@ -49,7 +49,8 @@ def position_posterior(learn_entry: str | Path, max_windows: int = 3) -> Positio
                         f"the cache {cache.root} (or fails its checksums)")
     part = manifest["config"]
     cfg = config_from_mapping({"domain": part["domain"], "sound": part["sound"],
-                               "range": part["range"], "learn": part["learn"] | {"methods": ["robust"]}})
+                               "range": part["range"],
+                               "learn": part["learn"] | {"methods": ["robust"]}})
     domain = build_domain(cfg.domain)
     ing = load_ingest(ingest_dir)
     observation = part["learn"].get("observation", "fused")
@@ -78,7 +79,8 @@ def _cell_ids(domain) -> np.ndarray:
 
 def _places(domain):
     """Cells ordered along the true reward's patrol route (cells off the route last)."""
-    cell_keys, first = np.unique(domain.cells[:, 0] * 10_000 + domain.cells[:, 1], return_index=True)
+    cell_keys, first = np.unique(domain.cells[:, 0] * 10_000 + domain.cells[:, 1],
+                                 return_index=True)
     sol = value_iteration(domain.mdp, domain.theta_true, domain.discount)
     _, cycle = greedy_route(domain, sol.policy)
     ids = _cell_ids(domain)

@@ -40,8 +40,10 @@ def run(config_path: Path, cfg: Config, cache: Cache, *, out: Path | None = None
         if not p.exists():
             raise UserError(f"{p}: log not found (listed in run.logs of {config_path})")
     if out is None:
-        out = resolve(config_path, cfg.run.out) if cfg.run.out else Path("runs") / _slug(cfg.domain.label)
-    results = learn(logs, cfg, list(cfg.learn.methods), cache, force=force, say=say, progress=progress)
+        out = (resolve(config_path, cfg.run.out) if cfg.run.out
+               else Path("runs") / _slug(cfg.domain.label))
+    results = learn(logs, cfg, list(cfg.learn.methods), cache, force=force, say=say,
+                    progress=progress)
     entries = [entry for _, entry, _ in results]
     summary = write_report(entries, out, fmt)
     summary["learn"] = results
