@@ -147,8 +147,9 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
             fit = robust_irl(mdp, le, FitOptions(optimizer=optimizer, mstep=mstep, max_iter=200))
         drops = int(np.sum(np.diff(fit.objective) < -1e-9 * np.abs(fit.objective[:-1])))
         total = time.perf_counter() - t0
-        print(f"  robust_irl ({optimizer}, mstep={mstep}): {total:.2f} s, {fit.iterations} "
-              f"iterations, converged {fit.converged}, phases "
+        print(f"  robust_irl ({optimizer}, mstep={mstep}): {total:.2f} s = "
+              f"{total / exact_s:.1f} E-step equivalents, {fit.evaluations} E-steps, "
+              f"{fit.iterations} iterations, converged {fit.converged}, phases "
               f"{ {k: round(v, 2) for k, v in fit.seconds.items()} }, "
               f"ILE {ile(mdp, dom.theta_true, fit.theta, dom.discount):.3g}, "
               f"J {fit.objective[0]:.1f} -> max {fit.objective.max():.1f} -> "
