@@ -1,9 +1,20 @@
 # Shared by the sweeps in pipelines/: argument parsing, one experiment point, parallel runs.
 # A sweep lists its points as lines "DOMAIN NOISE SEED ESTEP OBSERVATION LIKELIHOOD THRESHOLD",
-# and every point calls rirl: simulate (skipped when the log exists), learn (cached), and
+# and every point calls $RIRL: simulate (skipped when the log exists), learn (cached), and
 # writes its results atomically to $OUT/results/<point>.json, so a killed sweep resumes
 # where it stopped and recomputes only what is missing.
+# RIRL is the command that runs rirl (default: rirl on PATH), a shell-quoted command line such
+# as RIRL="python -m robust_irl_cli" or RIRL="'/opt/my env/bin/python' -m robust_irl_cli".
 set -euo pipefail
+
+RIRL=${RIRL:-rirl}
+export RIRL
+
+# run_rirl ARGS...: $RIRL ARGS... (a function so exported run_point and the sweeps share it)
+run_rirl() {
+  eval "$RIRL" '"$@"'
+}
+export -f run_rirl
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 JOBS=1
@@ -60,7 +71,8 @@ run_point() {
   local result="$OUT/results/$name.json"
   [ -s "$result" ] && return 0
   if [ ! -s "$log" ]; then
-    if ! rirl simulate "$config" --seed "$seed" --out "$log.tmp.$$" "${sets[@]}" -q >/dev/null; then
+    if ! run_rirl simulate "$config" --seed "$seed" --out "$log.tmp.$$" "${sets[@]}" -q \
+        >/dev/null; then
       rm -f "$log.tmp.$$"
       echo "failed $name (simulate)" >&2
       return 1
@@ -69,7 +81,7 @@ run_point() {
   fi
   local methods=()
   for m in "$@"; do methods+=(--method "$m"); done
-  if ! rirl learn "$log" --config "$config" "${sets[@]}" --estep "$estep" --observation "$obs" \
+  if ! run_rirl learn "$log" --config "$config" "${sets[@]}" --estep "$estep" --observation "$obs" \
       "${methods[@]}" --cache-dir "$CACHE" --json -q > "$result.tmp.$$"; then
     rm -f "$result.tmp.$$"
     echo "failed $name (learn)" >&2
@@ -89,5 +101,5 @@ run_points() {
 }
 
 report() {
-  rirl report "$OUT/results" --out "$OUT/report" "$@"
+  run_rirl report "$OUT/results" --out "$OUT/report" "$@"
 }

@@ -13,6 +13,6 @@ for sweep in noise_sweep threshold_sweep observation_models; do
   NO_REPORT=1 "$here/$sweep.sh" "${args[@]}" --out "$OUT/$sweep"
   echo "paper: $sweep took $(( $(date +%s) - t0 )) s" >&2
 done
-rirl report "$OUT/noise_sweep/results" "$OUT/threshold_sweep/results" \
+run_rirl report "$OUT/noise_sweep/results" "$OUT/threshold_sweep/results" \
   "$OUT/observation_models/results" --out "$OUT/report"
 echo "paper: all done in $(( $(date +%s) - start )) s; report in $OUT/report" >&2

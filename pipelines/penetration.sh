@@ -28,8 +28,9 @@ for obs in "${OBSERVATIONS[@]}"; do
       continue
     fi
     t0=$(date +%s)
-    rirl attack "$CONFIG" --runs "$RUNS" --jobs "$JOBS" --seed 0 --set "sound.noise_std=$noise" \
-      --set "learn.observation=$obs" "${SETS[@]}" --cache-dir "$CACHE" --out "$dest" -q \
+    run_rirl attack "$CONFIG" --runs "$RUNS" --jobs "$JOBS" --seed 0 \
+      --set "sound.noise_std=$noise" --set "learn.observation=$obs" "${SETS[@]}" \
+      --cache-dir "$CACHE" --out "$dest" -q \
       > "$OUT/results/$name.txt"
     echo "penetration: $name: $RUNS runs in $(( $(date +%s) - t0 )) s" >&2
   done

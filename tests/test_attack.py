@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from brute_force import random_mdp, random_policy
+from paths import PATROL_YAML
 
 from robust_irl_cli.core.planning import policy_matrix
 from robust_irl_cli.core.rollout import sample_next_states
@@ -17,7 +18,7 @@ from robust_irl_cli.domains import penetration as attack
 from robust_irl_cli.inference.smoothing import support_log_emissions
 from robust_irl_cli.settings import load_config
 
-CONFIG = "configs/patrol.yaml"
+CONFIG = PATROL_YAML
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +90,8 @@ def test_unseen_probability_equals_enumeration_over_every_patrol_path():
         exposed = rng.random((k_count, s_count)) < 0.3
         got = attack.unseen_probability(sp.csr_array(chain), belief, exposed)
         assert got == pytest.approx(_brute_unseen(chain, belief, exposed), abs=1e-12)
-        many = attack.unseen_probability(sp.csr_array(chain), np.stack([belief, belief[::-1]]), exposed)
+        many = attack.unseen_probability(sp.csr_array(chain), np.stack([belief, belief[::-1]]),
+                                         exposed)
         assert many.shape == (2,) and many[0] == pytest.approx(got, abs=1e-15)
 
 

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from paths import CORRIDOR_YAML, PATROL_YAML
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
@@ -16,7 +17,7 @@ from robust_irl_cli.settings import load_config
 from robust_irl_cli.stages.attack import run_attack, run_seed, summarise, timing
 from robust_irl_cli.stages.cache import Cache
 
-CONFIG = "configs/patrol.yaml"
+CONFIG = PATROL_YAML
 FAST = ["attack.budget_seconds=240", "attack.observe_seconds=100", "learn.max_iter=15"]
 METHODS = ["robust", "mlt", "random", "oracle"]
 
@@ -58,7 +59,8 @@ def test_rerun_is_a_cache_hit_with_identical_records(fast_cfg, experiment):
     root, records = experiment
     again = run_attack(fast_cfg, 3, 5, METHODS, Cache(root))
     assert all(r["cache_hit"] for r in again)
-    strip = lambda rs: [{k: v for k, v in r.items() if k not in ("cache_hit", "learn_seconds")} for r in rs]
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in ("cache_hit", "learn_seconds")}
+                        for r in rs]
     assert strip(again) == strip(records)
 
 
@@ -66,7 +68,8 @@ def test_same_seed_same_outcomes_from_scratch_and_with_two_jobs(fast_cfg, experi
     _, records = experiment
     fresh = run_attack(fast_cfg, 3, 5, METHODS, Cache(tmp_path), jobs=2)
     assert not any(r["cache_hit"] for r in fresh)
-    strip = lambda rs: [{k: v for k, v in r.items() if k not in ("cache_hit", "learn_seconds")} for r in rs]
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in ("cache_hit", "learn_seconds")}
+                        for r in rs]
     assert strip(fresh) == strip(records)
 
 
@@ -104,13 +107,14 @@ def test_cli_table_json_and_files(tmp_path):
 
 
 @pytest.mark.parametrize("config, extra, message", [
-    ("configs/corridor.yaml", [], "needs the patrol domain"),
+    (CORRIDOR_YAML, [], "needs the patrol domain"),
     (CONFIG, ["--set", "attack.observe_seconds=1799"], "does not fit"),
     (CONFIG, ["--set", "attack.observe_seconds=20"], "less than one learning window"),
     (CONFIG, ["-m", "psychic"], "unknown method 'psychic'"),
 ])
 def test_bad_setups_get_one_line_and_exit_2(tmp_path, config, extra, message):
-    res = CliRunner().invoke(app, ["attack", config, "--runs", "1", "--cache-dir", str(tmp_path)] + extra)
+    res = CliRunner().invoke(app, ["attack", config, "--runs", "1",
+                                   "--cache-dir", str(tmp_path)] + extra)
     assert res.exit_code == 2
     assert message in res.stderr and "Traceback" not in res.output
     assert len(res.stderr.strip().splitlines()) == 1
@@ -126,15 +130,16 @@ def test_timing_counts_epochs(fast_cfg):
 
 def test_report_pools_attack_runs_once_with_wilson_intervals(tmp_path):
     runner = CliRunner()
-    base = ["attack", CONFIG, "-m", "random", "--seed", "2", "--cache-dir", str(tmp_path / "c"), "-q"]
+    base = ["attack", CONFIG, "-m", "random", "--seed", "2", "--cache-dir", str(tmp_path / "c"),
+            "-q"]
     for s in FAST:
         base += ["--set", s]
     for name, runs, noise in (("a", 3, 0.02), ("b", 5, 0.02), ("c", 2, 0.5)):
         res = runner.invoke(app, base + ["--runs", str(runs), "--out", str(tmp_path / name),
                                          "--set", f"sound.noise_std={noise}"])
         assert res.exit_code == 0, res.output
-    res = runner.invoke(app, ["report", str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "c"),
-                              "--out", str(tmp_path / "rep")])
+    res = runner.invoke(app, ["report", str(tmp_path / "a"), str(tmp_path / "b"),
+                              str(tmp_path / "c"), "--out", str(tmp_path / "rep")])
     assert res.exit_code == 0, res.output
     assert "3 results repeat a point" in res.stderr  # runs 0-2 of b are a's
     import pandas as pd
@@ -146,7 +151,8 @@ def test_report_pools_attack_runs_once_with_wilson_intervals(tmp_path):
         k = sum(r["outcome"] == "success" for r in doc["runs"])
         assert row.success == k
         # the CSV holds 6 significant digits
-        assert (row.ci_low, row.ci_high) == pytest.approx(attack.wilson_interval(k, row.runs), abs=1e-5)
+        assert (row.ci_low, row.ci_high) == pytest.approx(attack.wilson_interval(k, row.runs),
+                                                          abs=1e-5)
     assert (tmp_path / "rep" / "success_vs_noise_hallway-patrol_fused.png").stat().st_size > 10_000
     assert "| hallway-patrol |" in res.stdout
 
@@ -180,7 +186,8 @@ def test_a_learner_with_the_true_policy_decides_as_the_oracle(fast_cfg, experime
         oracle = next(o for o in records if o["run"] == r["run"] and o["method"] == "oracle")
         if np.array_equal(mine, truth):
             checked += 1
-            assert (r["departure_epoch"], r["outcome"]) == (oracle["departure_epoch"], oracle["outcome"])
+            assert (r["departure_epoch"], r["outcome"]) == (oracle["departure_epoch"],
+                                                            oracle["outcome"])
             assert r["predicted_unseen"] == pytest.approx(oracle["predicted_unseen"], abs=1e-12)
     assert checked >= 1
 

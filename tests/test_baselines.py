@@ -67,7 +67,8 @@ def test_most_likely_trajectory_per_epoch_argmax_and_skip():
             target += mdp.features[bs, ba]
             count += 1
     np.testing.assert_allclose(res.target, 5 * target / count, atol=1e-12)
-    np.testing.assert_allclose(res.start_distribution, np.bincount(res.states[:, 0], minlength=4) / 2)
+    np.testing.assert_allclose(res.start_distribution,
+                               np.bincount(res.states[:, 0], minlength=4) / 2)
 
 
 def test_feature_counts_and_oracle_moment_matching():

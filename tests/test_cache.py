@@ -8,6 +8,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from paths import CORRIDOR_YAML
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
@@ -121,10 +122,10 @@ def test_cli_ingest_cache_hit_and_out(tmp_path):
     runner = CliRunner()
     env = {"COLUMNS": "200", "TERM": "dumb", "RIRL_CACHE_DIR": str(tmp_path / "envcache")}
     log = tmp_path / "l.mcap"
-    res = runner.invoke(app, ["simulate", "configs/corridor.yaml", "--seed", "1", "--epochs", "20",
+    res = runner.invoke(app, ["simulate", CORRIDOR_YAML, "--seed", "1", "--epochs", "20",
                               "--out", str(log)], env=env)
     assert res.exit_code == 0 and res.stdout.strip() == str(log)
-    args = ["ingest", str(log), "--config", "configs/corridor.yaml", "--json"]
+    args = ["ingest", str(log), "--config", CORRIDOR_YAML, "--json"]
     first = runner.invoke(app, args, env=env)
     assert first.exit_code == 0, first.output
     d1 = json.loads(first.stdout)
@@ -182,9 +183,10 @@ def test_a_tampered_ingest_entry_is_recomputed_with_a_warning(tmp_path):
     runner = CliRunner()
     env = {"COLUMNS": "200", "TERM": "dumb"}
     log = tmp_path / "l.mcap"
-    assert runner.invoke(app, ["simulate", "configs/corridor.yaml", "--epochs", "12", "--out", str(log)],
+    assert runner.invoke(app, ["simulate", CORRIDOR_YAML, "--epochs", "12", "--out", str(log)],
                          env=env).exit_code == 0
-    args = ["ingest", str(log), "--config", "configs/corridor.yaml", "--cache-dir", str(tmp_path / "c"), "--json"]
+    args = ["ingest", str(log), "--config", CORRIDOR_YAML, "--cache-dir", str(tmp_path / "c"),
+            "--json"]
     first = json.loads(runner.invoke(app, args, env=env).stdout)
     entry = Path(first["entry"])
     original = {n: (entry / n).read_bytes() for n in ("epochs.csv", "samples.npz", "meta.json")}
@@ -212,7 +214,7 @@ def test_a_tampered_learn_result_is_recomputed_through_the_cache(tmp_path):
     from robust_irl_cli.settings import load_config
     from robust_irl_cli.stages.learn import learn
 
-    cfg = load_config("configs/corridor.yaml", ["ingest.window=10", "learn.max_iter=3"])
+    cfg = load_config(CORRIDOR_YAML, ["ingest.window=10", "learn.max_iter=3"])
     log = tmp_path / "c.mcap"
     write_log(cfg, 1, log, epochs=20)
     warned = []

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from paths import CORRIDOR_YAML, PATROL_YAML
 
 from robust_irl_cli.core.planning import value_iteration
 from robust_irl_cli.domains import build_domain, greedy_route
@@ -15,7 +16,7 @@ def _route(config):
 
 
 def test_corridor_drone_patrols_end_to_end():
-    dom, (prefix, cycle) = _route("configs/corridor.yaml")
+    dom, (prefix, cycle) = _route(CORRIDOR_YAML)
     names = dom.mdp.state_names
     n = 20
     assert dom.mdp.num_states == 2 * n and dom.mdp.num_actions == 3
@@ -28,7 +29,7 @@ def test_corridor_drone_patrols_end_to_end():
 
 
 def test_patrol_walks_the_whole_ring_passing_the_goal():
-    dom, (prefix, cycle) = _route("configs/patrol.yaml")
+    dom, (prefix, cycle) = _route(PATROL_YAML)
     cells = {tuple(dom.cells[s]) for s, _ in cycle}
     hallway = {tuple(c) for c in np.argwhere(dom.grid.walkable)}
     assert cells == hallway and dom.grid.goal in cells
@@ -38,7 +39,7 @@ def test_patrol_walks_the_whole_ring_passing_the_goal():
 
 
 def test_patrol_geometry_and_field_of_view():
-    dom = build_domain(load_config("configs/patrol.yaml").domain)
+    dom = build_domain(load_config(PATROL_YAML).domain)
     g = dom.geometry
     assert g.positions.shape == (dom.mdp.num_states, 2)
     np.testing.assert_allclose(g.listener, [14.5, 1.5])
@@ -52,7 +53,7 @@ def test_patrol_geometry_and_field_of_view():
 
 
 def test_slip_rule_puts_point_nine_on_the_intended_action():
-    dom = build_domain(load_config("configs/corridor.yaml").domain)
+    dom = build_domain(load_config(CORRIDOR_YAML).domain)
     t = dom.mdp.dense_transitions()
     s = dom.mdp.state_names.index("c5+")
     assert t[s, 0, dom.mdp.state_names.index("c6+")] == pytest.approx(0.9)
@@ -70,7 +71,8 @@ def test_slip_rule_puts_point_nine_on_the_intended_action():
         ({"domain": {"kind": "corridor", "corridor": {"length": 1}}}, "domain.corridor.length"),
         ({"domain": {"kind": "corridor", "patrol": {}}}, "domain.patrol: given"),
         ({"domain": {"kind": "patrol", "patrol": {"map": "###\n#.#\n###"}}}, "hiding spot"),
-        ({"domain": {"kind": "patrol", "patrol": {"map": "#H#\n#.x\n#G#"}}}, "unknown map character"),
+        ({"domain": {"kind": "patrol", "patrol": {"map": "#H#\n#.x\n#G#"}}},
+         "unknown map character"),
         ({"domain": {}}, "domain.kind: required"),
         ({"domains": {}}, "domains: unknown key"),
     ],
@@ -80,6 +82,22 @@ def test_config_errors_name_the_key(mapping, key):
     (settings do not import the map parser), both naming the key."""
     with pytest.raises(ConfigError, match=key.replace(".", r"\.").replace("(", r"\(")):
         build_domain(config_from_mapping(mapping).domain)
+
+
+@pytest.mark.parametrize("key, shown", [("sl\nip", r"'sl\nip'"), ("sl\tip", r"'sl\tip'")])
+@pytest.mark.parametrize("where, mapping, message", [
+    ("top level", lambda k: {k: 1}, "{}: unknown key (known keys: attack, domain,"),
+    ("section", lambda k: {"domain": {"kind": "corridor", k: 1}}, "domain.{}: unknown key"),
+    ("mapping", lambda k: {"domain": {"kind": "corridor", "reward": {k: "x"}}},
+     "domain.reward.{}: must be a number, got 'x'"),
+])
+def test_a_control_character_in_a_key_gives_a_one_line_error_naming_it_escaped(
+        key, shown, where, mapping, message):
+    with pytest.raises(ConfigError) as err:
+        config_from_mapping(mapping(key))
+    msg = str(err.value)
+    assert msg.isprintable(), msg  # no newline, no tab: one line
+    assert msg.startswith(message.format(shown)), msg
 
 
 def test_bad_map_names_its_key():
@@ -95,12 +113,12 @@ def test_unknown_reward_feature_is_an_error():
 
 
 def test_overrides_apply_and_validate():
-    cfg = load_config("configs/corridor.yaml", ["domain.corridor.length=5", "domain.slip=0"])
+    cfg = load_config(CORRIDOR_YAML, ["domain.corridor.length=5", "domain.slip=0"])
     dom = build_domain(cfg.domain)
     assert dom.mdp.num_states == 10
     assert set(np.unique(dom.mdp.transitions.data)) == {1.0}
     with pytest.raises(ConfigError, match="expected key=value"):
-        load_config("configs/corridor.yaml", ["domain.slip"])
+        load_config(CORRIDOR_YAML, ["domain.slip"])
 
 
 def test_yaml_is_loaded_safely(tmp_path):

@@ -20,8 +20,8 @@ from robust_irl_cli.irl.em import (
     expected_complete_log_likelihood,
 )
 from robust_irl_cli.irl.fit import robust_irl
-from robust_irl_cli.irl.options import FitOptions
 from robust_irl_cli.irl.maxent import maxent_irl
+from robust_irl_cli.irl.options import FitOptions
 from robust_irl_cli.settings import config_from_mapping
 
 
@@ -78,7 +78,8 @@ def _assert_monotone(objective):
 
 
 @pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("mstep,deterministic", [("exact", False), ("exact", True), ("maxent", True)])
+@pytest.mark.parametrize("mstep,deterministic",
+                         [("exact", False), ("exact", True), ("maxent", True)])
 def test_em_objective_never_decreases(seed, mstep, deterministic):
     rng = np.random.default_rng(50 + seed)
     mdp = random_mdp(rng, 4, 2, deterministic=deterministic)
@@ -135,12 +136,14 @@ def _corridor(length=6, windows=8, epochs=20, seed=0):
     traj = sample_trajectories(mdp, pi, windows, np.random.default_rng(seed), horizon=epochs)
     s, a, n = mdp.support()
     key = (s * mdp.num_actions + a) * mdp.num_states + n
-    true = (traj.states[:, :-1] * mdp.num_actions + traj.actions) * mdp.num_states + traj.states[:, 1:]
+    true = ((traj.states[:, :-1] * mdp.num_actions + traj.actions) * mdp.num_states
+            + traj.states[:, 1:])
     le = np.where(true[..., None] == key, 0.0, -50.0)  # the true motion: log 0; others -50
     return dom, traj, le
 
 
-@pytest.mark.parametrize("mstep,estep", [("maxent", "exact"), ("exact", "exact"), ("maxent", "gibbs")])
+@pytest.mark.parametrize("mstep,estep",
+                         [("maxent", "exact"), ("exact", "exact"), ("maxent", "gibbs")])
 def test_informative_emissions_recover_the_oracle(mstep, estep):
     dom, traj, le = _corridor()
     orc = oracle(dom.mdp, traj.states, traj.actions)
@@ -168,7 +171,8 @@ def test_restarts_seeding_and_callback():
     assert a.restart_objectives.shape == (3,)
     assert a.objective[-1] == a.restart_objectives.max() == a.restart_objectives[a.best_restart]
     assert {p.restart for p in seen} == {0, 1, 2}
-    assert [p.iteration for p in seen if p.restart == a.best_restart] == list(range(a.iterations + 1))
+    best = [p.iteration for p in seen if p.restart == a.best_restart]
+    assert best == list(range(a.iterations + 1))
     assert a.policy.shape == (5, 4, 2) and set(a.seconds) == {"planning", "estep", "mstep", "total"}
     with pytest.raises(ValueError, match="theta0"):
         robust_irl(mdp, le, options, theta0=np.zeros(7))

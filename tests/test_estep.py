@@ -24,7 +24,8 @@ def _case(seed, s, a, length, stationary):
 
 
 CASES = [(seed, s, a, length, stat)
-         for seed, (s, a, length) in enumerate([(1, 1, 1), (2, 2, 3), (3, 2, 4), (3, 1, 4), (2, 2, 4)])
+         for seed, (s, a, length)
+         in enumerate([(1, 1, 1), (2, 2, 3), (3, 2, 4), (3, 1, 4), (2, 2, 4)])
          for stat in (False, True)]
 
 
@@ -84,9 +85,11 @@ def test_batched_equals_per_window(summation):
         np.testing.assert_allclose(post.marginals[w], marg, atol=1e-10)
         assert abs(post.log_likelihood[w] - ll) < 1e-10
     feats = expected_feature_counts(mdp, post)
-    expect = np.mean([np.einsum("isa,sak->k", post.marginals[w], mdp.features) for w in range(5)], axis=0)
+    expect = np.mean([np.einsum("isa,sak->k", post.marginals[w], mdp.features) for w in range(5)],
+                     axis=0)
     np.testing.assert_allclose(feats, expect, atol=1e-12)
-    np.testing.assert_allclose(start_marginal(post), post.marginals[:, 0].sum(-1).mean(0), atol=1e-12)
+    np.testing.assert_allclose(start_marginal(post), post.marginals[:, 0].sum(-1).mean(0),
+                               atol=1e-12)
 
 
 def _dense(mdp, le):
@@ -190,7 +193,8 @@ def test_epoch_offsets_only_shift_the_log_likelihood(summation):
     policy = random_policy(rng, 4, 2, 6)
     le = rng.normal(scale=2.0, size=(3, 6, mdp.nnz))
     offsets = rng.uniform(-3000, 3000, size=(3, 6))
-    base, moved = summation.smooth(mdp, policy, le), summation.smooth(mdp, policy, le + offsets[..., None])
+    base = summation.smooth(mdp, policy, le)
+    moved = summation.smooth(mdp, policy, le + offsets[..., None])
     np.testing.assert_allclose(moved.marginals, base.marginals, atol=1e-12)
     np.testing.assert_allclose(moved.transition_counts, base.transition_counts, atol=1e-12)
     np.testing.assert_allclose(moved.log_likelihood, base.log_likelihood + offsets.sum(axis=1),
@@ -267,5 +271,6 @@ def test_forward_messages_are_predictive_marginals(summation):
     for i in range(length):
         cut = le[:, : i + 1].copy()
         cut[:, i] = 0.0
-        np.testing.assert_allclose(alpha[:, i], summation.smooth(mdp, policy[: i + 1], cut).marginals[:, i],
+        np.testing.assert_allclose(alpha[:, i],
+                                   summation.smooth(mdp, policy[: i + 1], cut).marginals[:, i],
                                    atol=1e-12)

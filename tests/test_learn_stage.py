@@ -3,6 +3,7 @@ import warnings
 
 import numpy as np
 import pytest
+from paths import CORRIDOR_YAML, DATA, PATROL_YAML
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
@@ -21,7 +22,7 @@ QUIET = ["--set", "sound.noise_std=0.0001", "--set", "ingest.window=20"]
 @pytest.fixture(scope="module")
 def patrol_log(tmp_path_factory):
     d = tmp_path_factory.mktemp("learn")
-    cfg = load_config("configs/patrol.yaml", ["sound.noise_std=0.0001", "ingest.window=20"])
+    cfg = load_config(PATROL_YAML, ["sound.noise_std=0.0001", "ingest.window=20"])
     write_log(cfg, 3, d / "patrol.mcap", epochs=100)
     return d, cfg
 
@@ -40,7 +41,8 @@ def test_emissions_have_one_row_per_epoch_on_the_support(patrol_log):
     s, a, s2 = dom.mdp.support()
     flat = data.log_emissions.reshape(100, -1)
     true_s, true_s2 = states[:, :-1].ravel(), states[:, 1:].ravel()
-    true_motion = [m.index[np.flatnonzero((s == x) & (s2 == y))[0]] for x, y in zip(true_s, true_s2)]
+    true_motion = [m.index[np.flatnonzero((s == x) & (s2 == y))[0]]
+                   for x, y in zip(true_s, true_s2)]
     best_motion = m.index[np.argmax(flat, axis=1)]
     same_geometry = [np.allclose(m.start[b], m.start[t]) and np.allclose(m.end[b], m.end[t])
                      for b, t in zip(best_motion, true_motion)]
@@ -69,7 +71,7 @@ def test_learn_matches_the_oracle_at_low_noise_and_caches(patrol_log):
 
 def test_cli_learn_prints_a_row_per_method_and_json(patrol_log):
     d, _ = patrol_log
-    args = ["learn", str(d / "patrol.mcap"), "--config", "configs/patrol.yaml", *QUIET,
+    args = ["learn", str(d / "patrol.mcap"), "--config", PATROL_YAML, *QUIET,
             "--cache-dir", str(d / "cache"), "-m", "mlt", "-m", "oracle"]
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
@@ -91,11 +93,12 @@ def _error(args):
 
 def test_learn_bad_inputs_are_one_line_and_exit_2(patrol_log, tmp_path):
     d, _ = patrol_log
-    base = ["--config", "configs/patrol.yaml", "--cache-dir", str(tmp_path / "c")]
+    base = ["--config", PATROL_YAML, "--cache-dir", str(tmp_path / "c")]
     assert "not an ingest result" in _error(["learn", str(tmp_path), *base])
     assert "unknown method" in _error(["learn", str(d / "patrol.mcap"), *base, "-m", "magic"])
     assert "learn.estep" in _error(["learn", str(d / "patrol.mcap"), *base, "--estep", "guess"])
-    assert "window" in _error(["learn", str(d / "patrol.mcap"), *base, "--set", "ingest.window=500"])
+    assert "window" in _error(["learn", str(d / "patrol.mcap"), *base,
+                               "--set", "ingest.window=500"])
 
 
 def test_non_finite_numbers_are_flagged_and_written_as_null(tmp_path):
@@ -110,7 +113,7 @@ def test_non_finite_numbers_are_flagged_and_written_as_null(tmp_path):
     from robust_irl_cli.settings import load_config
     from robust_irl_cli.stages.learn import LearningData, _result, _write
 
-    cfg = load_config("configs/corridor.yaml")
+    cfg = load_config(CORRIDOR_YAML)
     domain = build_domain(cfg.domain)
     data = LearningData(np.zeros((1, 4, domain.mdp.nnz)), None, domain.theta_true,
                         {"windows": 1, "window_length": 4, "epochs_used": 4, "epochs_skipped": 0,
@@ -134,7 +137,7 @@ def test_ffbs_estep_is_recorded_with_its_threshold(tmp_path):
     from robust_irl_cli.cli import app
     from robust_irl_cli.stages.report import collect_results, result_frame
 
-    res = CliRunner().invoke(app, ["learn", "data/patrol.mcap", "--config", "configs/patrol.yaml",
+    res = CliRunner().invoke(app, ["learn", str(DATA / "patrol.mcap"), "--config", PATROL_YAML,
                                    "--estep", "ffbs", "-m", "robust", "--set", "learn.max_iter=3",
                                    "--set", "learn.gibbs_threshold=0.01",
                                    "--cache-dir", str(tmp_path), "--json", "-q"])

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.writer import CompressionType, Writer
+from paths import CORRIDOR_YAML, PATROL_YAML
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
@@ -29,7 +30,8 @@ def _invoke(*args):
     return runner.invoke(app, [str(a) for a in args], env={"COLUMNS": "200", "TERM": "dumb"})
 
 
-def write_custom(path: Path, messages, compression=CompressionType.ZSTD, chunk_size=4096, profile="ros2"):
+def write_custom(path: Path, messages, compression=CompressionType.ZSTD, chunk_size=4096,
+                 profile="ros2"):
     """messages: (topic, type_name, log_time_ns, payload) in the order to write."""
     with open(path, "wb") as fh:
         w = Writer(fh, chunk_size=chunk_size, compression=compression)
@@ -50,7 +52,7 @@ def _sound(t_ns, v):
 
 @pytest.fixture()
 def cfg():
-    return load_config("configs/corridor.yaml", ["ingest.start_time=1700000000", "ingest.min_samples=8"])
+    return load_config(CORRIDOR_YAML, ["ingest.start_time=1700000000", "ingest.min_samples=8"])
 
 
 @pytest.mark.parametrize("kind", ["missing", "directory", "empty", "not_mcap"])
@@ -62,7 +64,8 @@ def test_unreadable_files_one_line_exit_2(tmp_path, kind):
         p.write_bytes(b"")
     elif kind == "not_mcap":
         p.write_text("name,value\n1,2\n")
-    for cmd in (["info", p], ["ingest", p, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c"]):
+    for cmd in (["info", p],
+                ["ingest", p, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c"]):
         res = _invoke(*cmd)
         assert res.exit_code == 2, res.output
         lines = res.stderr.strip().splitlines()
@@ -76,14 +79,15 @@ def test_unreadable_files_one_line_exit_2(tmp_path, kind):
 def test_bad_config_key_one_line(tmp_path):
     log = tmp_path / "l.mcap"
     write_custom(log, [_sound(T0, 1.0)])
-    res = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--set", "ingest.windw=3")
+    res = _invoke("ingest", log, "--config", CORRIDOR_YAML, "--set", "ingest.windw=3")
     assert res.exit_code == 2 and "ingest.windw: unknown key" in res.stderr
-    res = _invoke("simulate", "configs/corridor.yaml", "--out", tmp_path / "s.mcap", "--set", "sound.noise_std=-1")
+    res = _invoke("simulate", CORRIDOR_YAML, "--out", tmp_path / "s.mcap",
+                  "--set", "sound.noise_std=-1")
     assert res.exit_code == 2 and "sound.noise_std: must be >= 0" in res.stderr
 
 
 def test_truncated_log_is_salvaged(tmp_path):
-    cfg = load_config("configs/patrol.yaml", ["sound.raw_audio=true"])
+    cfg = load_config(PATROL_YAML, ["sound.raw_audio=true"])
     full = tmp_path / "full.mcap"
     write_log(cfg, 1, full, epochs=100)  # several chunks
     data = full.read_bytes()
@@ -92,7 +96,8 @@ def test_truncated_log_is_salvaged(tmp_path):
     total = scan_log(full).messages
     rep = scan_log(cut)
     assert rep.truncated and not rep.healthy and 0 < rep.messages < total
-    res = _invoke("ingest", cut, "--config", "configs/patrol.yaml", "--set", "sound.raw_audio=true", "--cache-dir", tmp_path / "c", "--json")
+    res = _invoke("ingest", cut, "--config", PATROL_YAML, "--set", "sound.raw_audio=true",
+                  "--cache-dir", tmp_path / "c", "--json")
     assert res.exit_code == 0, res.output
     assert f"salvaged {rep.messages} messages" in res.stderr
     out = json.loads(res.stdout)
@@ -137,7 +142,8 @@ def test_dirty_stream_is_cleaned_and_counted(tmp_path, cfg):
     idx = rng.permutation(40)
     for j in idx:
         msgs.append(_sound(e3[j], float(vals[j])))
-    msgs += [_sound(e3[5], math.nan), _sound(e3[6], math.inf), _sound(e3[7], float(np.float32(vals[7]))),
+    msgs += [_sound(e3[5], math.nan), _sound(e3[6], math.inf),
+             _sound(e3[7], float(np.float32(vals[7]))),
              _sound(e3[8], 9.0)]
     msgs.append(_sound(T0 - NS, 1.0))  # before the run
     log = write_custom(tmp_path / "dirty.mcap", msgs)
@@ -160,10 +166,11 @@ def test_dirty_stream_is_cleaned_and_counted(tmp_path, cfg):
 def test_configured_topic_missing_names_it_and_lists_the_log(tmp_path):
     msgs = [("/other", ros2.POINT_STAMPED, T0, ros2.encode_point_stamped(T0, "map", 1, 2))]
     log = write_custom(tmp_path / "o.mcap", msgs)
-    res = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c")
+    res = _invoke("ingest", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c")
     assert res.exit_code == 2
-    assert "/rirl/sound_intensity" in res.stderr and "/other (geometry_msgs/msg/PointStamped)" in res.stderr
-    res = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c",
+    assert "/rirl/sound_intensity" in res.stderr
+    assert "/other (geometry_msgs/msg/PointStamped)" in res.stderr
+    res = _invoke("ingest", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c",
                   "--set", "topics.sound=/other")
     assert res.exit_code == 2 and "type geometry_msgs/msg/PointStamped, expected" in res.stderr
 
@@ -189,7 +196,7 @@ def _ros_drivers_audio(tmp_path, coding):
 
 def test_mp3_audio_is_refused_clearly(tmp_path):
     log = _ros_drivers_audio(tmp_path, "mp3")
-    res = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c")
+    res = _invoke("ingest", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c")
     assert res.exit_code == 2
     assert "coded as 'mp3'" in res.stderr and len(res.stderr.strip().splitlines()) == 1
 
@@ -206,12 +213,13 @@ def test_ros_drivers_raw_pcm_audio_is_read(tmp_path, cfg):
 
 def test_start_ground_truth_without_ground_truth(tmp_path):
     log = write_custom(tmp_path / "s.mcap", [_sound(T0 + j * NS // 10, 0.5) for j in range(30)])
-    cfg = load_config("configs/corridor.yaml", ["ingest.start=ground_truth"])
+    cfg = load_config(CORRIDOR_YAML, ["ingest.start=ground_truth"])
     with pytest.raises(UserError, match="no ground truth"):
         ingest_logs([log], cfg, Cache(tmp_path / "c"))
-    cfg = load_config("configs/corridor.yaml")
+    cfg = load_config(CORRIDOR_YAML)
     res = load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "c")))
-    assert res.meta["sources"][0]["start_rule"] == "first_message" and "true_state" not in res.epochs
+    assert res.meta["sources"][0]["start_rule"] == "first_message"
+    assert "true_state" not in res.epochs
     assert len(res.epochs) == 2  # 3 s of samples at D = 2 s
 
 
@@ -236,9 +244,9 @@ def test_unwritable_outputs_one_line(tmp_path):
     blocker.write_text("x")
     log = write_custom(tmp_path / "l.mcap", [_sound(T0 + j * NS // 10, 0.5) for j in range(30)])
     cases = [
-        ["ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", blocker / "sub"],
-        ["ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c", "--out", blocker],
-        ["simulate", "configs/corridor.yaml", "--epochs", 2, "--out", blocker / "x.mcap"],
+        ["ingest", log, "--config", CORRIDOR_YAML, "--cache-dir", blocker / "sub"],
+        ["ingest", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c", "--out", blocker],
+        ["simulate", CORRIDOR_YAML, "--epochs", 2, "--out", blocker / "x.mcap"],
     ]
     for args in cases:
         res = _invoke(*args)
@@ -248,9 +256,11 @@ def test_unwritable_outputs_one_line(tmp_path):
 
 def test_missing_range_topic_is_a_warning(tmp_path):
     log = write_custom(tmp_path / "s.mcap", [_sound(T0 + j * NS // 10, 0.5) for j in range(30)])
-    res = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c", "--json")
+    res = _invoke("ingest", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c", "--json")
     assert res.exit_code == 0
-    assert "warning" in res.stderr and "no usable range topic (/rirl/range_sighting or /scan)" in res.stderr
-    res = _invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c",
+    assert "warning" in res.stderr
+    assert "no usable range topic (/rirl/range_sighting or /scan)" in res.stderr
+    res = _invoke("ingest", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c",
                   "--set", "ingest.range_source=scan")
-    assert res.exit_code == 2 and "ingest.range_source is scan but topic /scan is absent" in res.stderr
+    assert res.exit_code == 2
+    assert "ingest.range_source is scan but topic /scan is absent" in res.stderr

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from paths import PATROL_YAML
 
 from robust_irl_cli.logs.simulate import write_log
 from robust_irl_cli.settings import load_config
@@ -17,14 +18,16 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-SENSOR_COLUMNS = ["window", "epoch", "t_start", "n_sound", "a", "b", "c", "cov_aa", "cov_ab", "cov_ac",
-                  "cov_bb", "cov_bc", "cov_cc", "rmse", "n_range", "range_x", "range_y", "range_tau"]
+SENSOR_COLUMNS = ["window", "epoch", "t_start", "n_sound", "a", "b", "c", "cov_aa", "cov_ab",
+                  "cov_ac", "cov_bb", "cov_bc", "cov_cc", "rmse", "n_range", "range_x", "range_y",
+                  "range_tau"]
 
 
 def _rewrite_with_rosbags(src, dst_dir, laser=False):
     """Copy the ROS 2 topics of ``src`` into a rosbag2 bag (MCAP storage) written by rosbags."""
     ts = get_typestore(Stores.ROS2_HUMBLE)
-    with AnyReader([src]) as reader, Writer(dst_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    with (AnyReader([src]) as reader,
+          Writer(dst_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer):
         conns = {}
         for conn, t, raw in reader.messages(connections=reader.connections):
             msg = reader.deserialize(raw, conn.msgtype)
@@ -41,7 +44,7 @@ def test_rosbags_written_log_ingests_to_the_same_table(tmp_path, laser):
     over = ["topics.ground_truth=", "ingest.start_time=1700000000", "sound.noise_std=0.01"]
     if laser:
         over.append("range.laser_scan=true")
-    cfg = load_config("configs/patrol.yaml", over)
+    cfg = load_config(PATROL_YAML, over)
     ours = tmp_path / "ours.mcap"
     write_log(cfg, 2, ours, epochs=60)
     theirs = _rewrite_with_rosbags(ours, tmp_path / "bag", laser)
@@ -57,7 +60,7 @@ def test_rosbags_written_log_ingests_to_the_same_table(tmp_path, laser):
 
 
 def test_simulated_log_reads_in_rosbags_and_mcap_ros2(tmp_path):
-    cfg = load_config("configs/patrol.yaml", ["topics.ground_truth=", "sound.raw_audio=true"])
+    cfg = load_config(PATROL_YAML, ["topics.ground_truth=", "sound.raw_audio=true"])
     log = tmp_path / "l.mcap"
     summary = write_log(cfg, 1, log, epochs=10)
     with AnyReader([log]) as reader:
@@ -66,13 +69,15 @@ def test_simulated_log_reads_in_rosbags_and_mcap_ros2(tmp_path):
         conn = next(c for c in reader.connections if c.topic == "/rirl/range_sighting")
         for c, t, raw in reader.messages(connections=[conn]):
             msg = reader.deserialize(raw, c.msgtype)
-            assert msg.header.frame_id == "map" and t == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            assert msg.header.frame_id == "map"
+            assert t == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     with open(log, "rb") as fh:
         n = 0
-        for _, ch, _m, dec in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, ch, _m, dec in reader.iter_decoded_messages():
             if ch.topic == "/rirl/audio":
                 pcm = np.asarray(dec.audio.audio_data.int16_data, dtype=np.float64) / 32768
                 assert len(pcm) == cfg.sound.audio_chunk and np.mean(pcm * pcm) >= 0
@@ -89,7 +94,7 @@ def test_writer_variants_ingest_to_the_same_table(tmp_path, variant):
 
     from robust_irl_cli.logs.mcap_read import scan_log
 
-    cfg = load_config("configs/patrol.yaml", ["sound.noise_std=0.01"])
+    cfg = load_config(PATROL_YAML, ["sound.noise_std=0.01"])
     ours = tmp_path / "ours.mcap"
     write_log(cfg, 6, ours, epochs=40)
     opts = {

@@ -1,5 +1,9 @@
-"""`rirl info` and `rirl ingest` on the real rosbag2 files in shared/testdata/real-mcap/, and the
-CDR decoder against mcap-ros2-support on them."""
+"""`rirl info` and `rirl ingest` on the real rosbag2 files in tests/data/real-mcap/, and the
+CDR decoder against mcap-ros2-support on them.
+
+The files are part of the repository (tests/data/real-mcap/README.md says where they come
+from). The list below is fixed, not globbed: a missing file fails its tests, never skips them.
+"""
 
 from __future__ import annotations
 
@@ -7,17 +11,15 @@ import json
 from pathlib import Path
 
 import pytest
+from paths import CONFIGS
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
 from robust_irl_cli.logs import ros2
 from robust_irl_cli.logs.mcap_read import scan_log
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "testdata" / "real-mcap"
-if not REAL.is_dir():  # CI lays shared/ beside the clone
-    REAL = Path(__file__).resolve().parents[1].parent / "shared" / "testdata" / "real-mcap"
-FILES = sorted(REAL.glob("*.mcap"))
-pytestmark = pytest.mark.skipif(not FILES, reason="shared/testdata/real-mcap not found")
+REAL = Path(__file__).resolve().parent / "data" / "real-mcap"
+PATROL = str(CONFIGS / "patrol.yaml")
 
 # message counts from the README of the test data
 EXPECTED = {
@@ -32,6 +34,8 @@ UNDECODABLE = {
     "topics_and_services.mcap": {"/add_two_ints/_service_event", "/add_two_ints2/_service_event"},
 }
 
+FILES = [REAL / name for name in sorted(set(EXPECTED) | set(UNDECODABLE))]
+
 runner = CliRunner()
 
 
@@ -40,7 +44,10 @@ def _invoke(*args):
 
 
 def test_all_files_are_there():
-    assert {f.name for f in FILES} >= set(EXPECTED) | set(UNDECODABLE)
+    missing = [f.name for f in FILES if not f.is_file()]
+    assert not missing, f"missing from {REAL}: {missing}"
+    assert {f.name for f in REAL.glob("*.mcap")} == {f.name for f in FILES}
+    assert (REAL / "LICENSE.rosbag2").is_file() and (REAL / "README.md").is_file()
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
@@ -69,7 +76,7 @@ def test_info_reads_every_file(path):
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
 def test_ingest_says_the_sound_topic_is_absent(path, tmp_path):
-    res = _invoke("ingest", str(path), "--config", "configs/patrol.yaml", "--cache-dir", str(tmp_path))
+    res = _invoke("ingest", str(path), "--config", PATROL, "--cache-dir", str(tmp_path))
     assert res.exit_code == 2
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in res.output
@@ -80,14 +87,14 @@ def test_ingest_says_the_sound_topic_is_absent(path, tmp_path):
 
 def test_wrong_encoding_on_the_sound_topic_is_named(tmp_path):
     path = REAL / "wrong_rmw_test_0.mcap"
-    res = _invoke("ingest", str(path), "--config", "configs/patrol.yaml", "--set", "topics.sound=/test_topic",
+    res = _invoke("ingest", str(path), "--config", PATROL, "--set", "topics.sound=/test_topic",
                   "--cache-dir", str(tmp_path))
     assert res.exit_code == 2
     assert "/test_topic skipped: message encoding 'wrong_format' is not cdr" in res.stderr
 
 
 def test_wrong_type_on_the_sound_topic_is_named(tmp_path):
-    res = _invoke("ingest", str(REAL / "talker.mcap"), "--config", "configs/patrol.yaml",
+    res = _invoke("ingest", str(REAL / "talker.mcap"), "--config", PATROL,
                   "--set", "topics.sound=/topic", "--cache-dir", str(tmp_path))
     assert res.exit_code == 2
     assert "type std_msgs/msg/String, expected std_msgs/Float32 or std_msgs/Float64" in res.stderr

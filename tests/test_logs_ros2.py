@@ -18,7 +18,8 @@ finite32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
 
 
 def _theirs(type_name: str):
-    schema = Schema(id=1, name=type_name, encoding="ros2msg", data=ros2.DEFINITIONS[type_name].encode())
+    schema = Schema(id=1, name=type_name, encoding="ros2msg",
+                    data=ros2.DEFINITIONS[type_name].encode())
     return DecoderFactory().decoder_for("cdr", schema)
 
 
@@ -27,21 +28,25 @@ def _mine(type_name: str):
 
 
 @settings(max_examples=60, deadline=None)
-@given(stamps, frames, st.floats(allow_nan=False), st.floats(allow_nan=False), st.floats(allow_nan=False))
+@given(stamps, frames, st.floats(allow_nan=False), st.floats(allow_nan=False),
+       st.floats(allow_nan=False))
 def test_point_stamped(stamp, frame, x, y, z):
     data = ros2.encode_point_stamped(stamp, frame, x, y, z)
     m = _mine(ros2.POINT_STAMPED).decode(data)
     t = _theirs(ros2.POINT_STAMPED)(data)
-    assert (m["point"]["x"], m["point"]["y"], m["point"]["z"]) == (x, y, z) == (t.point.x, t.point.y, t.point.z)
+    assert (m["point"]["x"], m["point"]["y"], m["point"]["z"]) == (x, y, z) \
+        == (t.point.x, t.point.y, t.point.z)
     assert m["header"]["frame_id"] == frame == t.header.frame_id
     assert ros2.stamp_ns(m) == stamp
 
 
 @settings(max_examples=60, deadline=None)
-@given(stamps, frames, st.lists(st.one_of(finite32, st.just(float("inf"))), max_size=50), finite32, finite32)
+@given(stamps, frames, st.lists(st.one_of(finite32, st.just(float("inf"))), max_size=50), finite32,
+       finite32)
 def test_laser_scan_and_fast_path(stamp, frame, ranges, angle_min, inc):
     r = np.asarray(ranges, dtype=np.float32)
-    data = ros2.encode_laser_scan(stamp, frame, angle_min, angle_min + inc, inc, 0.001, 0.03, 0.05, 10.0, r)
+    data = ros2.encode_laser_scan(stamp, frame, angle_min, angle_min + inc, inc, 0.001, 0.03, 0.05,
+                                  10.0, r)
     m = _mine(ros2.LASER_SCAN).decode(data)
     t = _theirs(ros2.LASER_SCAN)(data)
     assert np.array_equal(m["ranges"], r) and np.array_equal(np.asarray(t.ranges, np.float32), r)
@@ -83,7 +88,8 @@ def test_big_endian_payloads_decode():
     mt = ros2.MessageType.from_definition("pkg/msg/T", "int16 a\nfloat64 b\nstring s\nint32[] v\n")
     import struct
 
-    body = struct.pack(">h", -3) + b"\0" * 6 + struct.pack(">d", 2.5) + struct.pack(">I", 3) + b"hi\0"
+    body = (struct.pack(">h", -3) + b"\0" * 6 + struct.pack(">d", 2.5) + struct.pack(">I", 3)
+            + b"hi\0")
     body += b"\0" * ((-len(body)) % 4) + struct.pack(">I", 2) + struct.pack(">ii", 7, -8)
     m = mt.decode(b"\x00\x00\x00\x00" + body)
     assert m["a"] == -3 and m["b"] == 2.5 and m["s"] == "hi" and list(m["v"]) == [7, -8]
@@ -92,12 +98,16 @@ def test_big_endian_payloads_decode():
 def test_layout_check_and_refusals():
     mine = _mine(ros2.LASER_SCAN)
     assert ros2.same_layout(mine, ros2.LASER_SCAN)
-    commented = "# a comment\n" + ros2.DEFINITIONS[ros2.LASER_SCAN].replace("float32[] ranges", "float32[] ranges  # m")
-    assert ros2.same_layout(ros2.MessageType.from_definition(ros2.LASER_SCAN, commented), ros2.LASER_SCAN)
+    commented = "# a comment\n" + ros2.DEFINITIONS[ros2.LASER_SCAN].replace("float32[] ranges",
+                                                                            "float32[] ranges  # m")
+    assert ros2.same_layout(ros2.MessageType.from_definition(ros2.LASER_SCAN, commented),
+                            ros2.LASER_SCAN)
     renamed = ros2.DEFINITIONS[ros2.LASER_SCAN].replace("float32 angle_min", "float32 angle_start")
-    assert not ros2.same_layout(ros2.MessageType.from_definition(ros2.LASER_SCAN, renamed), ros2.LASER_SCAN)
+    assert not ros2.same_layout(ros2.MessageType.from_definition(ros2.LASER_SCAN, renamed),
+                                ros2.LASER_SCAN)
     with pytest.raises(ros2.UnsupportedType):
-        ros2.MessageType.from_definition("example_interfaces/srv/AddTwoInts_Event", "int64 a\n---\nint64 sum\n")
+        ros2.MessageType.from_definition("example_interfaces/srv/AddTwoInts_Event",
+                                         "int64 a\n---\nint64 sum\n")
     with pytest.raises(ros2.UnsupportedType):
         ros2.MessageType.from_definition("pkg/msg/W", "wstring w\n")
     with pytest.raises(ros2.UnsupportedType, match="does not include"):

@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from paths import CONFIGS, CORRIDOR_YAML, PATROL_YAML
 
 from robust_irl_cli.domains import build_domain
 from robust_irl_cli.logs.simulate import (
@@ -34,7 +35,7 @@ def _truth(cfg, result):
 
 
 def _run(tmp_path, domain, overrides, epochs, seed=5, name="log.mcap"):
-    cfg = load_config(f"configs/{domain}.yaml", overrides)
+    cfg = load_config(str(CONFIGS / f"{domain}.yaml"), overrides)
     log = tmp_path / name
     write_log(cfg, seed, log, epochs=epochs)
     entry = ingest_logs([log], cfg, Cache(tmp_path / "cache"))
@@ -73,7 +74,8 @@ def test_ground_truth_is_the_simulated_run(tmp_path, domain):
     meta = res.meta
     assert meta["true_reward"] == dict(cfg.domain.reward)
     assert meta["listener"] == [float(v) for v in dom.geometry.listener]
-    assert meta["epoch_seconds"] == cfg.simulate.epoch_seconds and meta["window"] == cfg.ingest.window
+    assert meta["epoch_seconds"] == cfg.simulate.epoch_seconds
+    assert meta["window"] == cfg.ingest.window
     src = meta["sources"][0]
     assert src["sha256"] == hashlib.sha256(log.read_bytes()).hexdigest()
     assert src["topics_used"]["sound"]["messages"] == res.sound_offsets[-1]
@@ -105,7 +107,7 @@ def test_partial_coverage_is_unbiased_and_calibrated(tmp_path):
 
 
 def test_same_seed_same_bytes_and_cache_hit(tmp_path):
-    cfg = load_config("configs/patrol.yaml", ["sound.raw_audio=true"])
+    cfg = load_config(PATROL_YAML, ["sound.raw_audio=true"])
     a, b, c = tmp_path / "a.mcap", tmp_path / "b.mcap", tmp_path / "c.mcap"
     write_log(cfg, 3, a, epochs=30)
     write_log(cfg, 3, b, epochs=30)
@@ -123,16 +125,16 @@ def test_same_seed_same_bytes_and_cache_hit(tmp_path):
         assert (e1 / name).read_bytes() == (e3 / name).read_bytes(), name
     assert cache.verify(e1) == []
     # a setting the ingest uses changes the key; one it does not use (noise) does not
-    cfg_w = load_config("configs/patrol.yaml", ["sound.raw_audio=true", "ingest.window=10"])
+    cfg_w = load_config(PATROL_YAML, ["sound.raw_audio=true", "ingest.window=10"])
     assert ingest_logs([a], cfg_w, cache) != e1
-    cfg_n = load_config("configs/patrol.yaml", ["sound.raw_audio=true", "sound.noise_std=0.5"])
+    cfg_n = load_config(PATROL_YAML, ["sound.raw_audio=true", "sound.noise_std=0.5"])
     assert ingest_entry([a], cfg_n, cache) == (e1, True)
 
 
 def test_seed_changes_only_what_it_should(tmp_path):
     """Turning raw audio on does not change the trajectory or the intensity samples."""
     _, _, _, r1 = _run(tmp_path, "corridor", [], 40, seed=9, name="x.mcap")
-    cfg = load_config("configs/corridor.yaml", ["sound.raw_audio=true"])
+    cfg = load_config(CORRIDOR_YAML, ["sound.raw_audio=true"])
     log = tmp_path / "y.mcap"
     write_log(cfg, 9, log, epochs=40)
     r2 = load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "c2")))
@@ -143,7 +145,7 @@ def test_seed_changes_only_what_it_should(tmp_path):
 def test_several_logs_and_mismatched_domain(tmp_path):
     from robust_irl_cli.errors import UserError
 
-    cfg = load_config("configs/corridor.yaml")
+    cfg = load_config(CORRIDOR_YAML)
     a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
     write_log(cfg, 1, a, epochs=50)
     write_log(cfg, 2, b, epochs=30)
@@ -155,20 +157,22 @@ def test_several_logs_and_mismatched_domain(tmp_path):
     assert len(res.windows()) == 2 + 1  # 50 epochs -> windows 0, 1; 30 -> window 0
     assert res.sound_offsets[-1] == len(res.sound_tau) == df["n_sound"].sum()
     with pytest.raises(UserError, match="simulated in a corridor domain"):
-        ingest_logs([a], load_config("configs/patrol.yaml"), Cache(tmp_path / "c"))
+        ingest_logs([a], load_config(PATROL_YAML), Cache(tmp_path / "c"))
     with pytest.raises(UserError, match="ground-truth states do not match"):
-        ingest_logs([a], load_config("configs/corridor.yaml", ["domain.corridor.length=5"]), Cache(tmp_path / "c"))
+        ingest_logs([a], load_config(CORRIDOR_YAML, ["domain.corridor.length=5"]),
+                    Cache(tmp_path / "c"))
 
 
 def test_epoch_duration_comes_from_the_log(tmp_path):
     from robust_irl_cli.errors import UserError
 
-    cfg1 = load_config("configs/corridor.yaml", ["simulate.epoch_seconds=1.0"])
+    cfg1 = load_config(CORRIDOR_YAML, ["simulate.epoch_seconds=1.0"])
     log = tmp_path / "d1.mcap"
     write_log(cfg1, 1, log, epochs=20)
-    plain = load_config("configs/corridor.yaml")  # simulate.epoch_seconds is 2 here
+    plain = load_config(CORRIDOR_YAML)  # simulate.epoch_seconds is 2 here
     res = load_ingest(ingest_logs([log], plain, Cache(tmp_path / "c")))
     assert res.meta["epoch_seconds"] == 1.0 and len(res.epochs) == 20
     assert (res.epochs["n_sound"] == 10).all()  # 1 s * 20 Hz * coverage 0.5
     with pytest.raises(UserError, match="ground truth is per 1 s epoch"):
-        ingest_logs([log], load_config("configs/corridor.yaml", ["ingest.epoch_seconds=2"]), Cache(tmp_path / "c"))
+        ingest_logs([log], load_config(CORRIDOR_YAML, ["ingest.epoch_seconds=2"]),
+                    Cache(tmp_path / "c"))

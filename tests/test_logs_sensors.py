@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from paths import CORRIDOR_YAML, PATROL_YAML
 
 from robust_irl_cli.domains import build_domain
 from robust_irl_cli.logs.simulate import write_log
@@ -13,7 +14,7 @@ from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
 
 
 def _ingest(tmp_path, over, epochs, seed=3, name="l.mcap"):
-    cfg = load_config("configs/patrol.yaml", over)
+    cfg = load_config(PATROL_YAML, over)
     log = tmp_path / name
     write_log(cfg, seed, log, epochs=epochs)
     return cfg, load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "c")))
@@ -34,7 +35,8 @@ def _flat_rows(offsets):
 def test_laser_scan_sightings_track_the_body(tmp_path):
     cfg, res = _ingest(tmp_path, ["range.laser_scan=true", "range.scan_noise_std=0.002"], 150)
     assert res.meta["sources"][0]["range_source"] == "scan"
-    assert res.meta["sources"][0]["scans"]["read"] == int(150 * cfg.simulate.epoch_seconds * cfg.range.rate_hz)
+    scans_per_epoch = cfg.simulate.epoch_seconds * cfg.range.rate_hz
+    assert res.meta["sources"][0]["scans"]["read"] == int(150 * scans_per_epoch)
     n = len(res.range_tau)
     assert n > 50
     truth = _true_positions(cfg, res, _flat_rows(res.range_offsets), res.range_tau)
@@ -42,7 +44,7 @@ def test_laser_scan_sightings_track_the_body(tmp_path):
     assert np.median(err) < 0.05 and np.quantile(err, 0.95) < 0.15
     # one body, one sighting per scan (also when it stands on the scan's seam, due west)
     rows = _flat_rows(res.range_offsets)
-    scan_index = rows * 1000 + np.rint(res.range_tau * cfg.simulate.epoch_seconds * cfg.range.rate_hz)
+    scan_index = rows * 1000 + np.rint(res.range_tau * scans_per_epoch)
     assert np.unique(scan_index).size == n
     # with scan_range_max = view_range the scanner sees what the domain's field of view says
     g = build_domain(cfg.domain).geometry
@@ -72,7 +74,7 @@ def test_point_sightings_only_in_view(tmp_path):
 def test_raw_audio_encodes_the_intensity(tmp_path):
     over = ["sound.raw_audio=true", "sound.noise_std=0", "sound.coverage=1.0"]
     cfg, res_f = _ingest(tmp_path, over + ["ingest.sound_source=intensity"], 80)
-    cfg_a = load_config("configs/patrol.yaml", over + ["ingest.sound_source=audio"])
+    cfg_a = load_config(PATROL_YAML, over + ["ingest.sound_source=audio"])
     res_a = load_ingest(ingest_logs([tmp_path / "l.mcap"], cfg_a, Cache(tmp_path / "c")))
     src = res_a.meta["sources"][0]
     assert src["sound_source"] == "audio" and src["audio_flavour"] == "typed"
@@ -102,10 +104,11 @@ def test_audio_with_another_definition_goes_through_the_generic_decoder(tmp_path
     from robust_irl_cli.logs import ros2
     from robust_irl_cli.logs.mcap_read import scan_log
 
-    cfg = load_config("configs/corridor.yaml", ["sound.raw_audio=true", "ingest.sound_source=audio"])
+    cfg = load_config(CORRIDOR_YAML, ["sound.raw_audio=true", "ingest.sound_source=audio"])
     log = tmp_path / "a.mcap"
     write_log(cfg, 1, log, epochs=10)
-    variant = ros2.DEFINITIONS[ros2.AUDIO_STAMPED].replace("AudioData audio_data", "AudioData samples")
+    variant = ros2.DEFINITIONS[ros2.AUDIO_STAMPED].replace("AudioData audio_data",
+                                                           "AudioData samples")
     assert variant != ros2.DEFINITIONS[ros2.AUDIO_STAMPED]
     copy = tmp_path / "variant.mcap"
     with open(copy, "wb") as fh:
@@ -129,7 +132,7 @@ def test_audio_with_another_definition_goes_through_the_generic_decoder(tmp_path
 
 
 def test_jobs_do_not_change_the_artifacts(tmp_path):
-    cfg = load_config("configs/patrol.yaml", ["range.laser_scan=true"])
+    cfg = load_config(PATROL_YAML, ["range.laser_scan=true"])
     log = tmp_path / "l.mcap"
     write_log(cfg, 4, log, epochs=120)
     e1 = ingest_logs([log], cfg, Cache(tmp_path / "c1"), jobs=1)

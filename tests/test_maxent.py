@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from paths import CORRIDOR_YAML, PATROL_YAML
 from tiny import random_mdp
 
 from robust_irl_cli.core.metrics import ile
@@ -71,7 +72,7 @@ def test_next_state_sampler_matches_transition_probabilities():
     assert np.all(np.abs(freq - expected) < 4 * np.sqrt(expected * (1 - expected) / n) + 1e-12)
 
 
-@pytest.mark.parametrize("config", ["configs/corridor.yaml", "configs/patrol.yaml"])
+@pytest.mark.parametrize("config", [CORRIDOR_YAML, PATROL_YAML])
 def test_demonstrations_from_the_soft_optimal_policy_give_back_the_reward(config):
     dom = build_domain(load_config(config).domain)
     mdp, horizon = dom.mdp, 30

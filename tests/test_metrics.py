@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from paths import CORRIDOR_YAML, PATROL_YAML
 
 from robust_irl_cli.core.metrics import evd, ile, normalized_ile, policy_agreement, score
 from robust_irl_cli.core.planning import policy_evaluation, value_iteration
@@ -7,7 +8,7 @@ from robust_irl_cli.domains import build_domain
 from robust_irl_cli.settings import load_config
 
 
-@pytest.fixture(scope="module", params=["configs/corridor.yaml", "configs/patrol.yaml"])
+@pytest.fixture(scope="module", params=[CORRIDOR_YAML, PATROL_YAML])
 def domain(request):
     return build_domain(load_config(request.param).domain)
 

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from paths import PATROL_YAML
 from scipy.stats import norm
 
 from robust_irl_cli.domains import build_domain
@@ -18,7 +19,7 @@ LOUD = (1.0, 0.6, 0.3)
 
 @pytest.fixture(scope="module")
 def patrol():
-    dom = build_domain(load_config("configs/patrol.yaml").domain)
+    dom = build_domain(load_config(PATROL_YAML).domain)
     return dom, support_motions(dom)
 
 

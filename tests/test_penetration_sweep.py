@@ -6,16 +6,19 @@ import subprocess
 from pathlib import Path
 
 import pandas as pd
+import pytest
+from paths import PIPELINES, sweep_env
 
-ROOT = Path(__file__).resolve().parents[1]
-SWEEP = ROOT / "pipelines" / "penetration.sh"
+SWEEP = PIPELINES / "penetration.sh"
+pytestmark = pytest.mark.slow
 
 
 def _run(out: Path, jobs: int, cache: Path | None = None) -> subprocess.CompletedProcess:
     args = ["bash", str(SWEEP), "--fast", "--jobs", str(jobs), "--out", str(out)]
     if cache is not None:
         args += ["--cache-dir", str(cache)]
-    return subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    return subprocess.run(args, capture_output=True, text=True, cwd=out.parent, timeout=600,
+                          env=sweep_env())
 
 
 def test_fast_penetration_sweep(tmp_path):

@@ -8,14 +8,15 @@ import time
 from pathlib import Path
 
 import pytest
+from paths import PIPELINES, sweep_env
 
-ROOT = Path(__file__).resolve().parent.parent
-SWEEP = ROOT / "pipelines" / "noise_sweep.sh"
+SWEEP = PIPELINES / "noise_sweep.sh"
+pytestmark = pytest.mark.slow
 
 
 def _run(out: Path, jobs: int) -> subprocess.CompletedProcess:
     return subprocess.run(["bash", str(SWEEP), "--fast", "--jobs", str(jobs), "--out", str(out)],
-                          capture_output=True, text=True, timeout=900, cwd=ROOT)
+                          capture_output=True, text=True, timeout=900, cwd=out, env=sweep_env())
 
 
 def _done(stderr: str) -> list[str]:
@@ -50,20 +51,25 @@ def test_one_job_gives_the_same_table_as_two(two_jobs, tmp_path):
 def test_a_killed_sweep_resumes_and_recomputes_only_what_is_missing(two_jobs, tmp_path):
     out, _ = two_jobs
     proc = subprocess.Popen(["bash", str(SWEEP), "--fast", "--jobs", "1", "--out", str(tmp_path)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                            start_new_session=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path, env=sweep_env(), start_new_session=True)
     deadline = time.time() + 600
-    while time.time() < deadline and len(list((tmp_path / "results").glob("*.json"))) < 3:
-        time.sleep(0.5)
+    results = tmp_path / "results"
+    while time.time() < deadline and proc.poll() is None and len(list(results.glob("*.json"))) < 3:
+        time.sleep(0.1)
+    assert proc.poll() is None, "the sweep ended before the kill: it tested nothing"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.communicate()
-    finished = {p.stem for p in (tmp_path / "results").glob("*.json")}
+    finished = {p.stem for p in results.glob("*.json")}
+    points = (tmp_path / "noise_sweep.points").read_text().splitlines()
     assert finished, "the sweep finished no point before the kill"
+    assert len(finished) < len(points), "the kill landed after the last point"
     res = _run(tmp_path, 1)
     assert res.returncode == 0, res.stderr[-2000:]
     again = set(_done(res.stderr))
-    points = (tmp_path / "noise_sweep.points").read_text().splitlines()
+    assert again, "the resumed sweep recomputed nothing: the kill landed after the last point"
     assert not (again & finished)  # nothing finished before the kill was recomputed
     assert len(again | finished) == len(points)
-    assert not list((tmp_path / "results").glob("*.tmp.*"))
-    assert (tmp_path / "report" / "ile_table.csv").read_bytes() == (out / "report" / "ile_table.csv").read_bytes()
+    assert not list(results.glob("*.tmp.*"))
+    table = "ile_table.csv"
+    assert (tmp_path / "report" / table).read_bytes() == (out / "report" / table).read_bytes()

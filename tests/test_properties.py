@@ -12,18 +12,20 @@ import pytest
 import yaml
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
+from hypothesis import HealthCheck, assume, example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from robust_irl_cli.errors import ConfigError  # noqa: E402
 from robust_irl_cli.sensors import sound  # noqa: E402
-from robust_irl_cli.settings import Config, load_config  # noqa: E402
+from robust_irl_cli.settings import Config, config_from_mapping, load_config  # noqa: E402
+from robust_irl_cli.settings.schema import escape_key  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from brute_force import random_mdp, random_policy  # noqa: E402
 
-REASONS = {sound.REASON_TOO_FEW, sound.REASON_DEGENERATE, sound.REASON_NON_FINITE, sound.REASON_NO_SIGNAL,
-           sound.REASON_BELOW_NOISE, sound.REASON_BAD_K, sound.REASON_NO_CONVERGENCE}
+REASONS = {sound.REASON_TOO_FEW, sound.REASON_DEGENERATE, sound.REASON_NON_FINITE,
+           sound.REASON_NO_SIGNAL, sound.REASON_BELOW_NOISE, sound.REASON_BAD_K,
+           sound.REASON_NO_CONVERGENCE}
 FAST = settings(max_examples=int(os.environ.get("RIRL_PROPERTY_EXAMPLES", "150")), deadline=None,
                 derandomize=not os.environ.get("RIRL_PROPERTY_EXAMPLES"),
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -122,7 +124,8 @@ def test_scaling_intensity_and_loudness_together_changes_nothing(epoch, s):
     b = sound.fit_sound_curve(tau, y * s, s)
     assert a.ok == b.ok
     if a.ok:
-        np.testing.assert_allclose(b.params, a.params, rtol=1e-6, atol=1e-6 * np.max(np.abs(a.params)))
+        np.testing.assert_allclose(b.params, a.params, rtol=1e-6,
+                                   atol=1e-6 * np.max(np.abs(a.params)))
 
 
 @FAST
@@ -148,24 +151,29 @@ def _schema_keys() -> dict[str, list[str]]:
     out = {}
     for f in dataclasses.fields(Config):
         cls = hints[f.name]
-        out[f.name] = [g.name for g in dataclasses.fields(cls)] if dataclasses.is_dataclass(cls) else []
+        nested = dataclasses.is_dataclass(cls)
+        out[f.name] = [g.name for g in dataclasses.fields(cls)] if nested else []
     return out
 
 
 KEYS = _schema_keys()
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-10 ** 6, 10 ** 6), finite,
-                    st.text(max_size=12), st.sampled_from(["corridor", "patrol", "auto", "1e400", "nan", "-inf"]))
+                    st.text(max_size=12),
+                    st.sampled_from(["corridor", "patrol", "auto", "1e400", "nan", "-inf"]))
 values = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=3),
-                                                    st.dictionaries(st.text(max_size=6), c, max_size=3)),
+                                                    st.dictionaries(st.text(max_size=6), c,
+                                                                    max_size=3)),
                       max_leaves=6)
 
 
 @st.composite
 def config_mappings(draw):
     data = {}
-    for section in draw(st.lists(st.sampled_from(sorted(KEYS) + ["bogus"]), max_size=4, unique=True)):
+    for section in draw(st.lists(st.sampled_from(sorted(KEYS) + ["bogus"]), max_size=4,
+                                 unique=True)):
         if draw(st.booleans()) and KEYS.get(section):
-            keys = draw(st.lists(st.sampled_from(KEYS[section] + ["nope"]), max_size=4, unique=True))
+            keys = draw(st.lists(st.sampled_from(KEYS[section] + ["nope"]), max_size=4,
+                                 unique=True))
             data[section] = {k: draw(values) for k in keys}
         else:
             data[section] = draw(values)
@@ -182,22 +190,52 @@ def _load(tmp_path_factory, text: str):
     return p, load_config(p)
 
 
+# keys holding control characters: which examples hypothesis draws also depends on the
+# constants of the modules imported so far (so on the collection order); these always run
+CONTROL_KEYS = [
+    {"a\nb": 1},
+    {"domain": {"kind": "corridor", "sl\nip": 1}},
+    {"domain": {"kind": "corridor", "\t": 1}},
+    {"domain": {"kind": "patrol"}, "sound": {"x\ny": 0.1}},
+    {"domain": {"kind": "corridor", "reward": {"a\nb": "x"}}},
+    {"domain": {"kind": "corridor", "reward": {"a\tb": None}}},
+    {"domain": {"kind": "corridor", "reward": {"\r": 1}}, "bogus\u2028": 1},
+]
+
+
+def _with_examples(test):
+    for data in reversed(CONTROL_KEYS):
+        test = example(data=data)(test)
+    return test
+
+
 @FAST
-@given(config_mappings())
+@given(data=config_mappings())
+@_with_examples
 def test_any_mapping_is_a_config_or_one_error_naming_the_key(tmp_path_factory, data):
     text = yaml.safe_dump(data, allow_unicode=True)
     try:
         _, cfg = _load(tmp_path_factory, text)
     except ConfigError as exc:
         msg = str(exc)
-        assert "\n" not in msg
+        assert msg.isprintable(), msg  # one line: no newline, tab or other control character
         body = msg.split(": ", 1)[1]
         named = body.split(":", 1)[0].strip()
-        # the error names a dotted key path (e.g. domain.slip, sound, learn.methods[1])
+        # the error names a dotted key path (e.g. domain.slip, sound, learn.methods[1]), a key
+        # with control characters escaped ('a\nb')
         first = named.split(".")[0].split("[")[0]
-        assert first in KEYS or first in data or first in ("domain",) or body.startswith("the top level"), msg
+        known = set(KEYS) | {escape_key(k) for k in data} | {"domain"}
+        assert first in known or body.startswith("the top level"), msg
         return
     assert isinstance(cfg, Config)
+
+
+def test_the_control_character_examples_are_errors_naming_the_escaped_key():
+    for data in CONTROL_KEYS:
+        with pytest.raises(ConfigError) as err:
+            config_from_mapping(data)
+        msg = str(err.value)
+        assert msg.isprintable() and "'" in msg.split(":", 1)[0], msg
 
 
 @FAST
@@ -237,7 +275,8 @@ def estep_cases(draw):
     scale = draw(st.sampled_from([1.0, 10.0, 1e3, 1e6, 1e12, 1e300]))
     le = rng.standard_normal((length, mdp.nnz)) * scale
     if draw(st.booleans()):  # some exact values drawn by hypothesis, extremes included
-        flat = draw(st.lists(st.floats(min_value=-1e300, max_value=1e300), min_size=le.size, max_size=le.size))
+        flat = draw(st.lists(st.floats(min_value=-1e300, max_value=1e300), min_size=le.size,
+                             max_size=le.size))
         le = np.array(flat).reshape(le.shape)
     return mdp, policy, le
 

@@ -16,7 +16,8 @@ from robust_irl_cli.sensors.rangefinder import (
 )
 
 KINECT = {
-    "angle_min": -0.5, "angle_increment": 1.0 / 640, "n_beams": 640, "range_min": 0.45, "range_max": 8.0,
+    "angle_min": -0.5, "angle_increment": 1.0 / 640, "n_beams": 640, "range_min": 0.45,
+    "range_max": 8.0,
 }
 
 
@@ -65,7 +66,8 @@ def test_cell_size_and_row_orientation():
     assert north[0] == pytest.approx(1.4, abs=1e-6)
     g2 = np.zeros((4, 6), dtype=bool)
     g2[3, 3] = True  # bottom row: y in [0, 0.5)
-    assert cast_scan(g2, 0.5, (1.75, 1.9), 0.0, -math.pi / 2, 1.0, 1, 0.0, 10.0)[0] == pytest.approx(1.4, abs=1e-6)
+    assert cast_scan(g2, 0.5, (1.75, 1.9), 0.0, -math.pi / 2, 1.0, 1, 0.0,
+                     10.0)[0] == pytest.approx(1.4, abs=1e-6)
     assert np.isinf(cast_scan(g, 0.5, (0.25, 0.1), 0.0, math.pi / 2, 1.0, 1, 0.0, 10.0)[0])
 
 
@@ -99,13 +101,17 @@ def test_body_distance_and_range_limits():
     # A beam 0.1 m off the centre line (beam at angle phi): D cos phi - sqrt(R^2 - D^2 sin^2 phi).
     phi = 0.03
     r = cast_scan(g, 1.0, origin, phi, 0.0, 0.1, 1, 0.0, 10.0, bodies=[(8.0, 5.0, 0.25)])
-    assert r[0] == pytest.approx(3 * math.cos(phi) - math.sqrt(0.0625 - 9 * math.sin(phi) ** 2), abs=1e-6)
+    assert r[0] == pytest.approx(3 * math.cos(phi) - math.sqrt(0.0625 - 9 * math.sin(phi) ** 2),
+                                 abs=1e-6)
     # Nothing within range_max: +inf; closer than range_min: -inf.
-    assert np.isposinf(cast_scan(g, 1.0, origin, 0.0, 0.0, 0.1, 1, 0.0, 2.0, bodies=[(8.0, 5.0, 0.25)])[0])
-    assert np.isneginf(cast_scan(g, 1.0, origin, 0.0, 0.0, 0.1, 1, 3.0, 8.0, bodies=[(8.0, 5.0, 0.25)])[0])
+    assert np.isposinf(cast_scan(g, 1.0, origin, 0.0, 0.0, 0.1, 1, 0.0, 2.0,
+                                 bodies=[(8.0, 5.0, 0.25)])[0])
+    assert np.isneginf(cast_scan(g, 1.0, origin, 0.0, 0.0, 0.1, 1, 3.0, 8.0,
+                                 bodies=[(8.0, 5.0, 0.25)])[0])
     # The nearer of wall and body wins.
     g[:, 7] = True
-    assert cast_scan(g, 1.0, origin, 0.0, 0.0, 0.1, 1, 0.0, 10.0, bodies=[(8.0, 5.0, 0.25)])[0] == pytest.approx(2.0)
+    assert cast_scan(g, 1.0, origin, 0.0, 0.0, 0.1, 1, 0.0, 10.0,
+                     bodies=[(8.0, 5.0, 0.25)])[0] == pytest.approx(2.0)
 
 
 def test_640_beams_well_under_10_ms():
@@ -133,7 +139,8 @@ def test_scan_to_points_lands_on_wall_faces():
     ranges[7] = np.nan
     pts = scan_to_points(ranges, KINECT["angle_min"], KINECT["angle_increment"], origin, yaw)
     assert pts.shape == (int(np.isfinite(ranges).sum()), 2)
-    # Facing east-ish: every return is on the east wall's face x = 11 (beams stay within y in [1, 9)).
+    # Facing east-ish: every return is on the east wall's face x = 11 (beams stay within y in
+    # [1, 9)).
     np.testing.assert_allclose(pts[:, 0], 11.0, atol=1e-5)
     ang = np.arctan2(pts[:, 1] - origin[1], pts[:, 0] - origin[0])
     keep = np.isfinite(ranges)
@@ -183,7 +190,8 @@ def _in_view(rng, origin=(2.5, 5.0)):
 
 
 def _sight(r, bg, origin=(2.5, 5.0), yaw=0.0, **kw):
-    return extract_sightings(r, bg, KINECT["angle_min"], KINECT["angle_increment"], origin, yaw, **kw)
+    return extract_sightings(r, bg, KINECT["angle_min"], KINECT["angle_increment"], origin, yaw,
+                             **kw)
 
 
 def test_one_body_one_sighting_near_its_centre():
@@ -252,6 +260,7 @@ def test_full_circle_scan_wraps_round():
     bg = cast_scan(g, 1.0, origin, 0.0, **kw)
     r = cast_scan(g, 1.0, origin, 0.0, **kw, bodies=[(*centre, 0.3)])
     assert np.isfinite(r[0]) and np.isfinite(r[-1])
-    s = extract_sightings(r, bg, kw["angle_min"], kw["angle_increment"], origin, 0.0, body_radius=0.3)
+    s = extract_sightings(r, bg, kw["angle_min"], kw["angle_increment"], origin, 0.0,
+                          body_radius=0.3)
     assert s.shape == (1, 2)
     np.testing.assert_allclose(s[0], centre, atol=0.01)

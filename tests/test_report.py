@@ -21,7 +21,8 @@ def _result(method, noise, seed, ile, estep="exact", obs="fused"):
     return {"method": method, "domain": "d", "observation": obs if method != "oracle" else "truth",
             "estep": estep if method == "robust" else None, "sound_likelihood": "samples",
             "noise_std_config": noise, "log_seeds": [seed], "theta": {"f": 1.0},
-            "theta_true": {"f": 1.0}, "ile": ile, "evd": ile / 10, "policy_agreement": 1 - ile / 100,
+            "theta_true": {"f": 1.0}, "ile": ile, "evd": ile / 10,
+            "policy_agreement": 1 - ile / 100,
             "log_likelihood": [-3.0, -2.0, -1.5], "iterations": 3, "seconds": 0.1 * seed,
             "gibbs_threshold": None, "epochs_used": 40}
 
@@ -30,7 +31,7 @@ def test_confidence_interval_is_the_student_t_interval():
     x = np.array([1.0, 2.0, 4.0, 7.0])
     mean, lo, hi = confidence_interval(x)
     half = stats.t.ppf(0.975, 3) * x.std(ddof=1) / 2
-    assert mean == pytest.approx(3.5) and lo == pytest.approx(3.5 - half) and hi == pytest.approx(3.5 + half)
+    assert (mean, lo, hi) == pytest.approx((3.5, 3.5 - half, 3.5 + half))
     assert np.isnan(confidence_interval(np.array([2.0]))[1])
 
 
@@ -46,7 +47,8 @@ def test_tables_group_over_seeds(tmp_path):
 
 
 def test_report_cli_writes_tables_and_plots_and_dedupes(tmp_path):
-    results = [_result(m, n, s, float(s + (m == "mlt") * n * 5)) for m in ("robust", "mlt", "oracle")
+    results = [_result(m, n, s, float(s + (m == "mlt") * n * 5))
+               for m in ("robust", "mlt", "oracle")
                for n in (0.01, 0.5) for s in range(3)]
     d = tmp_path / "res"
     d.mkdir()

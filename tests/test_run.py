@@ -1,5 +1,6 @@
 import json
 
+from paths import PATROL_YAML
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
@@ -8,11 +9,12 @@ runner = CliRunner()
 
 
 def test_run_on_the_bundled_patrol_log(tmp_path):
-    args = ["run", "configs/patrol.yaml", "--cache-dir", str(tmp_path / "c"), "--out", str(tmp_path / "r")]
+    args = ["run", PATROL_YAML, "--cache-dir", str(tmp_path / "c"), "--out", str(tmp_path / "r")]
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     lines = res.stdout.splitlines()
-    assert lines[0].startswith("method") and lines[1].startswith("robust") and lines[2].startswith("mlt")
+    assert lines[0].startswith("method")
+    assert lines[1].startswith("robust") and lines[2].startswith("mlt")
     assert (tmp_path / "r" / "ile_table.csv").is_file()
     assert any(ln.startswith("plot: ") for ln in lines)
     again = runner.invoke(app, args + ["--json"])

@@ -164,7 +164,8 @@ def test_fixed_motion_unbiased_in_parameter_units():
     sigma = 0.05 * peak_intensity(truth)
     errs, ses = [], []
     for _ in range(500):
-        fit = fit_sound_curve(tau, curve_intensity(tau, truth, 1.0) + sigma * rng.normal(size=100), 1.0)
+        fit = fit_sound_curve(tau, curve_intensity(tau, truth, 1.0) + sigma * rng.normal(size=100),
+                              1.0)
         errs.append(fit.params - truth)
         ses.append(np.sqrt(np.diag(fit.cov)))
     errs = np.asarray(errs)
@@ -195,7 +196,8 @@ def test_pooled_noise_std_within_5_percent():
 def test_pooled_noise_std_formula_and_empty():
     a = SoundFit(np.zeros(3), np.eye(3), 2.0, 10, True, "")
     b = SoundFit(np.zeros(3), np.eye(3), 1.0, 5, True, "")
-    no = SoundFit(np.full(3, np.nan), np.full((3, 3), np.nan), math.nan, 2, False, "too few samples")
+    no = SoundFit(np.full(3, np.nan), np.full((3, 3), np.nan), math.nan, 2, False,
+                  "too few samples")
     assert a.rss == pytest.approx(40.0)
     assert pooled_noise_std([a, b, no]) == pytest.approx(math.sqrt((40.0 + 5.0) / (7 + 2)))
     assert math.isnan(pooled_noise_std([]))

@@ -40,59 +40,98 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+def escape_key(key: Any) -> str:
+    """``key`` for an error message, on one line: as is when every character is printable,
+    else quoted and escaped as Python's ``repr`` does (``'a\\nb'``, ``'a\\tb'``), so a key
+    holding a newline or another control character cannot break the message in two."""
+    text = str(key)
+    return text if text.isprintable() else repr(text)
+
+
 def _coerce(tp: Any, value: Any, path: str) -> Any:
     origin = get_origin(tp)
     if origin in (Union, types.UnionType):
-        args = [a for a in get_args(tp) if a is not type(None)]
-        if value is None:
-            return None
-        return _coerce(args[0], value, path)
+        return _coerce_optional(tp, value, path)
     if origin is Literal:
-        choices = get_args(tp)
-        if value not in choices:
-            names = ", ".join(repr(c) for c in choices)
-            raise ConfigError(f"{path}: must be one of {names}, got {value!r}")
-        return value
+        return _coerce_literal(tp, value, path)
     if origin is tuple:
-        args = get_args(tp)
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{path}: must be a list, got {value!r}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(f"{path}: must have {len(args)} entries, got {len(value)}")
-        return tuple(_coerce(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        return _coerce_tuple(tp, value, path)
     if origin is dict:
-        key_t, val_t = get_args(tp)
-        if not isinstance(value, dict):
-            raise ConfigError(f"{path}: must be a mapping, got {value!r}")
-        return {
-            _coerce(key_t, k, f"{path}"): _coerce(val_t, v, f"{path}.{k}") for k, v in value.items()
-        }
+        return _coerce_dict(tp, value, path)
     if dataclasses.is_dataclass(tp):
         return build(tp, value, path)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{path}: must be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{path}: must be an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, str) and _YAML11_FLOAT.fullmatch(value.strip()):
-            value = float(value)  # YAML 1.1 reads 1e-3 (no dot) as a string; it is a number
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{path}: must be a number, got {value!r}")
-        value = float(value)
-        if value != value or value in (float("inf"), float("-inf")):
-            raise ConfigError(f"{path}: must be finite, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{path}: must be a string, got {value!r}")
-        return value
-    raise TypeError(f"unsupported config type {tp!r} at {path}")  # a bug in the schema
+    scalar = _SCALARS.get(tp)
+    if scalar is None:
+        raise TypeError(f"unsupported config type {tp!r} at {path}")  # a bug in the schema
+    return scalar(value, path)
+
+
+def _coerce_optional(tp: Any, value: Any, path: str) -> Any:
+    if value is None:
+        return None
+    args = [a for a in get_args(tp) if a is not type(None)]
+    return _coerce(args[0], value, path)
+
+
+def _coerce_literal(tp: Any, value: Any, path: str) -> Any:
+    choices = get_args(tp)
+    if value not in choices:
+        names = ", ".join(repr(c) for c in choices)
+        raise ConfigError(f"{path}: must be one of {names}, got {value!r}")
+    return value
+
+
+def _coerce_tuple(tp: Any, value: Any, path: str) -> tuple:
+    args = get_args(tp)
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{path}: must be a list, got {value!r}")
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(_coerce(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
+    if len(value) != len(args):
+        raise ConfigError(f"{path}: must have {len(args)} entries, got {len(value)}")
+    return tuple(_coerce(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+
+
+def _coerce_dict(tp: Any, value: Any, path: str) -> dict:
+    key_t, val_t = get_args(tp)
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}: must be a mapping, got {value!r}")
+    return {
+        _coerce(key_t, k, path): _coerce(val_t, v, f"{path}.{escape_key(k)}")
+        for k, v in value.items()
+    }
+
+
+def _coerce_bool(value: Any, path: str) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{path}: must be true or false, got {value!r}")
+    return value
+
+
+def _coerce_int(value: Any, path: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{path}: must be an integer, got {value!r}")
+    return value
+
+
+def _coerce_float(value: Any, path: str) -> float:
+    if isinstance(value, str) and _YAML11_FLOAT.fullmatch(value.strip()):
+        value = float(value)  # YAML 1.1 reads 1e-3 (no dot) as a string; it is a number
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{path}: must be a number, got {value!r}")
+    value = float(value)
+    if value != value or value in (float("inf"), float("-inf")):
+        raise ConfigError(f"{path}: must be finite, got {value!r}")
+    return value
+
+
+def _coerce_str(value: Any, path: str) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{path}: must be a string, got {value!r}")
+    return value
+
+
+_SCALARS = {bool: _coerce_bool, int: _coerce_int, float: _coerce_float, str: _coerce_str}
 
 
 def _check_bounds(meta: typing.Mapping[str, Any], value: Any, path: str) -> None:
@@ -115,37 +154,44 @@ _YAML11_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 def build(cls: type, mapping: Any, path: str = "") -> Any:
     """Build the frozen dataclass ``cls`` from ``mapping``, validating every key."""
-    where = path or "config"
     if mapping is None:
         mapping = {}
     if not isinstance(mapping, dict):
+        where = path or "config"
         raise ConfigError(f"{where}: must be a mapping of keys to values, got {mapping!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    for key in mapping:
-        if key not in fields:
-            known = ", ".join(sorted(fields))
-            raise ConfigError(f"{_join(path, str(key))}: unknown key (known keys: {known})")
-    kwargs = {}
-    for name, f in fields.items():
-        key_path = _join(path, name)
-        if name in mapping:
-            value = _coerce(hints[name], mapping[name], key_path)
-        elif f.default is not dataclasses.MISSING:
-            value = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            value = f.default_factory()
-        elif dataclasses.is_dataclass(hints[name]):
-            value = build(hints[name], {}, key_path)
-        else:
-            raise ConfigError(f"{key_path}: required key is missing")
-        _check_bounds(f.metadata, value, key_path)
-        kwargs[name] = value
+    _check_known_keys(mapping, fields, path)
+    kwargs = {name: _field_value(f, hints[name], mapping, _join(path, name))
+              for name, f in fields.items()}
     obj = cls(**kwargs)
     check = getattr(obj, "check", None)
     if check is not None:
         check(path)
     return obj
+
+
+def _check_known_keys(mapping: dict, fields: dict, path: str) -> None:
+    for key in mapping:
+        if key not in fields:
+            known = ", ".join(sorted(fields))
+            raise ConfigError(f"{_join(path, escape_key(key))}: unknown key (known keys: {known})")
+
+
+def _field_value(f: dataclasses.Field, tp: Any, mapping: dict, key_path: str) -> Any:
+    """The field's value: from ``mapping``, else its default, else a default section."""
+    if f.name in mapping:
+        value = _coerce(tp, mapping[f.name], key_path)
+    elif f.default is not dataclasses.MISSING:
+        value = f.default
+    elif f.default_factory is not dataclasses.MISSING:
+        value = f.default_factory()
+    elif dataclasses.is_dataclass(tp):
+        value = build(tp, {}, key_path)
+    else:
+        raise ConfigError(f"{key_path}: required key is missing")
+    _check_bounds(f.metadata, value, key_path)
+    return value
 
 
 def to_mapping(obj: Any) -> Any:

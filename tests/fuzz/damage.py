@@ -1,17 +1,18 @@
-"""Damaged MCAP logs for the fuzzer, and the harness that runs ``rirl info`` / ``rirl ingest`` on them.
+"""Damaged MCAP logs for the fuzzer, and the harness that runs ``rirl info`` / ``rirl ingest``
+on them.
 
 Used by ``tests/fuzz/test_fuzz_logs.py`` (a small, fixed subset in the normal test suite) and
 by ``benchmarks/fuzz_logs.py`` (the full run of >= 1000 files, counts printed).
 
 Seeds are valid logs: simulated ones (patrol, corridor; zstd-chunked as ``rirl simulate``
 writes them, plus rewrites without compression, without chunking, without CRCs, with lz4)
-and the real rosbag2 recordings in ``../shared/testdata/real-mcap/``. Each damage is a
-deterministic function of (seed bytes, a random generator): truncations at many offsets,
-bit flips aimed at the header, chunks, indexes and summary, random byte spans, top-level
-records duplicated, reordered, deleted, record and inner length fields set to zero or to
-huge values, and semantic rewrites (a channel with the wrong message encoding, a schema of
-the wrong type, garbage or missing schemas, empty / oversized payloads, absurd timestamps
-and ground-truth epochs).
+and the real rosbag2 recordings in ``tests/data/real-mcap/`` (:data:`REAL_FILES`; a missing
+one is an error, not a skipped seed). Each damage is a deterministic function of (seed bytes,
+a random generator): truncations at many offsets, bit flips aimed at the header, chunks,
+indexes and summary, random byte spans, top-level records duplicated, reordered, deleted,
+record and inner length fields set to zero or to huge values, and semantic rewrites (a channel
+with the wrong message encoding, a schema of the wrong type, garbage or missing schemas, empty /
+oversized payloads, absurd timestamps and ground-truth epochs).
 
 Outcome of one command on one file (:func:`classify`):
 
@@ -39,12 +40,16 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 ROOT = Path(__file__).resolve().parents[2]
-REAL = ROOT.parent / "shared" / "testdata" / "real-mcap"
+REAL = ROOT / "tests" / "data" / "real-mcap"
+# the real recordings used as seeds (tests/data/real-mcap/README.md says where they come from)
+REAL_FILES = ("cdr_test_0.mcap", "only_services.mcap", "rewriter_b_0.mcap", "talker.mcap",
+              "test_bag_for_seek_0.mcap", "topics_and_services.mcap", "wrong_rmw_test_0.mcap")
+REAL_SMALL = ("talker.mcap",)  # the one the normal test suite's subset uses
 MAGIC = b"\x89MCAP0\r\n"
-OPS = {"header": 0x01, "footer": 0x02, "schema": 0x03, "channel": 0x04, "message": 0x05, "chunk": 0x06,
-       "message_index": 0x07, "chunk_index": 0x08, "attachment": 0x09, "attachment_index": 0x0A,
-       "statistics": 0x0B, "metadata": 0x0C, "metadata_index": 0x0D, "summary_offset": 0x0E,
-       "data_end": 0x0F}
+OPS = {"header": 0x01, "footer": 0x02, "schema": 0x03, "channel": 0x04, "message": 0x05,
+       "chunk": 0x06, "message_index": 0x07, "chunk_index": 0x08, "attachment": 0x09,
+       "attachment_index": 0x0A, "statistics": 0x0B, "metadata": 0x0C, "metadata_index": 0x0D,
+       "summary_offset": 0x0E, "data_end": 0x0F}
 INDEX_OPS = {0x07, 0x08, 0x0A, 0x0B, 0x0D, 0x0E}
 TIME_BOUND_S = 20.0  # per command and file
 
@@ -52,7 +57,8 @@ TIME_BOUND_S = 20.0  # per command and file
 # -- seeds ------------------------------------------------------------------------------------
 
 
-def simulate(config: str, out: Path, epochs: int = 30, seed: int = 1, sets: tuple[str, ...] = ()) -> Path:
+def simulate(config: str, out: Path, epochs: int = 30, seed: int = 1,
+             sets: tuple[str, ...] = ()) -> Path:
     from robust_irl_cli.logs.simulate import write_log
     from robust_irl_cli.settings import load_config
 
@@ -62,11 +68,15 @@ def simulate(config: str, out: Path, epochs: int = 30, seed: int = 1, sets: tupl
 
 
 def rewrite(data: bytes, *, compression: str = "zstd", chunking: bool = True, crcs: bool = True,
-            channel: Callable[[Channel], Channel] | None = None, schema: Callable[[Schema], Schema] | None = None,
-            message: Callable[[Message, Channel], Message | None] | None = None, chunk_size: int = 4096) -> bytes:
+            channel: Callable[[Channel], Channel] | None = None,
+            schema: Callable[[Schema], Schema] | None = None,
+            message: Callable[[Message, Channel], Message | None] | None = None,
+            chunk_size: int = 4096) -> bytes:
     """Read every record of a valid log and write it again with other writer options and,
-    optionally, transformed schemas, channels and messages (``message`` returning None drops one)."""
-    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+    optionally, transformed schemas, channels and messages (``message`` returning None drops
+    one)."""
+    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE}[compression]
     out = io.BytesIO()
     w = Writer(out, chunk_size=chunk_size, compression=comp, use_chunking=chunking,
                enable_crcs=crcs, enable_data_crcs=crcs)
@@ -77,7 +87,8 @@ def rewrite(data: bytes, *, compression: str = "zstd", chunking: bool = True, cr
         if kind == "Header":
             w.start(profile=rec.profile, library=rec.library)
             started = True
-        elif kind in ("Schema", "Channel") and rec.id in (schemas if kind == "Schema" else channels):
+        elif kind in ("Schema", "Channel") and rec.id in (
+                schemas if kind == "Schema" else channels):
             continue  # repeated in the summary
         elif kind == "Schema":
             sc = schema(rec) if schema else rec
@@ -85,7 +96,8 @@ def rewrite(data: bytes, *, compression: str = "zstd", chunking: bool = True, cr
         elif kind == "Channel":
             ch = channel(rec) if channel else rec
             sid = schemas.get(ch.schema_id, ch.schema_id if ch.schema_id not in schemas else 0)
-            channels[rec.id] = (w.register_channel(ch.topic, ch.message_encoding, sid, dict(ch.metadata)), rec)
+            cid = w.register_channel(ch.topic, ch.message_encoding, sid, dict(ch.metadata))
+            channels[rec.id] = (cid, rec)
         elif kind == "Message":
             cid, ch = channels[rec.channel_id]
             m = message(rec, ch) if message else rec
@@ -117,10 +129,11 @@ def make_seeds(workdir: Path, small: bool = False) -> list[Seed]:
     seeds.append(Seed("patrol-none", rewrite(patrol, compression="none"), "patrol.yaml"))
     seeds.append(Seed("patrol-unchunked", rewrite(patrol, chunking=False), "patrol.yaml"))
     # without ground truth: the run's length comes from the sensor times alone
-    seeds.append(Seed("patrol-nogt", rewrite(patrol, message=lambda m, c: None if c.topic == GT else m),
-                      "patrol.yaml"))
+    no_gt = rewrite(patrol, message=lambda m, c: None if c.topic == GT else m)
+    seeds.append(Seed("patrol-nogt", no_gt, "patrol.yaml"))
     if not small:
-        seeds.append(Seed("patrol-nocrc", rewrite(patrol, compression="none", crcs=False), "patrol.yaml"))
+        no_crc = rewrite(patrol, compression="none", crcs=False)
+        seeds.append(Seed("patrol-nocrc", no_crc, "patrol.yaml"))
         seeds.append(Seed("patrol-lz4", rewrite(patrol, compression="lz4"), "patrol.yaml"))
         c = simulate("corridor.yaml", workdir / "corridor.mcap", 30)
         seeds.append(Seed("corridor", c.read_bytes(), "corridor.yaml"))
@@ -128,11 +141,9 @@ def make_seeds(workdir: Path, small: bool = False) -> list[Seed]:
         seeds.append(Seed("patrol-scan", s.read_bytes(), "patrol.yaml"))
         a = simulate("patrol.yaml", workdir / "audio.mcap", 4, sets=("sound.raw_audio=true",))
         seeds.append(Seed("patrol-audio", a.read_bytes(), "patrol.yaml"))
-    if REAL.is_dir():
-        for f in sorted(REAL.glob("*.mcap")):
-            if small and f.name not in ("talker.mcap",):
-                continue
-            seeds.append(Seed(f"real-{f.stem}", f.read_bytes(), "patrol.yaml"))
+    for name in REAL_SMALL if small else REAL_FILES:
+        f = REAL / name  # read_bytes raises if the file is missing: no seed is silently dropped
+        seeds.append(Seed(f"real-{f.stem}", f.read_bytes(), "patrol.yaml"))
     return seeds
 
 
@@ -285,8 +296,9 @@ def d_length_zero(data, recs, rng):
 
 def d_inner_length(data, recs, rng):
     """A u32 length prefix (strings, byte arrays, maps) inside a record set to 0 or huge."""
-    r = _pick(recs, rng, {OPS["schema"], OPS["channel"], OPS["chunk"], OPS["metadata"], OPS["attachment"],
-                          OPS["statistics"], OPS["chunk_index"], OPS["message_index"]})
+    r = _pick(recs, rng, {OPS["schema"], OPS["channel"], OPS["chunk"], OPS["metadata"],
+                          OPS["attachment"], OPS["statistics"], OPS["chunk_index"],
+                          OPS["message_index"]})
     if r is None:
         return d_length_huge(data, recs, rng)
     off, _, n = r
@@ -295,7 +307,8 @@ def d_inner_length(data, recs, rng):
 
 
 def d_chunk_sizes(data, recs, rng):
-    """A chunk's uncompressed size (body bytes 16..24) or its record length (body 28+..) huge or 0."""
+    """A chunk's uncompressed size (body bytes 16..24) or its record length (body 28+..) huge
+    or 0."""
     r = _pick(recs, rng, {OPS["chunk"]})
     if r is None:
         return d_length_huge(data, recs, rng)
@@ -310,9 +323,11 @@ def d_chunk_sizes(data, recs, rng):
 DAMAGES: dict[str, Callable] = {
     "truncate": d_truncate, "truncate_boundary": d_truncate_boundary, "flip_header": d_flip_header,
     "flip_chunk": d_flip_chunk, "flip_chunk_head": d_flip_chunk_head, "flip_index": d_flip_index,
-    "flip_channel_schema": d_flip_channel_schema, "flip_summary": d_flip_summary, "flip_any": d_flip_any,
+    "flip_channel_schema": d_flip_channel_schema, "flip_summary": d_flip_summary,
+    "flip_any": d_flip_any,
     "random_span": d_random_span, "random_file": d_random_file, "duplicate": d_duplicate,
-    "reorder": d_reorder, "delete": d_delete, "length_huge": d_length_huge, "length_zero": d_length_zero,
+    "reorder": d_reorder, "delete": d_delete, "length_huge": d_length_huge,
+    "length_zero": d_length_zero,
     "inner_length": d_inner_length, "chunk_sizes": d_chunk_sizes,
 }
 
@@ -329,65 +344,107 @@ def _replace(obj, **kw):
     return dataclasses.replace(obj, **kw)
 
 
+SEM_KINDS = ["encoding", "schema_type", "schema_garbage", "schema_encoding", "schema_missing",
+             "payload_empty", "payload_short", "payload_huge", "time_huge", "time_zero",
+             "gt_epoch_huge", "gt_epoch_negative", "gt_garbage", "gt_state_range", "nan_values",
+             "drop_sound", "all_same_time"]
+
+
+# Rewrites of channels or schemas: kind -> rng -> (channel map, schema map). Each draws from
+# ``rng`` exactly as it always did, so a given rng seed still makes the same files.
+
+def _sem_encoding(rng):
+    enc = rng.choice(["json", "protobuf", "", "cdr2", "ros1"])
+    return lambda c: _replace(c, message_encoding=enc) if c.topic in (SOUND, GT) else c, None
+
+
+def _sem_schema_type(rng):
+    name = rng.choice(["sensor_msgs/msg/LaserScan", "std_msgs/msg/Float64", "std_msgs/msg/String",
+                       "geometry_msgs/msg/PointStamped", "", "x" * 300])
+    return None, lambda s: _replace(s, name=name) if "Float32" in s.name else s
+
+
+def _sem_schema_garbage(rng):
+    blob = bytes(rng.getrandbits(8) for _ in range(rng.choice((0, 1, 50, 2000))))
+    return None, lambda s: _replace(s, data=blob)
+
+
+def _sem_schema_encoding(rng):
+    enc = rng.choice(["ros2idl", "jsonschema", "", "protobuf"])
+    return None, lambda s: _replace(s, encoding=enc)
+
+
+def _sem_schema_missing(rng):
+    return lambda c: _replace(c, schema_id=rng.choice((0, 77))), None
+
+
+SEM_RECORDS = {"encoding": _sem_encoding, "schema_type": _sem_schema_type,
+               "schema_garbage": _sem_schema_garbage, "schema_encoding": _sem_schema_encoding,
+               "schema_missing": _sem_schema_missing}
+
+
+# Rewrites of sound messages: kind -> (message, rng) -> message or None (dropped).
+
+def _time_huge(m, local):
+    t = local.choice((2 ** 63 - 1, 2 ** 62, 2 ** 64 - 1, min(m.log_time * 1000, 2 ** 64 - 1)))
+    return _replace(m, log_time=t, publish_time=t)
+
+
+def _nan_values(m, local):
+    v = local.choice((float("nan"), float("inf"), -float("inf"), 1e38, -1e38))
+    return _replace(m, data=m.data[:4] + struct.pack("<f", v))
+
+
+SAME_TIME = 1_700_000_000 * 10 ** 9
+SEM_SOUND = {
+    "payload_empty": lambda m, local: _replace(m, data=b""),
+    "payload_short": lambda m, local: _replace(
+        m, data=m.data[: local.randrange(0, max(1, len(m.data)))]),
+    "payload_huge": lambda m, local: _replace(
+        m, data=m.data + bytes(local.choice((1, 1000, 100000)))),
+    "time_huge": _time_huge,
+    "time_zero": lambda m, local: _replace(m, log_time=0, publish_time=0),
+    "nan_values": _nan_values,
+    "drop_sound": lambda m, local: None,
+    "all_same_time": lambda m, local: _replace(m, log_time=SAME_TIME, publish_time=SAME_TIME),
+}
+
+
+def _damage_ground_truth(kind, m, local):
+    rec = json.loads(m.data)
+    if kind == "gt_epoch_huge":
+        rec["epoch"] = local.choice((10 ** 9, 10 ** 15, 2 ** 62, 1e300))
+    elif kind == "gt_epoch_negative":
+        rec["epoch"] = -local.randint(1, 10 ** 6)
+    elif kind == "gt_state_range":
+        rec["state"]["index"] = local.choice((-1, 10 ** 6, 2 ** 40))
+    else:
+        return _replace(m, data=bytes(local.getrandbits(8) for _ in range(20)))
+    return _replace(m, data=json.dumps(rec).encode())
+
+
+def _sem_messages(kind, p, local):
+    """A message rewrite for ``kind``: each matching message damaged with probability ``p``."""
+
+    def msg(m, c):
+        if kind.startswith("gt_") and c.topic == GT and local.random() < p:
+            return _damage_ground_truth(kind, m, local)
+        if c.topic != SOUND or local.random() > p:
+            return m
+        return SEM_SOUND[kind](m, local) if kind in SEM_SOUND else m
+
+    return msg
+
+
 def _sem(seed: bytes, rng: random.Random) -> tuple[str, bytes]:
-    kind = rng.choice(["encoding", "schema_type", "schema_garbage", "schema_encoding", "schema_missing",
-                       "payload_empty", "payload_short", "payload_huge", "time_huge", "time_zero",
-                       "gt_epoch_huge", "gt_epoch_negative", "gt_garbage", "gt_state_range", "nan_values",
-                       "drop_sound", "all_same_time"])
+    kind = rng.choice(SEM_KINDS)
     ch = sc = msg = None
-    if kind == "encoding":
-        enc = rng.choice(["json", "protobuf", "", "cdr2", "ros1"])
-        ch = lambda c: _replace(c, message_encoding=enc) if c.topic in (SOUND, GT) else c  # noqa: E731
-    elif kind == "schema_type":
-        name = rng.choice(["sensor_msgs/msg/LaserScan", "std_msgs/msg/Float64", "std_msgs/msg/String",
-                           "geometry_msgs/msg/PointStamped", "", "x" * 300])
-        sc = lambda s: _replace(s, name=name) if "Float32" in s.name else s  # noqa: E731
-    elif kind == "schema_garbage":
-        blob = bytes(rng.getrandbits(8) for _ in range(rng.choice((0, 1, 50, 2000))))
-        sc = lambda s: _replace(s, data=blob)  # noqa: E731
-    elif kind == "schema_encoding":
-        enc = rng.choice(["ros2idl", "jsonschema", "", "protobuf"])
-        sc = lambda s: _replace(s, encoding=enc)  # noqa: E731
-    elif kind == "schema_missing":
-        ch = lambda c: _replace(c, schema_id=rng.choice((0, 77)))  # noqa: E731
-    elif kind.startswith("payload") or kind in ("time_huge", "time_zero", "nan_values", "drop_sound",
-                                                  "all_same_time") or kind.startswith("gt_"):
+    if kind in SEM_RECORDS:
+        ch, sc = SEM_RECORDS[kind](rng)
+    else:  # payload_*, time_*, gt_*, nan_values, drop_sound, all_same_time
         p = rng.uniform(0.05, 1.0)
         local = random.Random(rng.random())
-
-        def msg(m, c):
-            if kind.startswith("gt_") and c.topic == GT and local.random() < p:
-                rec = json.loads(m.data)
-                if kind == "gt_epoch_huge":
-                    rec["epoch"] = local.choice((10 ** 9, 10 ** 15, 2 ** 62, 1e300))
-                elif kind == "gt_epoch_negative":
-                    rec["epoch"] = -local.randint(1, 10 ** 6)
-                elif kind == "gt_state_range":
-                    rec["state"]["index"] = local.choice((-1, 10 ** 6, 2 ** 40))
-                else:
-                    return _replace(m, data=bytes(local.getrandbits(8) for _ in range(20)))
-                return _replace(m, data=json.dumps(rec).encode())
-            if c.topic != SOUND or local.random() > p:
-                return m
-            if kind == "payload_empty":
-                return _replace(m, data=b"")
-            if kind == "payload_short":
-                return _replace(m, data=m.data[: local.randrange(0, max(1, len(m.data)))])
-            if kind == "payload_huge":
-                return _replace(m, data=m.data + bytes(local.choice((1, 1000, 100000))))
-            if kind == "time_huge":
-                t = local.choice((2 ** 63 - 1, 2 ** 62, 2 ** 64 - 1, min(m.log_time * 1000, 2 ** 64 - 1)))
-                return _replace(m, log_time=t, publish_time=t)
-            if kind == "time_zero":
-                return _replace(m, log_time=0, publish_time=0)
-            if kind == "nan_values":
-                v = local.choice((float("nan"), float("inf"), -float("inf"), 1e38, -1e38))
-                return _replace(m, data=m.data[:4] + struct.pack("<f", v))
-            if kind == "drop_sound":
-                return None
-            if kind == "all_same_time":
-                return _replace(m, log_time=1_700_000_000 * 10 ** 9, publish_time=1_700_000_000 * 10 ** 9)
-            return m
+        msg = _sem_messages(kind, p, local)
     return "sem_" + kind, rewrite(seed, channel=ch, schema=sc, message=msg)
 
 
@@ -444,7 +501,8 @@ def _status(field: str) -> int:
 
 
 def classify(exit_code: int, stdout: str, stderr: str, exception) -> str:
-    """``ok`` / ``salvaged`` / ``error`` / ``BAD:*`` from what a command printed (module docstring)."""
+    """``ok`` / ``salvaged`` / ``error`` / ``BAD:*`` from what a command printed (module
+    docstring)."""
     if exception is not None and not isinstance(exception, SystemExit):
         return f"BAD:exception:{type(exception).__name__}"
     if "Traceback" in stderr or "Traceback" in stdout:
@@ -480,7 +538,8 @@ class Outcome:
 def _commands(path: Path, config: str, cache_dir: Path) -> dict[str, list[str]]:
     return {
         "info": ["info", "--json", str(path)],
-        "ingest": ["ingest", str(path), "--config", str(ROOT / "configs" / config), "--cache-dir", str(cache_dir)],
+        "ingest": ["ingest", str(path), "--config", str(ROOT / "configs" / config),
+                   "--cache-dir", str(cache_dir)],
     }
 
 
@@ -494,12 +553,14 @@ def _digest(command: str, stdout: str):
             return tuple(sorted((c["topic"], c["type"], c["message_encoding"], c["messages"])
                                 for c in d["channels"]))
         entry = Path(stdout.strip().splitlines()[-1])
-        return tuple(hashlib.sha256((entry / n).read_bytes()).hexdigest() for n in ("epochs.csv", "samples.npz"))
+        return tuple(hashlib.sha256((entry / n).read_bytes()).hexdigest()
+                     for n in ("epochs.csv", "samples.npz"))
     except (ValueError, KeyError, OSError, IndexError):
         return None
 
 
-def run_in_process(path: Path, config: str, cache_dir: Path, time_bound: float = TIME_BOUND_S) -> list[Outcome]:
+def run_in_process(path: Path, config: str, cache_dir: Path,
+                   time_bound: float = TIME_BOUND_S) -> list[Outcome]:
     """``rirl info`` and ``rirl ingest`` on ``path`` through typer's CliRunner, each timed,
     its peak memory measured and its outcome classified."""
     from typer.testing import CliRunner
@@ -534,7 +595,8 @@ def run_in_process(path: Path, config: str, cache_dir: Path, time_bound: float =
             secs = time.perf_counter() - t
             peak = max(0, _status("VmHWM") - base)
             if not outcome.startswith("BAD") and peak > memory_bound(size):
-                outcome, detail = "BAD:memory", f"peak RSS grew {peak / 2**20:.0f} MiB for a {size} B file"
+                outcome = "BAD:memory"
+                detail = f"peak RSS grew {peak / 2**20:.0f} MiB for a {size} B file"
             out.append(Outcome(path.name, name, outcome, secs, peak, detail, digest))
     finally:
         signal.signal(signal.SIGALRM, old)
@@ -551,8 +613,10 @@ def judge(outcomes: list[Outcome], reference: dict[str, object]) -> list[Outcome
     return outcomes
 
 
-def run_subprocess(path: Path, config: str, cache_dir: Path, time_bound: float = TIME_BOUND_S) -> list[Outcome]:
-    """The same through real ``python -m robust_irl_cli`` processes (real exit codes and tracebacks)."""
+def run_subprocess(path: Path, config: str, cache_dir: Path,
+                   time_bound: float = TIME_BOUND_S) -> list[Outcome]:
+    """The same through real ``python -m robust_irl_cli`` processes (real exit codes and
+    tracebacks)."""
     import subprocess
     import sys
 
@@ -560,8 +624,8 @@ def run_subprocess(path: Path, config: str, cache_dir: Path, time_bound: float =
     for name, args in _commands(path, config, cache_dir).items():
         t = time.perf_counter()
         try:
-            res = subprocess.run([sys.executable, "-m", "robust_irl_cli", *args], capture_output=True, text=True,
-                                 timeout=time_bound + 10, cwd=ROOT)
+            res = subprocess.run([sys.executable, "-m", "robust_irl_cli", *args],
+                                 capture_output=True, text=True, timeout=time_bound + 10, cwd=ROOT)
             outcome = classify(res.returncode, res.stdout, res.stderr, None)
             detail = (res.stderr.strip().splitlines() or [""])[-1][:300]
         except subprocess.TimeoutExpired:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import damage
 import pytest
+from paths import CONFIGS
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
@@ -19,6 +20,7 @@ from robust_irl_cli.logs.mcap_read import scan_log
 
 runner = CliRunner()
 ENV = {"COLUMNS": "200", "TERM": "dumb"}
+PATROL = str(CONFIGS / "patrol.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -34,9 +36,15 @@ def references(seeds, tmp_path_factory):
         p = d / f"{s.name}.mcap"
         p.write_bytes(s.data)
         outs = damage.run_in_process(p, s.config, d / "cache")
-        assert all(o.outcome in ("ok", "error") for o in outs), [(o.command, o.outcome, o.detail) for o in outs]
+        assert all(o.outcome in ("ok", "error") for o in outs), [
+            (o.command, o.outcome, o.detail) for o in outs]
         refs[s.name] = {o.command: o.digest for o in outs}
     return refs
+
+
+def test_the_real_recordings_are_seeds(seeds):
+    assert "real-talker" in {s.name for s in seeds}
+    assert all((damage.REAL / name).is_file() for name in damage.REAL_FILES)
 
 
 def test_damaged_logs_get_a_salvage_report_or_one_line(seeds, references, tmp_path):
@@ -45,8 +53,8 @@ def test_damaged_logs_get_a_salvage_report_or_one_line(seeds, references, tmp_pa
     for name, kind, seed, data in damage.generate(seeds, 80, rng_seed=7):
         p = tmp_path / f"{name}.mcap"
         p.write_bytes(data)
-        for o in damage.judge(damage.run_in_process(p, seed.config, tmp_path / "cache", time_bound=30),
-                              references[seed.name]):
+        outs = damage.run_in_process(p, seed.config, tmp_path / "cache", time_bound=30)
+        for o in damage.judge(outs, references[seed.name]):
             counts[o.outcome] += 1
             crc_protected = not seed.name.startswith("real-") and "nocrc" not in seed.name
             if o.outcome.startswith("BAD") or (o.outcome == "ok-altered" and crc_protected
@@ -98,7 +106,7 @@ def test_absurd_ground_truth_epochs_are_counted_not_trusted(patrol, tmp_path, ep
 
     p = tmp_path / "gt.mcap"
     p.write_bytes(damage.rewrite(patrol.read_bytes(), message=msg))
-    res = _invoke("ingest", p, "--config", "configs/patrol.yaml", "--cache-dir", tmp_path / "c", "--json")
+    res = _invoke("ingest", p, "--config", PATROL, "--cache-dir", tmp_path / "c", "--json")
     assert res.exit_code == 0, res.output
     assert "1 messages on /rirl/ground_truth could not be decoded" in res.stderr
     assert json.loads(res.stdout)["epochs"] == 12
@@ -116,7 +124,7 @@ def test_one_far_future_timestamp_is_refused_not_allocated(patrol, tmp_path):
 
     p = tmp_path / "t.mcap"
     p.write_bytes(damage.rewrite(patrol.read_bytes(), message=msg))
-    line = _one_line_error(_invoke("ingest", p, "--config", "configs/patrol.yaml", "--cache-dir", tmp_path / "c"))
+    line = _one_line_error(_invoke("ingest", p, "--config", PATROL, "--cache-dir", tmp_path / "c"))
     assert "a damaged timestamp?" in line
 
 
@@ -128,7 +136,7 @@ def test_a_time_past_int64_is_counted_and_the_rest_is_read(patrol, tmp_path):
 
     p = tmp_path / "t.mcap"
     p.write_bytes(damage.rewrite(patrol.read_bytes(), message=msg))
-    res = _invoke("ingest", p, "--config", "configs/patrol.yaml", "--cache-dir", tmp_path / "c")
+    res = _invoke("ingest", p, "--config", PATROL, "--cache-dir", tmp_path / "c")
     assert res.exit_code == 0, res.output
     assert "1 messages on /rirl/sound_intensity could not be decoded" in res.stderr
     assert "salvaged" not in res.stderr  # not mistaken for a truncation
@@ -141,7 +149,8 @@ def test_broken_definitions_are_unsupported_types(definition):
 
 
 def test_two_separators_in_a_row_do_not_crash_the_parser():
-    mt = ros2.MessageType.from_definition("pkg/msg/T", "float32 data\n" + "=" * 80 + "\n" + "=" * 80 + "\n")
+    separator = "=" * 80 + "\n"
+    mt = ros2.MessageType.from_definition("pkg/msg/T", "float32 data\n" + separator + separator)
     assert mt.field_names() == ["data"]
 
 
@@ -227,7 +236,7 @@ def test_a_huge_record_length_stops_the_pass_without_allocating_it(patrol, tmp_p
     rep = scan_log(p)
     assert damage._status("VmHWM") - base < 64 * 2 ** 20
     assert rep.truncated and not rep.healthy
-    res = _invoke("ingest", p, "--config", "configs/patrol.yaml", "--cache-dir", tmp_path / "c")
+    res = _invoke("ingest", p, "--config", PATROL, "--cache-dir", tmp_path / "c")
     assert "the log is damaged" in _one_line_error(res)
 
 

@@ -1,11 +1,14 @@
 """Killed and concurrent runs: helpers shared by tests/reliability/test_kill_concurrent.py (a few
 trials) and benchmarks/kill_runs.py (>= 20 kills of each command).
 
-A trial starts a real ``rirl`` process (its own session), sends SIGKILL to its whole process
-group at a random moment, then checks the cache (:func:`check_cache`): every directory at an
-entry's place has its manifest and matching checksums (temporaries are dot-named and never
-looked up), and the next, uninterrupted run gives byte-identical artifacts to a run that was
-never interrupted (timings aside).
+A trial starts a real ``rirl`` process (``python -m robust_irl_cli`` of this interpreter; the
+sweep gets it as ``RIRL``, see pipelines/common.sh) in its own session, sends SIGKILL to its
+whole process group at a given moment, then checks the cache (:func:`check_cache`): every
+directory at an entry's place has its manifest and matching checksums (temporaries are
+dot-named and never looked up), and the next, uninterrupted run gives byte-identical artifacts
+to a run that was never interrupted (timings aside). A trial whose process ended before its
+kill tested nothing: :func:`killed_trial` retries with a shorter delay until the kill lands
+mid-run, and fails if it never does.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import random
+import shlex
 import signal
 import subprocess
 import sys
@@ -22,20 +25,22 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 SWEEP = ROOT / "pipelines" / "noise_sweep.sh"
+CONFIG = ROOT / "configs" / "corridor.yaml"
 SETS = ["--set", "ingest.window=20"]
+RIRL = [sys.executable, "-m", "robust_irl_cli"]  # never the `rirl` on PATH
+ENV = {**os.environ, "RIRL": shlex.join(RIRL)}  # what pipelines/common.sh runs
 
 
 def rirl(*args) -> list[str]:
-    return [sys.executable, "-m", "robust_irl_cli", *[str(a) for a in args]]
+    return [*RIRL, *[str(a) for a in args]]
 
 
 def ingest_cmd(log: Path, cache: Path, *extra) -> list[str]:
-    return rirl("ingest", log, "--config", ROOT / "configs" / "corridor.yaml", *SETS, "--cache-dir", cache,
-                "-q", *extra)
+    return rirl("ingest", log, "--config", CONFIG, *SETS, "--cache-dir", cache, "-q", *extra)
 
 
 def learn_cmd(log: Path, cache: Path, *extra) -> list[str]:
-    return rirl("learn", log, "--config", ROOT / "configs" / "corridor.yaml", *SETS, "--cache-dir", cache,
+    return rirl("learn", log, "--config", CONFIG, *SETS, "--cache-dir", cache,
                 "--method", "robust", "--method", "mlt", "-q", "--json", *extra)
 
 
@@ -47,21 +52,22 @@ def sweep_cmd(out: Path, cache: Path | None = None, jobs: int = 1) -> list[str]:
 def make_log(d: Path, epochs: int = 40, seed: int = 3) -> Path:
     log = d / "c.mcap"
     if not log.exists():
-        subprocess.run(rirl("simulate", ROOT / "configs" / "corridor.yaml", "--epochs", epochs, "--seed", seed,
-                            "--out", log, "-q"), check=True, capture_output=True, cwd=ROOT)
+        cmd = rirl("simulate", CONFIG, "--epochs", epochs, "--seed", seed, "--out", log, "-q")
+        subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT, env=ENV)
     return log
 
 
 def run(cmd: list[str], timeout: float = 900) -> subprocess.CompletedProcess:
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=ENV)
     assert res.returncode == 0, (cmd, res.returncode, res.stderr[-2000:])
     return res
 
 
 def kill_at(cmd: list[str], delay: float) -> tuple[int | None, str]:
-    """Start ``cmd``, SIGKILL its process group after ``delay`` s; (returncode if it ended first, stderr)."""
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                         start_new_session=True)
+    """Start ``cmd``, SIGKILL its process group after ``delay`` s.
+    Returns (the returncode if it ended before the kill, else None; its stderr)."""
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         cwd=ROOT, env=ENV, start_new_session=True)
     try:
         p.wait(delay)
         return p.returncode, p.stderr.read()
@@ -131,37 +137,64 @@ def sweep_digest(out: Path) -> dict:
             for n in ("ile_table.csv", "evd_table.csv", "agreement_table.csv")}
 
 
-def trial(kind: str, work: Path, log: Path, rng: random.Random, span: float, reference, shared: Path,
+def _state(kind: str, work: Path, cache: Path, fresh: bool) -> dict:
+    return check_cache(work / "sweep" / "cache" if kind == "sweep" and fresh else cache)
+
+
+def _rerun(kind: str, work: Path, log: Path, cache: Path, fresh: bool):
+    if kind == "ingest":
+        return ingest_digest(run(ingest_cmd(log, cache)).stdout)
+    if kind == "learn":
+        return learn_digest(run(learn_cmd(log, cache)).stdout)
+    run(sweep_cmd(work / "sweep", cache=None if fresh else cache))
+    return sweep_digest(work / "sweep")
+
+
+def trial(kind: str, work: Path, log: Path, delay: float, reference, shared: Path,
           fresh: bool) -> dict:
-    """One kill: of ``kind`` (ingest / learn / sweep) after U(0, span) s, in a fresh cache or the
+    """One kill: of ``kind`` (ingest / learn / sweep) after ``delay`` s, in a fresh cache or the
     shared one (then with --force, so an existing entry is being replaced when killed)."""
     work.mkdir(parents=True, exist_ok=True)
     cache = work / "cache" if fresh else shared
-    delay = rng.uniform(0.05, span)
+    force = () if fresh else ("--force",)
     if kind == "ingest":
-        cmd = ingest_cmd(log, cache, *(() if fresh else ("--force",)))
+        cmd = ingest_cmd(log, cache, *force)
     elif kind == "learn":
-        cmd = learn_cmd(log, cache, *(() if fresh else ("--force",)))
+        cmd = learn_cmd(log, cache, *force)
     else:
         cmd = sweep_cmd(work / "sweep", cache=None if fresh else shared)
-    code, _ = kill_at(cmd, delay)
-    state = check_cache(cache if kind != "sweep" or not fresh else work / "sweep" / "cache")
-    if kind == "ingest":
-        again = ingest_digest(run(ingest_cmd(log, cache)).stdout)
-    elif kind == "learn":
-        again = learn_digest(run(learn_cmd(log, cache)).stdout)
-    else:
-        run(sweep_cmd(work / "sweep", cache=None if fresh else shared))
-        again = sweep_digest(work / "sweep")
-    state_after = check_cache(cache if kind != "sweep" or not fresh else work / "sweep" / "cache")
+    code, err = kill_at(cmd, delay)
+    # a process that ended by itself must have succeeded; it still tested nothing (see
+    # killed_trial), but a failure before the kill is a failure
+    assert code in (None, 0), (cmd, code, err[-2000:])
+    state = _state(kind, work, cache, fresh)
+    again = _rerun(kind, work, log, cache, fresh)
+    state_after = _state(kind, work, cache, fresh)
     return {"kind": kind, "delay": round(delay, 2), "finished_before_kill": code is not None,
             "bad": state["bad"] + state_after["bad"], "temporaries": state["temporaries"],
             "same": again == reference}
 
 
+def killed_trial(kind: str, work: Path, log: Path, delay: float, reference, shared: Path,
+                 fresh: bool, tries: int = 6, shrink: float = 0.6, floor: float = 0.05) -> dict:
+    """:func:`trial` until its kill lands while the process still runs: after a trial whose
+    process ended first, another (in a new directory) with the delay times ``shrink`` (not
+    below ``floor``). AssertionError after ``tries`` trials without a kill mid-run. Returns the
+    trial that was killed mid-run, with ``attempts`` (its trials) and ``missed`` (their rows)."""
+    missed = []
+    for i in range(tries):
+        r = trial(kind, work / f"try{i}", log, delay, reference, shared, fresh)
+        if not r["finished_before_kill"]:
+            return {**r, "attempts": i + 1, "missed": missed}
+        missed.append(r)
+        delay = max(floor, delay * shrink)
+    raise AssertionError(f"{kind}: no kill landed mid-run in {tries} trials: {missed}")
+
+
 def concurrent(cmds: list[list[str]], timeout: float = 900) -> list[subprocess.CompletedProcess]:
     """Start all at once, wait for all."""
-    ps = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT) for c in cmds]
+    ps = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                           env=ENV) for c in cmds]
     t = time.time() + timeout
     out = []
     for p, c in zip(ps, cmds):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import CORRIDOR_YAML, PATROL_YAML
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
@@ -23,7 +24,8 @@ def _invoke(*args):
 
 
 def _strict_json(path: Path):
-    """Parse refusing NaN / Infinity (which json.dumps writes by default, and which are not JSON)."""
+    """Parse refusing NaN / Infinity (which json.dumps writes by default, and which are not
+    JSON)."""
     def bad(token):
         raise AssertionError(f"{path}: non-finite number {token} in JSON")
 
@@ -40,8 +42,8 @@ def _finite_or_flagged(r: dict) -> None:
 
 
 def _learn(tmp_path, log, config, *sets):
-    res = _invoke("learn", log, "--config", config, "--cache-dir", tmp_path / "c", "--method", "robust",
-                  "--method", "mlt", "--json", *FAST, *sets)
+    res = _invoke("learn", log, "--config", config, "--cache-dir", tmp_path / "c",
+                  "--method", "robust", "--method", "mlt", "--json", *FAST, *sets)
     return res
 
 
@@ -54,10 +56,10 @@ def _simulate(tmp_path, config, epochs, *sets):
 
 @pytest.mark.parametrize("k", ["1e-30", "1e30"])
 def test_intensities_from_1e_30_to_1e30(tmp_path, k):
-    sets = ["--set", f"sound.k_move={k}", "--set", f"sound.k_turn={k}", "--set", f"sound.k_stop={k}",
-            "--set", f"sound.noise_std={float(k) * 0.01}"]
-    log = _simulate(tmp_path, "configs/corridor.yaml", 20, *sets)
-    res = _learn(tmp_path, log, "configs/corridor.yaml", *sets, "--set", "ingest.window=10")
+    sets = ["--set", f"sound.k_move={k}", "--set", f"sound.k_turn={k}",
+            "--set", f"sound.k_stop={k}", "--set", f"sound.noise_std={float(k) * 0.01}"]
+    log = _simulate(tmp_path, CORRIDOR_YAML, 20, *sets)
+    res = _learn(tmp_path, log, CORRIDOR_YAML, *sets, "--set", "ingest.window=10")
     assert res.exit_code == 0, res.output
     for r in json.loads(res.stdout):
         _finite_or_flagged(_strict_json(Path(r["entry"]) / "result.json"))
@@ -65,30 +67,48 @@ def test_intensities_from_1e_30_to_1e30(tmp_path, k):
 
 
 def test_a_log_of_one_epoch(tmp_path):
-    log = _simulate(tmp_path, "configs/patrol.yaml", 1)
-    res = _learn(tmp_path, log, "configs/patrol.yaml")  # windows of 40: none complete
+    log = _simulate(tmp_path, PATROL_YAML, 1)
+    res = _learn(tmp_path, log, PATROL_YAML)  # windows of 40: none complete
     assert res.exit_code == 2
     errors = [ln for ln in res.stderr.splitlines() if ln.startswith("rirl: error:")]
     assert len(errors) == 1 and "no complete window" in errors[0] and "Traceback" not in res.output
-    res = _learn(tmp_path, log, "configs/patrol.yaml", "--set", "ingest.window=1")
+    res = _learn(tmp_path, log, PATROL_YAML, "--set", "ingest.window=1")
     assert res.exit_code == 0, res.output
     for r in json.loads(res.stdout):
         _finite_or_flagged(_strict_json(Path(r["entry"]) / "result.json"))
 
 
-def test_a_one_cell_map_is_a_clear_error_or_works(tmp_path):
+ONE_CELL = """\
+domain:
+  kind: patrol
+  reward: {moved_forward: 1.0, turned: -0.5}
+  patrol:
+    map: |
+      ####
+      #GH#
+      ####
+"""
+
+
+def test_a_one_cell_map_simulates_and_learns(tmp_path):
+    """One hallway cell (the goal; H beside it): 4 states (the headings), forward is always
+    blocked. It is a valid map: simulate and learn succeed, and since no policy can do
+    better than not turning, both methods' policies are optimal (ILE 0, agreement 1)."""
     cfg = tmp_path / "one.yaml"
-    cfg.write_text("domain:\n  kind: patrol\n  patrol:\n    map: |\n      ###\n      #.H\n      ###\n")
-    res = _invoke("simulate", cfg, "--epochs", 5, "--out", tmp_path / "o.mcap")
-    if res.exit_code == 2:
-        assert len(res.stderr.strip().splitlines()) == 1 and "map" in res.stderr
-        return
+    cfg.write_text(ONE_CELL)
+    res = _invoke("domain", cfg, "--json")
     assert res.exit_code == 0, res.output
-    res = _learn(tmp_path, tmp_path / "o.mcap", cfg)
-    assert res.exit_code in (0, 2), res.output
-    if res.exit_code == 0:
-        for r in json.loads(res.stdout):
-            _finite_or_flagged(_strict_json(Path(r["entry"]) / "result.json"))
+    assert json.loads(res.stdout)["states"] == 4
+    log = _simulate(tmp_path, cfg, 5)
+    res = _learn(tmp_path, log, cfg, "--set", "ingest.window=5")
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    assert sorted(r["method"] for r in rows) == ["mlt", "robust"]
+    for r in rows:
+        result = _strict_json(Path(r["entry"]) / "result.json")
+        _finite_or_flagged(result)
+        assert result["non_finite"] == []
+        assert result["ile"] == 0 and result["policy_agreement"] == 1, result
 
 
 def test_a_1e5_epoch_window_through_the_exact_e_step():
@@ -111,7 +131,7 @@ def test_huge_or_zero_theta_plans_finitely(theta):
     from robust_irl_cli.irl.methods import scores
     from robust_irl_cli.settings import load_config
 
-    dom = build_domain(load_config("configs/corridor.yaml").domain)
+    dom = build_domain(load_config(CORRIDOR_YAML).domain)
     th = np.full(dom.mdp.num_features, theta)
     vi = value_iteration(dom.mdp, th, dom.discount)
     assert np.all(np.isfinite(vi.v)) and np.all(np.isfinite(vi.q))
@@ -125,6 +145,7 @@ def test_all_zero_features_learn_finitely(tmp_path):
     from robust_irl_cli.core.mdp import TabularMDP
     from robust_irl_cli.irl.methods import run_method
     from robust_irl_cli.settings import load_config
+    from robust_irl_cli.stages.learn import fit_options
 
     rng = np.random.default_rng(1)
     from brute_force import random_mdp
@@ -132,21 +153,21 @@ def test_all_zero_features_learn_finitely(tmp_path):
     base = random_mdp(rng, 4, 2)
     mdp = TabularMDP(base.transitions, np.zeros((4, 2, 3)), base.initial)
     le = rng.standard_normal((2, 6, mdp.nnz))
-    cfg = load_config("configs/corridor.yaml", ["learn.max_iter=5"])
+    cfg = load_config(CORRIDOR_YAML, ["learn.max_iter=5"])
     for method in ("robust", "mlt"):
-        out = run_method(mdp, le, method, cfg.learn, None)
+        out = run_method(mdp, le, method, fit_options(cfg), None)
         assert np.all(np.isfinite(out.theta)), (method, out.theta)
         assert all(math.isfinite(x) for x in out.log_likelihood), (method, out.log_likelihood)
 
 
 def test_learn_is_byte_identical_across_runs_and_cache_hit_vs_miss(tmp_path):
-    log = _simulate(tmp_path, "configs/corridor.yaml", 20)
-    a = _invoke("learn", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "a", "--json", *FAST,
-                "--set", "ingest.window=10")
-    b = _invoke("learn", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "b", "--json", *FAST,
-                "--set", "ingest.window=10")
-    hit = _invoke("learn", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "a", "--json", *FAST,
-                  "--set", "ingest.window=10")
+    log = _simulate(tmp_path, CORRIDOR_YAML, 20)
+    a = _invoke("learn", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "a",
+                "--json", *FAST, "--set", "ingest.window=10")
+    b = _invoke("learn", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "b",
+                "--json", *FAST, "--set", "ingest.window=10")
+    hit = _invoke("learn", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "a",
+                  "--json", *FAST, "--set", "ingest.window=10")
     assert a.exit_code == b.exit_code == hit.exit_code == 0, (a.output, b.output)
 
     def strip(res):

@@ -8,6 +8,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from paths import CORRIDOR_YAML, PATROL_YAML
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
@@ -44,7 +45,7 @@ def test_simulate_refuses_to_overwrite_a_recorded_log(tmp_path):
     log = tmp_path / "field.mcap"
     shutil.copy(REAL / "talker.mcap", log)
     before = log.read_bytes()
-    _one_line(_invoke("simulate", "configs/patrol.yaml", "--epochs", "2", "--out", log),
+    _one_line(_invoke("simulate", PATROL_YAML, "--epochs", "2", "--out", log),
               "refusing to overwrite", "mcap go")
     assert log.read_bytes() == before
 
@@ -52,26 +53,26 @@ def test_simulate_refuses_to_overwrite_a_recorded_log(tmp_path):
 def test_simulate_refuses_to_overwrite_other_files_but_may_redo_its_own_log(tmp_path):
     notes = tmp_path / "notes.txt"
     notes.write_text("field notes\n")
-    _one_line(_invoke("simulate", "configs/patrol.yaml", "--epochs", "2", "--out", notes), "refusing")
+    _one_line(_invoke("simulate", PATROL_YAML, "--epochs", "2", "--out", notes), "refusing")
     assert notes.read_text() == "field notes\n"
     log = tmp_path / "sim.mcap"
-    assert _invoke("simulate", "configs/patrol.yaml", "--epochs", "3", "--out", log).exit_code == 0
+    assert _invoke("simulate", PATROL_YAML, "--epochs", "3", "--out", log).exit_code == 0
     first = log.read_bytes()
-    assert _invoke("simulate", "configs/patrol.yaml", "--epochs", "3", "--out", log).exit_code == 0
+    assert _invoke("simulate", PATROL_YAML, "--epochs", "3", "--out", log).exit_code == 0
     assert log.read_bytes() == first  # same command, same bytes
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "sim.mcap"]  # no temporaries
 
 
 def test_ingest_out_may_not_overwrite_an_input_log(tmp_path):
     log = tmp_path / "sim.mcap"
-    assert _invoke("simulate", "configs/corridor.yaml", "--epochs", "3", "--out", log).exit_code == 0
+    assert _invoke("simulate", CORRIDOR_YAML, "--epochs", "3", "--out", log).exit_code == 0
     named = tmp_path / "epochs.csv"  # a log that happens to carry an artifact's name
     shutil.copy(log, named)
     before = named.read_bytes()
-    _one_line(_invoke("ingest", named, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c",
+    _one_line(_invoke("ingest", named, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c",
                       "--out", tmp_path), "would overwrite the input log")
     assert named.read_bytes() == before
-    _one_line(_invoke("ingest", log, "--config", "configs/corridor.yaml", "--cache-dir", tmp_path / "c",
+    _one_line(_invoke("ingest", log, "--config", CORRIDOR_YAML, "--cache-dir", tmp_path / "c",
                       "--out", log), "is a file (an input log)")
     assert log.read_bytes() == before
 
@@ -98,12 +99,12 @@ def test_relative_paths_resolve_against_the_config_file(tmp_path, monkeypatch):
 
 
 def test_set_values_are_parsed_safely(tmp_path):
-    res = _invoke("simulate", "configs/corridor.yaml", "--out", tmp_path / "x.mcap",
+    res = _invoke("simulate", CORRIDOR_YAML, "--out", tmp_path / "x.mcap",
                   "--set", "domain.name=!!python/object/apply:os.system ['touch pwned']")
     # the value is not constructed: at most it is a (strange) name
     assert not (Path.cwd() / "pwned").exists() and not (tmp_path / "pwned").exists()
     assert "Traceback" not in res.output
-    res = _invoke("simulate", "configs/corridor.yaml", "--out", tmp_path / "x.mcap",
+    res = _invoke("simulate", CORRIDOR_YAML, "--out", tmp_path / "x.mcap",
                   "--set", "domain.slip=!!python/object/apply:os.system ['touch pwned']")
     _one_line(res, "domain.slip")
     assert not os.path.exists("pwned")
