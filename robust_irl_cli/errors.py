@@ -7,3 +7,11 @@ class UserError(Exception):
 
 class ConfigError(UserError):
     """A configuration problem; the message names the offending key."""
+
+
+def escape_key(key) -> str:
+    """``key`` for an error message, on one line: as is when every character is printable,
+    else quoted and escaped as Python's ``repr`` does (``'a\\nb'``, ``'a\\tb'``), so a key
+    holding a newline or another control character cannot break the message in two."""
+    text = str(key)
+    return text if text.isprintable() else repr(text)

@@ -131,3 +131,17 @@ def test_yaml_is_loaded_safely(tmp_path):
 def test_map_with_a_disconnected_hallway_is_rejected():
     with pytest.raises(ConfigError, match="connected"):
         parse_map("#####\n#.#G#\n#H###\n#####")
+
+
+@pytest.mark.parametrize("override", ["a\nb", "domain.slip\n=0.1", "domain.slip.x\ty=1"])
+def test_set_overrides_with_control_characters_fail_on_one_line(override):
+    with pytest.raises(ConfigError) as err:
+        load_config(CORRIDOR_YAML, [override])
+    assert "\n" not in str(err.value) and "\t" not in str(err.value)
+
+
+def test_an_unknown_reward_key_with_a_newline_fails_on_one_line():
+    cfg = config_from_mapping({"domain": {"kind": "corridor", "reward": {"spe\ned": 1.0}}})
+    with pytest.raises(ConfigError, match="unknown feature") as err:
+        build_domain(cfg.domain)
+    assert "\n" not in str(err.value)

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..core.mdp import TabularMDP
-from ..errors import ConfigError
+from ..errors import ConfigError, escape_key
 from .grid import GridMap
 
 if TYPE_CHECKING:
@@ -126,7 +126,8 @@ def reward_vector(cfg: DomainConfig, feature_names: tuple[str, ...]) -> np.ndarr
     unknown = sorted(set(cfg.reward) - set(feature_names))
     if unknown:
         raise ConfigError(
-            f"domain.reward.{unknown[0]}: unknown feature (features: {', '.join(feature_names)})"
+            f"domain.reward.{escape_key(unknown[0])}: unknown feature "
+            f"(features: {', '.join(feature_names)})"
         )
     return np.array([cfg.reward.get(name, 0.0) for name in feature_names])
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import yaml
 
-from ..errors import ConfigError
+from ..errors import ConfigError, escape_key
 from .config import Config
 from .schema import build
 
@@ -22,11 +22,11 @@ from .schema import build
 def parse_override(item: str) -> tuple[list[str], Any]:
     """``"a.b=value"`` -> (["a", "b"], parsed value); the value is parsed as YAML."""
     if "=" not in item:
-        raise ConfigError(f"--set {item}: expected key=value")
+        raise ConfigError(f"--set {escape_key(item)}: expected key=value")
     key, raw = item.split("=", 1)
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
-        raise ConfigError(f"--set {item}: empty key")
+        raise ConfigError(f"--set {escape_key(item)}: empty key")
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError:
@@ -45,7 +45,8 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
             if nxt is None:
                 nxt = node[k] = {}
             if not isinstance(nxt, dict):
-                raise ConfigError(f"--set {item}: {'.'.join(keys[: i + 1])} is not a section")
+                raise ConfigError(f"--set {escape_key(item)}: "
+                                  f"{escape_key('.'.join(keys[: i + 1]))} is not a section")
             node = nxt
         node[keys[-1]] = value
     return data

@@ -16,7 +16,7 @@ import types
 import typing
 from typing import Any, Literal, Union, get_args, get_origin
 
-from ..errors import ConfigError
+from ..errors import ConfigError, escape_key
 
 
 def spec(default: Any = dataclasses.MISSING, *, help: str = "", **bounds: float) -> Any:
@@ -38,14 +38,6 @@ def _type_name(tp: Any) -> str:
     if tp is bool:
         return "true or false"
     return getattr(tp, "__name__", str(tp))
-
-
-def escape_key(key: Any) -> str:
-    """``key`` for an error message, on one line: as is when every character is printable,
-    else quoted and escaped as Python's ``repr`` does (``'a\\nb'``, ``'a\\tb'``), so a key
-    holding a newline or another control character cannot break the message in two."""
-    text = str(key)
-    return text if text.isprintable() else repr(text)
 
 
 def _coerce(tp: Any, value: Any, path: str) -> Any:
