@@ -133,7 +133,7 @@ def test_map_with_a_disconnected_hallway_is_rejected():
         parse_map("#####\n#.#G#\n#H###\n#####")
 
 
-@pytest.mark.parametrize("override", ["a\nb", "domain.slip\n=0.1", "domain.slip.x\ty=1"])
+@pytest.mark.parametrize("override", ["a\nb", "domain.sl\nip=0.1", "domain.slip.x\ty=1"])
 def test_set_overrides_with_control_characters_fail_on_one_line(override):
     with pytest.raises(ConfigError) as err:
         load_config(CORRIDOR_YAML, [override])
