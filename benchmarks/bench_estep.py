@@ -152,8 +152,8 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
               f"{fit.iterations} iterations, converged {fit.converged}, phases "
               f"{ {k: round(v, 2) for k, v in fit.seconds.items()} }, "
               f"ILE {ile(mdp, dom.theta_true, fit.theta, dom.discount):.3g}, "
-              f"J {fit.objective[0]:.1f} -> max {fit.objective.max():.1f} -> "
-              f"final {fit.objective[-1]:.1f}, {drops} decreasing steps")
+              f"J {fit.objective[0]:.3f} -> max {fit.objective.max():.3f} -> "
+              f"final {fit.objective[-1]:.3f}, {drops} decreasing steps")
 
 
 def main() -> None:

@@ -79,7 +79,8 @@ def main() -> None:
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cpus, python {platform.python_version()}, numpy {np.__version__}")
-    print(f"A={A}, successors={SUCC}, H={H}, K={K}; best of {args.repeats} runs; peak = tracemalloc peak")
+    print(f"A={A}, successors={SUCC}, H={H}, K={K}; best of {args.repeats} runs; "
+          "peak = tracemalloc peak")
     print(f"{'S':>8} {'nnz':>9} {'sparse s':>10} {'sparse MiB':>11} {'dense s':>10} "
           f"{'dense MiB':>10} {'dense/sparse':>13}")
     rng = np.random.default_rng(0)
@@ -96,12 +97,14 @@ def main() -> None:
             ref = dual_and_gradient(mdp, theta, target, H)
             got = dense_dual(t_dense, mdp.features, mdp.initial, theta)
             assert abs(ref[0] - got[0]) < 1e-8 and np.allclose(ref[2], got[1], atol=1e-8)
-            dsec, dpeak = measure(lambda td=t_dense, m=mdp, th=theta: dense_dual(td, m.features, m.initial, th),
-                                  args.repeats)
+            dsec, dpeak = measure(
+                lambda td=t_dense, m=mdp, th=theta: dense_dual(td, m.features, m.initial, th),
+                args.repeats)
             dense = f"{dsec:10.4f} {(dpeak + dense_bytes) / 2**20:10.1f} {dsec / sec:13.1f}"
             del t_dense
         else:
-            dense = f"{'-':>10} {'-':>10} {'(T alone ' + format(dense_bytes / 2**30, '.0f') + ' GiB)':>13}"
+            alone = f"(T alone {dense_bytes / 2**30:.0f} GiB)"
+            dense = f"{'-':>10} {'-':>10} {alone:>13}"
         growth = f"   x{sec / prev[1]:.1f} time for x{s / prev[0]:.0f} states" if prev else ""
         print(f"{s:>8} {mdp.nnz:>9} {sec:10.4f} {peak / 2**20:11.1f} {dense}{growth}")
         prev = (s, sec)

@@ -40,7 +40,8 @@ def _version(value: bool) -> None:
 def _root(
     version: Annotated[
         bool | None,
-        typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit."),
+        typer.Option("--version", callback=_version, is_eager=True,
+                     help="Print the version and exit."),
     ] = None,
 ) -> None:
     """Robust-IRL: learn a patroller's reward when its states and actions are hidden."""

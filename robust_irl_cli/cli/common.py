@@ -14,7 +14,9 @@ from ..errors import UserError
 from ..settings import Config, load_config
 
 ConfigArg = Annotated[
-    Path, typer.Argument(help="The experiment config (YAML), e.g. configs/patrol.yaml.", show_default=False)
+    Path,
+    typer.Argument(help="The experiment config (YAML), e.g. configs/patrol.yaml.",
+                   show_default=False),
 ]
 SetOption = Annotated[
     list[str] | None,
@@ -69,7 +71,9 @@ CacheDirOption = Annotated[
     Path | None,
     typer.Option("--cache-dir", help="Cache root (default: $RIRL_CACHE_DIR or ./.rirl-cache)."),
 ]
-ForceOption = Annotated[bool, typer.Option("--force", help="Recompute even if the cache has the result.")]
+ForceOption = Annotated[
+    bool, typer.Option("--force", help="Recompute even if the cache has the result.")
+]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Only errors on stderr.")]
 ConfigOption = Annotated[
     Path, typer.Option("--config", help="The experiment config (YAML).", show_default=False)
@@ -77,7 +81,8 @@ ConfigOption = Annotated[
 
 
 def report_warnings(caught, say) -> None:
-    """Print caught warnings one line each; EM's per-iteration decrease warnings as one summary."""
+    """Print caught warnings one line each; EM's per-iteration decrease warnings as one
+    summary."""
     from ..irl.em import LogLikelihoodDecreaseWarning
 
     drops = [w for w in caught if issubclass(w.category, LogLikelihoodDecreaseWarning)]
@@ -85,5 +90,6 @@ def report_warnings(caught, say) -> None:
         if w not in drops:
             say(f"warning: {w.message}")
     if drops:
-        say(f"warning: the EM objective decreased at {len(drops)} iterations (first: {drops[0].message}); "
-            "the maxent M-step is approximate with stochastic transitions, learn.mstep=exact is not")
+        say(f"warning: the EM objective decreased at {len(drops)} iterations "
+            f"(first: {drops[0].message}); the maxent M-step is approximate with stochastic "
+            "transitions, learn.mstep=exact is not")

@@ -1,4 +1,5 @@
-"""``rirl domain CONFIG``: what the config's domain is, and its optimal patrol under the true reward."""
+"""``rirl domain CONFIG``: what the config's domain is, and its optimal patrol under the true
+reward."""
 
 from __future__ import annotations
 
@@ -68,11 +69,13 @@ def domain(
     set_: SetOption = None,
     plot: Annotated[
         Path | None,
-        typer.Option("--plot", help="Draw the map and the optimal route to this file (.png, .svg or .pdf)."),
+        typer.Option("--plot", help="Draw the map and the optimal route to this file "
+                     "(.png, .svg or .pdf)."),
     ] = None,
     json_: JsonOption = False,
 ) -> None:
-    """Print a domain's sizes, its true reward's optimal policy and patrol route; optionally plot the map."""
+    """Print a domain's sizes, its true reward's optimal policy and patrol route; optionally
+    plot the map."""
     cfg = load(config, set_)
     with user_errors():
         dom = build_domain(cfg.domain)

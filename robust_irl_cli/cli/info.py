@@ -14,7 +14,9 @@ from .common import JsonOption, SetOption, load, print_json
 def info(
     logs: Annotated[list[Path], typer.Argument(help="MCAP log files.", show_default=False)],
     config: Annotated[
-        Path | None, typer.Option("--config", help="Config whose topic names to check (default: the simulator's).")
+        Path | None,
+        typer.Option("--config",
+                     help="Config whose topic names to check (default: the simulator's)."),
     ] = None,
     set_: SetOption = None,
     json_: JsonOption = False,

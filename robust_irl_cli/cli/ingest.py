@@ -29,14 +29,16 @@ def _os_errors(cache_dir, out):
         yield
     except OSError as exc:
         where = exc.filename or out or cache_dir or "the cache"
-        raise UserError(f"{where}: cannot write ({exc.strerror or exc}); check --cache-dir / --out") from None
+        raise UserError(f"{where}: cannot write ({exc.strerror or exc}); "
+                        "check --cache-dir / --out") from None
 
 
 ARTIFACTS = ("epochs.csv", "samples.npz", "meta.json", "manifest.json")
 
 
 def _check_out(out: Path | None, logs: list[Path]) -> None:
-    """``--out`` is a directory the artifacts are copied into; none of them may land on an input."""
+    """``--out`` is a directory the artifacts are copied into; none of them may land on an
+    input."""
     if out is None:
         return
     if out.exists() and not out.is_dir():
@@ -49,21 +51,25 @@ def _check_out(out: Path | None, logs: list[Path]) -> None:
 
 
 def ingest(
-    logs: Annotated[list[Path], typer.Argument(help="MCAP log files (each one run of the expert).", show_default=False)],
+    logs: Annotated[list[Path], typer.Argument(help="MCAP log files (each one run of the expert).",
+                                               show_default=False)],
     config: ConfigOption,
     set_: SetOption = None,
     out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Also copy the artifacts into this directory.")
+        Path | None,
+        typer.Option("--out", "-o", help="Also copy the artifacts into this directory."),
     ] = None,
     cache_dir: CacheDirOption = None,
     force: ForceOption = False,
     jobs: Annotated[
-        int, typer.Option("--jobs", "-j", min=1, help="Worker processes for the fits and scan extraction "
-                          "(results are identical whatever this is).")
+        int, typer.Option("--jobs", "-j", min=1, help="Worker processes for the fits and scan "
+                          "extraction (results are identical whatever this is).")
     ] = 1,
     json_: JsonOption = False,
     quiet: QuietOption = False,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Per-log details on stderr.")] = False,
+    verbose: Annotated[
+        bool, typer.Option("--verbose", "-v", help="Per-log details on stderr.")
+    ] = False,
 ) -> None:
     """Decode the configured topics, cut the run into epochs and windows, fit the sound curve per
     epoch, summarise sightings, join ground truth. Writes epochs.csv, samples.npz, meta.json and
@@ -82,33 +88,13 @@ def ingest(
         found = ingest_entry(logs, cfg, Cache(cache_dir), force=force,
                              progress=say if verbose and not quiet else None, jobs=jobs)
         entry = found.path
-        result = load_ingest(entry)
-        meta = result.meta
+        meta = load_ingest(entry).meta
         if out is not None:
             Cache(cache_dir).copy_out(entry, out)
     if not quiet:
         if found.hit:
             typer.echo(f"ingest: cache hit: {entry}", err=True)
-        skipped = [f"{s['topic']} ({s['reason']})" for src in meta["sources"] for s in src["skipped_channels"]]
-        damaged = [f"{src['health']['messages_read']} messages from {src['path']}: "
-                   + "; ".join(src["health"]["problems"]) for src in meta["sources"] if not src["health"]["healthy"]]
-        noise = meta["pooled_noise_std"]
-        typer.echo(
-            f"ingest: {meta['epochs']} epochs in {meta['windows']} windows from {len(meta['sources'])} log(s); "
-            f"pooled noise std {noise:.4g}" if noise is not None else
-            f"ingest: {meta['epochs']} epochs in {meta['windows']} windows; no sound fit",
-            err=True,
-        )
-        for src in meta["sources"]:
-            for note in src.get("notes", []):
-                typer.echo(f"ingest: warning: {src['path']}: {note}", err=True)
-        for src in meta["sources"]:
-            for line in _dropped(src):
-                typer.echo(f"ingest: warning: {src['path']}: {line}", err=True)
-        for s in skipped:
-            typer.echo(f"ingest: warning: skipped channel {s}", err=True)
-        for d in damaged:
-            typer.echo(f"ingest: warning: salvaged {d}", err=True)
+        _print_summary(meta)
     where = out if out is not None else entry
     if json_:
         print_json({"path": str(where), "entry": str(entry), "cache_hit": found.hit,
@@ -116,6 +102,33 @@ def ingest(
                     "pooled_noise_std": meta["pooled_noise_std"]})
     else:
         typer.echo(str(where))
+
+
+def _print_summary(meta: dict) -> None:
+    """On stderr: epochs, windows and noise; then what each log's ingest noted, left out,
+    skipped or salvaged."""
+    sources = meta["sources"]
+    noise = meta["pooled_noise_std"]
+    if noise is not None:
+        typer.echo(f"ingest: {meta['epochs']} epochs in {meta['windows']} windows from "
+                   f"{len(sources)} log(s); pooled noise std {noise:.4g}", err=True)
+    else:
+        typer.echo(f"ingest: {meta['epochs']} epochs in {meta['windows']} windows; no sound fit",
+                   err=True)
+    for src in sources:
+        for note in src.get("notes", []):
+            typer.echo(f"ingest: warning: {src['path']}: {note}", err=True)
+    for src in sources:
+        for line in _dropped(src):
+            typer.echo(f"ingest: warning: {src['path']}: {line}", err=True)
+    for src in sources:
+        for s in src["skipped_channels"]:
+            typer.echo(f"ingest: warning: skipped channel {s['topic']} ({s['reason']})", err=True)
+    for src in sources:
+        if not src["health"]["healthy"]:
+            h = src["health"]
+            typer.echo(f"ingest: warning: salvaged {h['messages_read']} messages from "
+                       f"{src['path']}: " + "; ".join(h["problems"]), err=True)
 
 
 def _dropped(src: dict) -> list[str]:

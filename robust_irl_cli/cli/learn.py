@@ -1,4 +1,5 @@
-"""``rirl learn INPUT --config CONFIG --method M``: rewards from an ingested log, one cached result per method."""
+"""``rirl learn INPUT --config CONFIG --method M``: rewards from an ingested log, one cached
+result per method."""
 
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ def _fmt(x, spec=".4g") -> str:
 
 def table(results: list[dict]) -> str:
     """One row per method: metrics, EM iterations, seconds, learned weights."""
-    head = f"{'method':<9} {'ILE':>9} {'nILE':>7} {'EVD':>8} {'agree':>6} {'iters':>5} {'sec':>7}  theta"
+    head = (f"{'method':<9} {'ILE':>9} {'nILE':>7} {'EVD':>8} {'agree':>6} {'iters':>5} "
+            f"{'sec':>7}  theta")
     lines = [head]
     for r in results:
         theta = ", ".join(f"{k}={v:.3g}" for k, v in r["theta"].items())
@@ -66,16 +68,7 @@ def learn(
 ) -> None:
     """Learn the expert's reward with each method; print one row per method (ILE, normalised ILE,
     EVD, policy agreement where the true reward is known) and cache result.json + policy.npz."""
-    overrides = list(set_ or [])
-    if estep is not None:
-        overrides.append(f"learn.estep={estep}")
-    if observation is not None:
-        overrides.append(f"learn.observation={observation}")
-    if seed is not None:
-        overrides.append(f"learn.seed={seed}")
-    if method:
-        overrides.append("learn.methods=[" + ",".join(method) + "]")
-    cfg = load(config, overrides)
+    cfg = load(config, _overrides(set_, estep, observation, seed, method))
     from ..stages.cache import Cache
     from ..stages.learn import learn as learn_stage
 
@@ -85,7 +78,8 @@ def learn(
 
     import warnings
 
-    with user_errors(), _progress(quiet) as progress, warnings.catch_warnings(record=True) as caught:
+    with user_errors(), _progress(quiet) as progress, \
+            warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         results = learn_stage(input_path, cfg, list(cfg.learn.methods), Cache(cache_dir),
                               force=force, say=say, progress=progress)
@@ -101,6 +95,21 @@ def learn(
         typer.echo(table([r for r, _, _ in results]))
         for r, e, _ in results:
             typer.echo(f"{r['method']:<9} {e}")
+
+
+def _overrides(set_: list[str] | None, estep: str | None, observation: str | None,
+               seed: int | None, method: list[str] | None) -> list[str]:
+    """The ``--set`` overrides, then those the learn options stand for."""
+    overrides = list(set_ or [])
+    if estep is not None:
+        overrides.append(f"learn.estep={estep}")
+    if observation is not None:
+        overrides.append(f"learn.observation={observation}")
+    if seed is not None:
+        overrides.append(f"learn.seed={seed}")
+    if method:
+        overrides.append("learn.methods=[" + ",".join(method) + "]")
+    return overrides
 
 
 class _progress:

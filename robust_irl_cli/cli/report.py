@@ -12,10 +12,11 @@ from .common import JsonOption, QuietOption, print_json, user_errors
 
 def report(
     results: Annotated[
-        list[Path], typer.Argument(help="Learn results (cache entries, result.json files, `rirl learn "
-                                   "--json` outputs), attack.json files of `rirl attack --out`, "
-                                   "or directories holding any of them.",
-                                   show_default=False)
+        list[Path],
+        typer.Argument(help="Learn results (cache entries, result.json files, `rirl learn "
+                       "--json` outputs), attack.json files of `rirl attack --out`, "
+                       "or directories holding any of them.",
+                       show_default=False),
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Directory for the tables and plots.",
                                       show_default=False)],
@@ -40,8 +41,8 @@ def report(
             typer.echo(f"report: skipped {f}", err=True)
         if summary["duplicates"]:
             typer.echo(f"report: {summary['duplicates']} results repeat a point already counted "
-                       "(same domain, observation, E-step, method, noise and log seed); counted once",
-                       err=True)
+                       "(same domain, observation, E-step, method, noise and log seed); "
+                       "counted once", err=True)
         runs = f", {summary['attack_runs']} attack runs" if summary["attack_runs"] else ""
         typer.echo(f"report: {summary['results']} results{runs}, {len(summary['plots'])} plots "
                    f"in {out}", err=True)

@@ -1,4 +1,5 @@
-"""``rirl simulate CONFIG --seed N --epochs M --out LOG.mcap``: write a robot-like MCAP log with ground truth."""
+"""``rirl simulate CONFIG --seed N --epochs M --out LOG.mcap``: write a robot-like MCAP log
+with ground truth."""
 
 from __future__ import annotations
 
@@ -14,9 +15,12 @@ from .common import ConfigArg, JsonOption, SetOption, load, print_json, user_err
 def simulate(
     config: ConfigArg,
     out: Annotated[Path, typer.Option("--out", "-o", help="Where to write the log (.mcap).")],
-    seed: Annotated[int | None, typer.Option("--seed", help="Random seed (default: simulate.seed).", min=0)] = None,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="Random seed (default: simulate.seed).", min=0)
+    ] = None,
     epochs: Annotated[
-        int | None, typer.Option("--epochs", help="Decision epochs (default: simulate.epochs).", min=1)
+        int | None,
+        typer.Option("--epochs", help="Decision epochs (default: simulate.epochs).", min=1),
     ] = None,
     set_: SetOption = None,
     json_: JsonOption = False,

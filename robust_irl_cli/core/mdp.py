@@ -55,6 +55,57 @@ def _as_csr(transitions, num_states: int | None) -> tuple[sp.csr_array, int, int
     return t, s, rows // s
 
 
+def _checked_transitions(transitions) -> tuple[sp.csr_array, int, int]:
+    """``(T, S, A)`` with ``T`` as CSR ``(S*A, S)``, explicit zeros dropped and indices sorted;
+    raises ``ValueError`` unless every row is a probability distribution."""
+    t, num_states, num_actions = _as_csr(transitions, None)
+    data = t.data
+    if not np.all(np.isfinite(data)):
+        raise ValueError("transitions: contains NaN or infinity")
+    if np.any(data < 0):
+        raise ValueError("transitions: contains negative entries")
+    t.eliminate_zeros()
+    t.sort_indices()
+    sums = np.asarray(t.sum(axis=1)).ravel()
+    bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOL)
+    if bad.size:
+        r = int(bad[0])
+        raise ValueError(
+            f"transitions: row for state {r // num_actions}, action {r % num_actions} "
+            f"sums to {sums[r]:.6g}, not 1 ({bad.size} bad rows)"
+        )
+    return t, num_states, num_actions
+
+
+def _checked_features(features, num_states: int, num_actions: int) -> np.ndarray:
+    """``phi`` as float ``(S, A, K)``; raises ``ValueError`` on another shape or a non-finite
+    entry."""
+    phi = np.asarray(features, dtype=np.float64)
+    if phi.ndim != 3 or phi.shape[:2] != (num_states, num_actions):
+        raise ValueError(
+            f"features: expected shape (S, A, K) = ({num_states}, {num_actions}, K), "
+            f"got {phi.shape}"
+        )
+    if not np.all(np.isfinite(phi)):
+        raise ValueError("features: contains NaN or infinity")
+    return phi
+
+
+def _checked_initial(initial, num_states: int) -> np.ndarray:
+    """``p0`` as float ``(S,)``; raises ``ValueError`` unless it is a probability
+    distribution."""
+    p0 = np.asarray(initial, dtype=np.float64)
+    if p0.shape != (num_states,):
+        raise ValueError(f"initial: expected shape ({num_states},), got {p0.shape}")
+    if not np.all(np.isfinite(p0)):
+        raise ValueError("initial: contains NaN or infinity")
+    if np.any(p0 < 0):
+        raise ValueError("initial: contains negative entries")
+    if abs(p0.sum() - 1.0) > ROW_SUM_TOL:
+        raise ValueError(f"initial: sums to {p0.sum():.6g}, not 1")
+    return p0
+
+
 @dataclass(frozen=True, eq=False)
 class TabularMDP:
     """A finite MDP with linear-in-features rewards; validates itself on construction.
@@ -78,52 +129,21 @@ class TabularMDP:
     transitions_t: sp.csr_array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        t, num_states, num_actions = _as_csr(self.transitions, None)
-        data = t.data
-        if not np.all(np.isfinite(data)):
-            raise ValueError("transitions: contains NaN or infinity")
-        if np.any(data < 0):
-            raise ValueError("transitions: contains negative entries")
-        t.eliminate_zeros()
-        t.sort_indices()
-        sums = np.asarray(t.sum(axis=1)).ravel()
-        bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOL)
-        if bad.size:
-            r = int(bad[0])
-            raise ValueError(
-                f"transitions: row for state {r // num_actions}, action {r % num_actions} "
-                f"sums to {sums[r]:.6g}, not 1 ({bad.size} bad rows)"
-            )
-        phi = np.asarray(self.features, dtype=np.float64)
-        if phi.ndim != 3 or phi.shape[:2] != (num_states, num_actions):
-            raise ValueError(
-                f"features: expected shape (S, A, K) = ({num_states}, {num_actions}, K), "
-                f"got {phi.shape}"
-            )
-        if not np.all(np.isfinite(phi)):
-            raise ValueError("features: contains NaN or infinity")
-        p0 = np.asarray(self.initial, dtype=np.float64)
-        if p0.shape != (num_states,):
-            raise ValueError(f"initial: expected shape ({num_states},), got {p0.shape}")
-        if not np.all(np.isfinite(p0)):
-            raise ValueError("initial: contains NaN or infinity")
-        if np.any(p0 < 0):
-            raise ValueError("initial: contains negative entries")
-        if abs(p0.sum() - 1.0) > ROW_SUM_TOL:
-            raise ValueError(f"initial: sums to {p0.sum():.6g}, not 1")
+        t, num_states, num_actions = _checked_transitions(self.transitions)
+        phi = _checked_features(self.features, num_states, num_actions)
+        p0 = _checked_initial(self.initial, num_states)
         for arr in (phi, p0):
             arr.setflags(write=False)
         set_ = object.__setattr__
         set_(self, "transitions", t)
         set_(self, "features", phi)
         set_(self, "initial", p0)
-        set_(self, "state_names", _names(self.state_names or None, num_states, "s", "state_names"))
-        set_(self, "action_names", _names(self.action_names or None, num_actions, "a", "action_names"))
-        set_(
-            self,
-            "feature_names",
-            _names(self.feature_names or None, phi.shape[2], "f", "feature_names"),
-        )
+        set_(self, "state_names",
+             _names(self.state_names or None, num_states, "s", "state_names"))
+        set_(self, "action_names",
+             _names(self.action_names or None, num_actions, "a", "action_names"))
+        set_(self, "feature_names",
+             _names(self.feature_names or None, phi.shape[2], "f", "feature_names"))
         set_(self, "transitions_t", sp.csr_array(t.T))
 
     @property

@@ -41,6 +41,21 @@ class GridMap:
 
 def parse_map(text: str, where: str = "map") -> GridMap:
     """Parse an ASCII map; raises ``ConfigError`` naming ``where`` on a bad map."""
+    rows = _map_rows(text, where)
+    walkable, hide, goal = _read_cells(rows, where)
+    if len(hide) != 1:
+        raise ConfigError(f"{where}: needs exactly one hiding spot 'H', found {len(hide)}")
+    if len(goal) != 1:
+        raise ConfigError(f"{where}: needs exactly one goal 'G', found {len(goal)}")
+    _check_enclosed(walkable, where)
+    _check_hiding_spot(walkable, hide[0], where)
+    if not _connected(walkable):
+        raise ConfigError(f"{where}: the hallway ('.' and 'G') is not one connected piece")
+    return GridMap(walkable, hide[0], goal[0], tuple(rows))
+
+
+def _map_rows(text: str, where: str) -> list[str]:
+    """The map's lines without the blank ones around it, padded to one width."""
     lines = [line.rstrip("\n") for line in text.splitlines()]
     while lines and not lines[-1].strip():
         lines.pop()
@@ -49,8 +64,13 @@ def parse_map(text: str, where: str = "map") -> GridMap:
     if not lines:
         raise ConfigError(f"{where}: the map is empty")
     width = max(len(line) for line in lines)
-    rows = [line.ljust(width) for line in lines]
-    walkable = np.zeros((len(rows), width), dtype=bool)
+    return [line.ljust(width) for line in lines]
+
+
+def _read_cells(rows: list[str], where: str) -> tuple[np.ndarray, list, list]:
+    """``walkable`` ``(rows, cols)`` bool and the ``(row, col)`` of every hiding spot and goal;
+    raises on a character the legend does not know."""
+    walkable = np.zeros((len(rows), len(rows[0])), dtype=bool)
     hide, goal = [], []
     for r, line in enumerate(rows):
         for c, ch in enumerate(line):
@@ -65,25 +85,29 @@ def parse_map(text: str, where: str = "map") -> GridMap:
                 hide.append((r, c))
             if kind == GOAL:
                 goal.append((r, c))
-    if len(hide) != 1:
-        raise ConfigError(f"{where}: needs exactly one hiding spot 'H', found {len(hide)}")
-    if len(goal) != 1:
-        raise ConfigError(f"{where}: needs exactly one goal 'G', found {len(goal)}")
+    return walkable, hide, goal
+
+
+def _check_enclosed(walkable: np.ndarray, where: str) -> None:
+    """No hallway cell on the map's edge (the patroller must not walk off the map)."""
+    n_rows, width = walkable.shape
     for r, c in zip(*np.nonzero(walkable)):
-        if r in (0, len(rows) - 1) or c in (0, width - 1):
+        if r in (0, n_rows - 1) or c in (0, width - 1):
             raise ConfigError(
                 f"{where}: hallway cell at row {r}, column {c} lies on the map's edge; "
                 "surround the hallway with walls"
             )
-    hr, hc = hide[0]
+
+
+def _check_hiding_spot(walkable: np.ndarray, hide: tuple[int, int], where: str) -> None:
+    """The hiding spot must touch a hallway cell."""
+    n_rows, width = walkable.shape
+    hr, hc = hide
     if not any(
-        0 <= hr + dr < len(rows) and 0 <= hc + dc < width and walkable[hr + dr, hc + dc]
+        0 <= hr + dr < n_rows and 0 <= hc + dc < width and walkable[hr + dr, hc + dc]
         for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1))
     ):
         raise ConfigError(f"{where}: the hiding spot 'H' must touch a hallway cell")
-    if not _connected(walkable):
-        raise ConfigError(f"{where}: the hallway ('.' and 'G') is not one connected piece")
-    return GridMap(walkable, hide[0], goal[0], tuple(rows))
 
 
 def _connected(walkable: np.ndarray) -> bool:
@@ -104,7 +128,8 @@ def _connected(walkable: np.ndarray) -> bool:
 
 
 def line_of_sight(opaque: np.ndarray, a: tuple[int, int], b: tuple[int, int]) -> bool:
-    """Whether the segment between the centres of cells ``a`` and ``b`` crosses no opaque cell.
+    """Whether the segment between the centres of cells ``a`` and ``b`` crosses no opaque
+    cell.
 
     Sampled densely (8 points per cell of length); the end cells themselves are not tested.
     """
@@ -119,12 +144,14 @@ def line_of_sight(opaque: np.ndarray, a: tuple[int, int], b: tuple[int, int]) ->
 
 
 def field_of_view(grid: GridMap, view_range_cells: float) -> np.ndarray:
-    """Hallway cells seen from the hiding spot: within range and in line of sight, ``(rows, cols)`` bool."""
+    """Hallway cells seen from the hiding spot: within range and in line of sight,
+    ``(rows, cols)`` bool."""
     seen = np.zeros(grid.shape, dtype=bool)
     opaque = grid.opaque()
     hr, hc = grid.hide
     for r, c in zip(*np.nonzero(grid.walkable)):
-        if np.hypot(r - hr, c - hc) <= view_range_cells and line_of_sight(opaque, grid.hide, (r, c)):
+        in_range = np.hypot(r - hr, c - hc) <= view_range_cells
+        if in_range and line_of_sight(opaque, grid.hide, (r, c)):
             seen[r, c] = True
     return seen
 

@@ -29,6 +29,8 @@ SCAN_TYPES = {"sensor_msgs/LaserScan"}
 AUDIO_TYPES = {"audio_common_msgs/AudioStamped", "audio_common_msgs/AudioData",
                "audio_common_msgs/AudioDataStamped"}
 AUDIO_INFO_TYPES = {"audio_common_msgs/AudioInfo"}
+EXPECTED_TYPES = {"sound": SOUND_TYPES, "range": RANGE_TYPES, "scan": SCAN_TYPES,
+                  "audio": AUDIO_TYPES, "audio_info": AUDIO_INFO_TYPES}  # by role
 TYPED_AUDIO = (("float32_data", 1.0), ("int32_data", 2.0 ** 31), ("int24_data", 2.0 ** 23),
                ("int16_data", 2.0 ** 15), ("int8_data", 2.0 ** 7))
 RAW_CODINGS = {"", "wave", "wav", "raw", "pcm"}
@@ -41,6 +43,34 @@ def _finite_float(x) -> float:
     if not math.isfinite(v) or abs(v) > 9.2e9:  # beyond int64 nanoseconds
         raise ValueError(f"time {x!r} out of range")
     return v
+
+
+def _message_type(schema, tname: str) -> tuple[ros2.MessageType | None, str]:
+    """The decoder of a channel of type ``tname``: from the schema's ros2msg definition, else
+    from ours; ``(None, why not)`` when there is none."""
+    try:
+        if schema is not None and schema.encoding == "ros2msg" and schema.data:
+            text = schema.data.decode("utf-8", "replace")
+            return ros2.MessageType.from_definition(schema.name, text), ""
+        key = next((k for k in ros2.DEFINITIONS if ros2.normalise_type(k) == tname), None)
+        if key is None:
+            encoding = getattr(schema, "encoding", "")
+            return None, f"schema encoding {encoding!r} without a ros2msg definition"
+        return ros2.MessageType.from_definition(key, ros2.DEFINITIONS[key]), ""
+    except (ros2.UnsupportedType, ValueError) as exc:
+        return None, f"cannot use its definition: {exc}"
+
+
+def _typed_samples(typed: dict) -> np.ndarray | None:
+    """The first non-empty typed array of a decoded mgonzs13 ``AudioData``, scaled to
+    ``[-1, 1]`` (``uint8_data`` is offset binary); None when every array is empty."""
+    for key, scale in TYPED_AUDIO:
+        arr = typed.get(key)
+        if arr is not None and len(arr):
+            return np.asarray(arr, dtype=np.float64) / scale
+    if typed.get("uint8_data"):
+        return (np.frombuffer(typed["uint8_data"], np.uint8).astype(np.float64) - 128.0) / 128.0
+    return None
 
 
 def _find(obj, keys: tuple[str, ...]):
@@ -67,7 +97,8 @@ class LogCollector:
         self.roles.pop("", None)
         self.sound_t, self.sound_v = array("q"), array("d")
         self.audio_t, self.audio_v = array("q"), array("d")
-        self.raw_audio: list[tuple[int, bool, int, float]] = []  # ros-drivers: (time, stamped, bytes, ms)
+        # ros-drivers' raw chunks: (time, stamped, bytes, mean square)
+        self.raw_audio: list[tuple[int, bool, int, float]] = []
         self.audio_infos: list[dict] = []
         self.range_t, self.range_xy = array("q"), array("d")
         self.scan_t, self.scan_xy = array("q"), array("d")
@@ -83,54 +114,69 @@ class LogCollector:
 
     # -- channel selection ------------------------------------------------------------
     def on_channel(self, ch, schema):
+        """The handler for a channel's messages, or None (the channel is skipped; when it is on
+        a configured topic, with the reason recorded)."""
         role = self.roles.get(ch.topic)
         if role is None:
             return None
-        tname = ros2.normalise_type(schema.name) if schema is not None else ""
         full = schema.name if schema is not None else "(no schema)"
-
-        def skip(reason: str):
-            self.skipped.append({"topic": ch.topic, "type": full, "encoding": ch.message_encoding,
-                                 "reason": reason})
-
         if role == "ground_truth":
             if ch.message_encoding != "json":
-                return skip(f"message encoding {ch.message_encoding!r}, expected json")
+                return self._skip(ch, full,
+                                  f"message encoding {ch.message_encoding!r}, expected json")
             return self._counted(role, ch.topic, full, self._on_gt)
         if ch.message_encoding != "cdr":
-            return skip(f"message encoding {ch.message_encoding!r} is not cdr")
-        expected = {"sound": SOUND_TYPES, "range": RANGE_TYPES, "scan": SCAN_TYPES,
-                    "audio": AUDIO_TYPES, "audio_info": AUDIO_INFO_TYPES}[role]
+            return self._skip(ch, full, f"message encoding {ch.message_encoding!r} is not cdr")
+        tname = ros2.normalise_type(schema.name) if schema is not None else ""
+        expected = EXPECTED_TYPES[role]
         if tname not in expected:
-            return skip(f"type {full}, expected {' or '.join(sorted(expected))}")
-        try:
-            if schema is not None and schema.encoding == "ros2msg" and schema.data:
-                mt = ros2.MessageType.from_definition(schema.name, schema.data.decode("utf-8", "replace"))
-            else:
-                key = next((k for k in ros2.DEFINITIONS if ros2.normalise_type(k) == tname), None)
-                if key is None:
-                    return skip(f"schema encoding {getattr(schema, 'encoding', '')!r} without a ros2msg definition")
-                mt = ros2.MessageType.from_definition(key, ros2.DEFINITIONS[key])
-        except (ros2.UnsupportedType, ValueError) as exc:
-            return skip(f"cannot use its definition: {exc}")
+            return self._skip(ch, full, f"type {full}, expected {' or '.join(sorted(expected))}")
+        mt, why_not = _message_type(schema, tname)
+        if mt is None:
+            return self._skip(ch, full, why_not)
         if role == "sound":
-            if mt.field_names() != ["data"]:
-                return skip(f"definition of {full} has fields {mt.field_names()}, expected 'data'")
-            code = SOUND_TYPES[tname]
-            return self._counted(role, ch.topic, full, self._sound_handler(mt, code, ch.topic))
-        if role == "range":
-            self.scans.disabled = self.cfg.ingest.range_source == "auto" or self.scans.disabled
-        if role == "scan" and self.cfg.ingest.range_source in ("none", "sightings"):
-            return skip(f"ingest.range_source is {self.cfg.ingest.range_source}")
-        if role == "range" and self.cfg.ingest.range_source in ("none", "scan"):
-            return skip(f"ingest.range_source is {self.cfg.ingest.range_source}")
+            return self._sound_channel(ch, full, tname, mt)
+        return self._sensor_channel(role, ch, full, tname, mt)
+
+    def _skip(self, ch, type_name: str, reason: str) -> None:
+        self.skipped.append({"topic": ch.topic, "type": type_name,
+                             "encoding": ch.message_encoding, "reason": reason})
+
+    def _sound_channel(self, ch, full: str, tname: str, mt):
+        if mt.field_names() != ["data"]:
+            return self._skip(ch, full, f"definition of {full} has fields {mt.field_names()}, "
+                              "expected 'data'")
+        handler = self._sound_handler(mt, SOUND_TYPES[tname], ch.topic)
+        return self._counted("sound", ch.topic, full, handler)
+
+    def _sensor_channel(self, role: str, ch, full: str, tname: str, mt):
+        """Range, scan, audio and audio info channels: the fast decoders where the layout is
+        ours, the generic one otherwise."""
+        topic = ch.topic
+        ruled_out = self._range_source_rules_out(role)
+        if ruled_out:
+            return self._skip(ch, full, ruled_out)
         if role == "scan" and ros2.same_layout(mt, ros2.LASER_SCAN):
-            return self._counted(role, ch.topic, full, lambda t, pt, data: self._on_scan_fast(ch.topic, t, data))
-        if role == "audio" and tname == "audio_common_msgs/AudioStamped" and ros2.same_layout(mt, ros2.AUDIO_STAMPED):
-            return self._counted(role, ch.topic, full, lambda t, pt, data: self._on_audio_fast(ch.topic, t, data))
+            return self._counted(role, topic, full,
+                                 lambda t, pt, data: self._on_scan_fast(topic, t, data))
+        if (role == "audio" and tname == "audio_common_msgs/AudioStamped"
+                and ros2.same_layout(mt, ros2.AUDIO_STAMPED)):
+            return self._counted(role, topic, full,
+                                 lambda t, pt, data: self._on_audio_fast(topic, t, data))
         handler = {"range": self._on_point, "scan": self._on_scan, "audio": self._on_audio,
                    "audio_info": self._on_audio_info}[role]
-        return self._counted(role, ch.topic, full, lambda t, pt, data: handler(mt, ch.topic, t, data))
+        return self._counted(role, topic, full, lambda t, pt, data: handler(mt, topic, t, data))
+
+    def _range_source_rules_out(self, role: str) -> str:
+        """Why ``ingest.range_source`` rules a sightings or scan channel out ("" if it does
+        not). A sightings channel under ``auto`` also switches scan extraction off."""
+        source = self.cfg.ingest.range_source
+        if role == "range":
+            self.scans.disabled = source == "auto" or self.scans.disabled
+        if (role == "scan" and source in ("none", "sightings")
+                or role == "range" and source in ("none", "scan")):
+            return f"ingest.range_source is {source}"
+        return ""
 
     def _counted(self, role, topic, type_name, fn):
         rec = self.used.setdefault(role, {"topic": topic, "type": type_name, "messages": 0})
@@ -244,7 +290,8 @@ class LogCollector:
             xf = (x.astype(np.float64) - 128.0) / 128.0
         else:
             xf = x.astype(np.float64) / dict(TYPED_AUDIO)[name]
-        self._add_chunk(stamp if stamp > 0 else None, t, xf, max(channels, 1), rate or self.cfg.sound.audio_rate_hz)
+        self._add_chunk(stamp if stamp > 0 else None, t, xf, max(channels, 1),
+                        rate or self.cfg.sound.audio_rate_hz)
 
     def _add_chunk(self, stamp, t, x, channels, rate):
         dur = int(round(x.size / channels / rate * 1e9))
@@ -265,14 +312,7 @@ class LogCollector:
             info = _find(msg, ("rate", "sample_rate")) or {}
             rate = int(info.get("rate", info.get("sample_rate", 0)) or self.cfg.sound.audio_rate_hz)
             channels = max(int(info.get("channels", 1) or 1), 1)
-            x = None
-            for key, scale in TYPED_AUDIO:
-                arr = typed.get(key)
-                if arr is not None and len(arr):
-                    x = np.asarray(arr, dtype=np.float64) / scale
-                    break
-            if x is None and typed.get("uint8_data"):
-                x = (np.frombuffer(typed["uint8_data"], np.uint8).astype(np.float64) - 128.0) / 128.0
+            x = _typed_samples(typed)
             if x is None:
                 self.notes.append("empty audio chunk")
                 return
@@ -310,7 +350,8 @@ class LogCollector:
             )
         fmt = str(info.get("sample_format", "S16LE")).upper()
         if fmt not in ("S16LE", ""):
-            raise ValueError(f"raw audio on {topic} has sample_format {fmt!r}; only S16LE is supported")
+            raise ValueError(f"raw audio on {topic} has sample_format {fmt!r}; only S16LE is "
+                             "supported")
         rate = int(info.get("sample_rate", 0)) or self.cfg.sound.audio_rate_hz
         channels = max(int(info.get("channels", 1)), 1)
         times, vals = [], []
@@ -331,7 +372,8 @@ def extract_batch(batch, background, origin, yaw, params) -> list[tuple[int, flo
 
     out = []
     for t, ranges, angle_min, angle_inc in batch:
-        for x, y in extract_sightings(ranges, background, angle_min, angle_inc, origin, yaw, **params):
+        found = extract_sightings(ranges, background, angle_min, angle_inc, origin, yaw, **params)
+        for x, y in found:
             out.append((t, float(x), float(y)))
     return out
 
@@ -344,7 +386,8 @@ class _ScanSightings:
     ``extract_sightings``, in a process pool when one is given (results kept in order, at
     most a few batches in flight, so memory stays bounded)."""
 
-    def __init__(self, cfg: Config, domain: Domain, out_t: array, out_xy: array, executor=None, jobs=1):
+    def __init__(self, cfg: Config, domain: Domain, out_t: array, out_xy: array, executor=None,
+                 jobs=1):
         self.r = cfg.range
         self.origin = np.asarray(domain.geometry.listener, dtype=np.float64)
         self.yaw = float(np.deg2rad(cfg.range.scan_yaw_deg))

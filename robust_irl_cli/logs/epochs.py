@@ -91,10 +91,11 @@ def offsets_of(epoch: np.ndarray, n_epochs: int) -> np.ndarray:
     return np.searchsorted(epoch, np.arange(n_epochs + 1), side="left").astype(np.int64)
 
 
-def fit_range(tau: np.ndarray, y: np.ndarray, off: np.ndarray, k: float, min_samples: int) -> list[SoundFit]:
+def fit_range(tau: np.ndarray, y: np.ndarray, off: np.ndarray, k: float,
+              min_samples: int) -> list[SoundFit]:
     """Fits of consecutive epochs whose samples are ``tau[off[i]:off[i+1]]`` (rebased offsets)."""
-    return [fit_sound_curve(tau[off[i]:off[i + 1]], y[off[i]:off[i + 1]], k, min_samples=min_samples)
-            for i in range(len(off) - 1)]
+    return [fit_sound_curve(tau[lo:hi], y[lo:hi], k, min_samples=min_samples)
+            for lo, hi in zip(off[:-1], off[1:])]
 
 
 def fit_epochs(stream: Stream, n_epochs: int, k: float, min_samples: int, executor=None,
@@ -113,7 +114,8 @@ def fit_epochs(stream: Stream, n_epochs: int, k: float, min_samples: int, execut
         for b in range(0, n_epochs, step):
             e = min(n_epochs, b + step)
             lo, hi = off[b], off[e]
-            futures.append(executor.submit(fit_range, stream.tau[lo:hi], y[lo:hi], off[b:e + 1] - lo, k, min_samples))
+            futures.append(executor.submit(fit_range, stream.tau[lo:hi], y[lo:hi],
+                                           off[b:e + 1] - lo, k, min_samples))
         fits = [f for fut in futures for f in fut.result()]
     reasons = Counter()
     for i, f in enumerate(fits):

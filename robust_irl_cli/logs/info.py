@@ -42,18 +42,21 @@ def _decoder_for(ch, schema):
     return (lambda data: mt.decode(bytes(data))), ""
 
 
-def describe_log(path: str | Path, topics: TopicsConfig | None = None) -> dict:
-    """A JSON-ready description of one log. Raises ``UserError`` for a file that is not MCAP."""
-    topics = topics or TopicsConfig()
-    tried: Counter = Counter()
-    failed: Counter = Counter()
-    reasons: dict[int, str] = {}
+class _DecodeSampler:
+    """``scan_log``'s ``on_channel`` for ``rirl info``: decodes up to ``SAMPLE`` messages of
+    each channel and counts those that fail, by channel id."""
 
-    def on_channel(ch, schema):
+    def __init__(self):
+        self.tried: Counter = Counter()
+        self.failed: Counter = Counter()
+        self.reasons: dict[int, str] = {}
+
+    def on_channel(self, ch, schema):
         dec, why = _decoder_for(ch, schema)
         if dec is None:
-            reasons[ch.id] = why
+            self.reasons[ch.id] = why
             return None
+        tried, failed, reasons = self.tried, self.failed, self.reasons
 
         def h(t, pt, data):
             if tried[ch.id] >= SAMPLE:
@@ -67,24 +70,57 @@ def describe_log(path: str | Path, topics: TopicsConfig | None = None) -> dict:
 
         return h
 
-    report = scan_log(path, on_channel)
+    def status(self, cid: int, messages: int) -> str:
+        """decodable, partly decodable, undecodable or no messages."""
+        if cid in self.reasons and self.tried[cid] == 0:
+            return "undecodable"
+        if self.failed[cid]:
+            return "undecodable" if self.failed[cid] == self.tried[cid] else "partly decodable"
+        return "decodable" if messages else "no messages"
+
+
+def describe_log(path: str | Path, topics: TopicsConfig | None = None) -> dict:
+    """A JSON-ready description of one log. Raises ``UserError`` for a file that is not MCAP."""
+    sampler = _DecodeSampler()
+    report = scan_log(path, sampler.on_channel)
+    channels = _channel_rows(report, sampler)
+    rirl = _rirl_topics(channels, topics or TopicsConfig())
+    lo, hi = report.time_range
+    return {
+        "path": str(path), "size": report.size, "sha256": sha256_file(path),
+        "profile": report.header.get("profile", ""), "library": report.header.get("library", ""),
+        "messages": report.messages,
+        "start_ns": lo, "end_ns": hi,
+        "duration_s": (hi - lo) / 1e9 if lo is not None else 0.0,
+        "channels": channels,
+        "metadata": report.metadata,
+        "attachments": report.attachments,
+        "health": _health(report),
+        "rirl": {"topics": rirl, "true_reward": _true_reward(report.metadata),
+                 "would_ingest": bool(rirl["sound"]["usable"] or rirl["audio"]["usable"])},
+    }
+
+
+def _channel_rows(report, sampler: _DecodeSampler) -> list[dict]:
+    """One row per channel, by id: topic, type, encodings, messages, decodability."""
     channels = []
     for cid in sorted(report.channels):
         ch = report.channels[cid]
         sc = report.schemas.get(ch.schema_id)
         n = report.messages_by_channel.get(cid, 0)
-        if cid in reasons and tried[cid] == 0:
-            status = "undecodable"
-        elif failed[cid]:
-            status = "undecodable" if failed[cid] == tried[cid] else "partly decodable"
-        else:
-            status = "decodable" if n else "no messages"
         channels.append({
-            "id": cid, "topic": ch.topic, "type": sc.name if sc else "", "schema_encoding": sc.encoding if sc else "",
-            "message_encoding": ch.message_encoding, "messages": n, "status": status,
-            "reason": reasons.get(cid, ""), "checked": tried[cid], "failed": failed[cid],
+            "id": cid, "topic": ch.topic, "type": sc.name if sc else "",
+            "schema_encoding": sc.encoding if sc else "",
+            "message_encoding": ch.message_encoding, "messages": n,
+            "status": sampler.status(cid, n), "reason": sampler.reasons.get(cid, ""),
+            "checked": sampler.tried[cid], "failed": sampler.failed[cid],
         })
-    lo, hi = report.time_range
+    return channels
+
+
+def _rirl_topics(channels: list[dict], topics: TopicsConfig) -> dict:
+    """Per role: the configured topic, whether the log has it, and whether an ingest could
+    use it (a type rirl reads, messages that decode)."""
     rirl = {}
     for role, types in ROLES:
         topic = getattr(topics, role)
@@ -98,33 +134,30 @@ def describe_log(path: str | Path, topics: TopicsConfig | None = None) -> dict:
         usable = ok_type and c["status"] in ("decodable", "no messages", "partly decodable")
         rirl[role] = {"topic": topic, "present": True, "type": c["type"], "usable": usable,
                       "messages": c["messages"]}
+    return rirl
+
+
+def _true_reward(metadata: list[dict]) -> dict | None:
+    """The reward the last ``rirl`` metadata record names (None if it is not JSON)."""
     reward = None
-    for m in report.metadata:
+    for m in metadata:
         if m["name"] == "rirl" and "reward" in m["data"]:
             try:
                 reward = json.loads(m["data"]["reward"])
             except ValueError:
                 reward = None
+    return reward
+
+
+def _health(report) -> dict:
     stats = report.statistics
     return {
-        "path": str(path), "size": report.size, "sha256": sha256_file(path),
-        "profile": report.header.get("profile", ""), "library": report.header.get("library", ""),
-        "messages": report.messages,
-        "start_ns": lo, "end_ns": hi,
-        "duration_s": (hi - lo) / 1e9 if lo is not None else 0.0,
-        "channels": channels,
-        "metadata": report.metadata,
-        "attachments": report.attachments,
-        "health": {
-            "healthy": report.healthy, "chunks": report.chunks, "bad_chunks": len(report.bad_chunks),
-            "chunks_without_crc": report.chunks_without_crc,
-            "messages_lost": report.lost_messages, "truncated": report.truncated,
-            "summary_present": report.summary_present, "data_crc_ok": report.data_crc_ok,
-            "statistics_message_count": stats["message_count"] if stats else None,
-            "problems": report.problems(),
-        },
-        "rirl": {"topics": rirl, "true_reward": reward,
-                 "would_ingest": bool(rirl["sound"]["usable"] or rirl["audio"]["usable"])},
+        "healthy": report.healthy, "chunks": report.chunks, "bad_chunks": len(report.bad_chunks),
+        "chunks_without_crc": report.chunks_without_crc,
+        "messages_lost": report.lost_messages, "truncated": report.truncated,
+        "summary_present": report.summary_present, "data_crc_ok": report.data_crc_ok,
+        "statistics_message_count": stats["message_count"] if stats else None,
+        "problems": report.problems(),
     }
 
 
@@ -149,6 +182,8 @@ def _crc_text(h: dict) -> str:
 def format_text(d: dict) -> str:
     h = d["health"]
     health = "healthy" if h["healthy"] else "DAMAGED: " + "; ".join(h["problems"])
+    summary = "present" if h["summary_present"] else "absent"
+    truncated = ", truncated" if h["truncated"] else ""
     lines = [
         f"file:        {d['path']} ({d['size']} bytes)",
         f"library:     {d['library'] or '-'} (profile {d['profile'] or '-'})",
@@ -156,15 +191,15 @@ def format_text(d: dict) -> str:
         f"start:       {_ts(d['start_ns'])}",
         f"end:         {_ts(d['end_ns'])}",
         f"duration:    {d['duration_s']:.3f} s",
-        f"health:      {health}; CRCs {_crc_text(h)}, "
-        f"summary {'present' if h['summary_present'] else 'absent'}{', truncated' if h['truncated'] else ''}",
+        f"health:      {health}; CRCs {_crc_text(h)}, summary {summary}{truncated}",
         "channels:",
     ]
     width = max([len(c["topic"]) for c in d["channels"]] + [5])
     for c in d["channels"]:
         why = f" ({c['reason']})" if c["reason"] and c["status"] != "decodable" else ""
-        lines.append(f"  ({c['id']}) {c['topic']:<{width}}  {c['messages']:>8} msgs  {c['type'] or '-'} "
-                     f"[{c['message_encoding']}/{c['schema_encoding'] or '-'}]  {c['status']}{why}")
+        lines.append(f"  ({c['id']}) {c['topic']:<{width}}  {c['messages']:>8} msgs  "
+                     f"{c['type'] or '-'} [{c['message_encoding']}/{c['schema_encoding'] or '-'}]"
+                     f"  {c['status']}{why}")
     if not d["channels"]:
         lines.append("  (none)")
     lines.append(f"metadata:    {', '.join(m['name'] for m in d['metadata']) or '-'}")
@@ -172,10 +207,15 @@ def format_text(d: dict) -> str:
         lines.append(f"attachment:  {a['name']} ({a['media_type']}, {a['size']} bytes)")
     lines.append("rirl:")
     for role, r in d["rirl"]["topics"].items():
-        state = "absent" if not r["present"] else ("used" if r["usable"] else f"present but unusable ({r['type']})")
+        if not r["present"]:
+            state = "absent"
+        else:
+            state = "used" if r["usable"] else f"present but unusable ({r['type']})"
         lines.append(f"  {role:<13} {r['topic']:<28} {state}")
     if d["rirl"]["true_reward"] is not None:
         rew = ", ".join(f"{k}={v:g}" for k, v in d["rirl"]["true_reward"].items())
         lines.append(f"  true reward   {rew}")
-    lines.append(f"  ingest        {'possible' if d['rirl']['would_ingest'] else 'not possible: no usable sound topic'}")
+    ingest = ("possible" if d["rirl"]["would_ingest"]
+              else "not possible: no usable sound topic")
+    lines.append(f"  ingest        {ingest}")
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Reading MCAP files robustly: one pass in file order, CRCs checked, damage salvaged and counted.
+"""Robust MCAP reading: one pass in file order, CRCs checked, damage salvaged and counted.
 
 ``scan_log(path, on_channel)`` walks a file with the ``mcap`` package's non-seeking
 ``StreamReader`` (record by record, chunks handed over whole) and breaks chunks up itself:
@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.records import (
     Attachment,
@@ -87,8 +88,9 @@ class ReadReport:
 
     @property
     def healthy(self) -> bool:
-        return not (self.truncated or self.bad_chunks or self.stop_reason or self.data_crc_ok is False
-                    or self.duplicate_chunks or self.summary_crc_ok is False or self.count_mismatch)
+        return not (self.truncated or self.bad_chunks or self.stop_reason
+                    or self.data_crc_ok is False or self.duplicate_chunks
+                    or self.summary_crc_ok is False or self.count_mismatch)
 
     def problems(self) -> list[str]:
         out = []
@@ -97,7 +99,8 @@ class ReadReport:
             what = f"{lost} messages lost" if lost is not None else "its messages lost"
             out.append(f"chunk at byte {b['offset']}: {b['reason']} ({what})")
         for d in self.duplicate_chunks:
-            out.append(f"chunk at byte {d['offset']} repeats an earlier chunk (skipped, {d['messages']} messages)")
+            out.append(f"chunk at byte {d['offset']} repeats an earlier chunk "
+                       f"(skipped, {d['messages']} messages)")
         if self.data_crc_ok is False:
             out.append("data section CRC mismatch")
         if self.summary_crc_ok is False:
@@ -164,153 +167,217 @@ def _decompress(chunk: Chunk) -> bytes:
     raise ValueError(f"unknown chunk compression {comp!r}")
 
 
-def scan_log(path: str | Path, on_channel: OnChannel | None = None, keep_attachments: bool = False) -> ReadReport:
+def scan_log(path: str | Path, on_channel: OnChannel | None = None,
+             keep_attachments: bool = False) -> ReadReport:
     """One pass over ``path`` (see the module docstring). Raises ``UserError`` only for files
     that are not MCAP at all; damage is recorded in the returned report."""
     p = check_file(path)
-    report = ReadReport(path=str(p), size=p.stat().st_size)
-    handlers: dict[int, Handler | None] = {}
-    counts = report.messages_by_channel
-    t_lo, t_hi = None, None
-    pending_bad: dict | None = None  # the last bad chunk, to count its lost messages
-    unpack_msg = struct.Struct("<HIQQ").unpack_from
-    unpack_rec = struct.Struct("<BQ").unpack_from
+    scan = _LogScan(ReadReport(path=str(p), size=p.stat().st_size), on_channel, keep_attachments)
+    report = scan.report
+    with p.open("rb", buffering=1 << 20) as fh:
+        # no record can be longer than the file: a damaged length field fails at once
+        reader = StreamReader(fh, emit_chunks=True, validate_crcs=True,
+                              record_size_limit=max(report.size, 64))
+        try:
+            scan.read_records(reader)
+        except READ_ERRORS as exc:
+            _record_stop(report, exc)
+        if scan.footer is not None:
+            _check_summary(fh, report, *scan.footer)
+    report.time_range = scan.span
+    return report
 
-    def add_channel(ch: Channel) -> None:
-        if ch.id in report.channels:
+
+def _record_stop(report: ReadReport, exc: Exception) -> None:
+    """Why the pass ended early: a CRC that failed outside a chunk, or a truncation."""
+    name = type(exc).__name__
+    if "CRC" in name or "crc" in str(exc).lower():
+        report.data_crc_ok = False
+        if not report.bad_chunks:
+            report.stop_reason = f"CRC check failed outside a chunk: {exc}"
+    else:
+        report.truncated = True
+        report.stop_reason = (
+            f"truncated or damaged after {report.messages} messages "
+            f"({name}{': ' + str(exc) if str(exc) else ''})"
+        )
+
+
+_UNPACK_RECORD = struct.Struct("<BQ").unpack_from  # opcode, length
+_UNPACK_MESSAGE = struct.Struct("<HIQQ").unpack_from  # channel id, sequence, log and publish time
+
+
+class _LogScan:
+    """The state of one pass: the report it fills, each channel's handler, the time range,
+    the chunks seen. One method per record type (``on_<record>(record, offset)``, offset: where
+    the record starts in the file); the records of a chunk are broken out by
+    :meth:`on_chunk`."""
+
+    def __init__(self, report: ReadReport, on_channel: OnChannel | None, keep_attachments: bool):
+        self.report = report
+        self.on_channel = on_channel
+        self.keep_attachments = keep_attachments
+        self.handlers: dict[int, Handler | None] = {}
+        self.counts = report.messages_by_channel
+        self.span: list[int | None] = [None, None]  # earliest and latest log time read
+        self.pending_bad: dict | None = None  # the last bad chunk, to count its lost messages
+        self.seen_chunks: dict[tuple, int] = {}  # a chunk's identity -> its message count
+        self.footer: tuple[int, Footer] | None = None  # (offset, record)
+        self.add_message = self._message_adder()
+
+    def read_records(self, reader: StreamReader) -> None:
+        """Every record of the file in order; raises what the reader raises on damage."""
+        handlers = {
+            Chunk: self.on_chunk, MessageIndex: self.on_message_index,
+            Message: self.on_message_record, Channel: self.on_channel_record,
+            Schema: self.on_schema_record, Header: self.on_header, Metadata: self.on_metadata,
+            Attachment: self.on_attachment, DataEnd: self.on_data_end,
+            Statistics: self.on_statistics, Footer: self.on_footer,
+        }
+        stream = getattr(reader, "_stream", None)
+        offset = len(MAGIC)  # the first record follows the magic
+        for rec in reader.records:
+            handler = handlers.get(type(rec))
+            if handler is not None:
+                handler(rec, offset)
+            offset = stream.count if stream is not None else -1  # where the next record starts
+
+    # -- what chunks and the data section share ---------------------------------------------
+    def add_channel(self, ch: Channel) -> None:
+        if ch.id in self.report.channels:
             return
-        report.channels[ch.id] = ch
-        schema = report.schemas.get(ch.schema_id)
-        handlers[ch.id] = on_channel(ch, schema) if on_channel else None
+        self.report.channels[ch.id] = ch
+        schema = self.report.schemas.get(ch.schema_id)
+        self.handlers[ch.id] = self.on_channel(ch, schema) if self.on_channel else None
 
-    def add_schema(sc: Schema) -> None:
-        report.schemas.setdefault(sc.id, sc)
+    def add_schema(self, sc: Schema) -> None:
+        self.report.schemas.setdefault(sc.id, sc)
 
-    def on_message(cid: int, log_time: int, publish_time: int, data) -> None:
-        nonlocal t_lo, t_hi
-        report.messages += 1
-        counts[cid] += 1
-        if t_lo is None or log_time < t_lo:
-            t_lo = log_time
-        if t_hi is None or log_time > t_hi:
-            t_hi = log_time
-        h = handlers.get(cid)
-        if h is not None:
-            h(log_time, publish_time, data)
+    def _message_adder(self) -> Callable[[int, int, int, bytes], None]:
+        """``add_message(channel_id, log_time, publish_time, payload)``: count the message,
+        widen the time range, hand it to its channel's handler. A closure over locals, not a
+        method: it runs once per message."""
+        report, counts, handlers, span = self.report, self.counts, self.handlers, self.span
 
-    seen_chunks: dict[tuple, int] = {}  # a chunk's identity -> its message count
+        def add_message(cid: int, log_time: int, publish_time: int, data) -> None:
+            report.messages += 1
+            counts[cid] += 1
+            if span[0] is None or log_time < span[0]:
+                span[0] = log_time
+            if span[1] is None or log_time > span[1]:
+                span[1] = log_time
+            h = handlers.get(cid)
+            if h is not None:
+                h(log_time, publish_time, data)
 
-    def break_chunk(chunk: Chunk, offset: int) -> None:
-        nonlocal pending_bad
-        report.chunks += 1
+        return add_message
+
+    # -- chunks -----------------------------------------------------------------------------
+    def on_chunk(self, chunk: Chunk, offset: int) -> None:
+        self.report.chunks += 1
         ident = (chunk.message_start_time, chunk.message_end_time, chunk.uncompressed_size,
-                 chunk.uncompressed_crc, chunk.compression, zlib.crc32(chunk.data), len(chunk.data))
-        if ident in seen_chunks:  # the same bytes again (a duplicated record): read once
-            report.duplicate_chunks.append({"offset": offset, "messages": seen_chunks[ident]})
-            pending_bad = None
+                 chunk.uncompressed_crc, chunk.compression, zlib.crc32(chunk.data),
+                 len(chunk.data))
+        if ident in self.seen_chunks:  # the same bytes again (a duplicated record): read once
+            self.report.duplicate_chunks.append({"offset": offset,
+                                                 "messages": self.seen_chunks[ident]})
+            self.pending_bad = None
             return
-        before = report.messages
+        data = self._checked_chunk_data(chunk, offset)
+        if data is None:
+            return
+        self.pending_bad = None
+        before = self.report.messages
+        self._read_chunk_records(memoryview(data))
+        self.seen_chunks[ident] = self.report.messages - before
+
+    def _checked_chunk_data(self, chunk: Chunk, offset: int) -> bytes | None:
+        """The chunk's records, decompressed and CRC-checked; None (the chunk recorded as bad)
+        when they cannot be had."""
         try:
             data = _decompress(chunk)
         except READ_ERRORS as exc:
-            pending_bad = {"offset": offset, "reason": f"cannot decompress ({type(exc).__name__})",
-                           "messages_lost": None}
-            report.bad_chunks.append(pending_bad)
-            return
+            self._bad_chunk(offset, f"cannot decompress ({type(exc).__name__})")
+            return None
         if chunk.uncompressed_crc == 0:
-            report.chunks_without_crc += 1
+            self.report.chunks_without_crc += 1
         elif zlib.crc32(data) != chunk.uncompressed_crc:
-            pending_bad = {"offset": offset, "reason": "CRC mismatch (corrupted)", "messages_lost": None}
-            report.bad_chunks.append(pending_bad)
-            return
-        pending_bad = None
-        mv = memoryview(data)
-        pos, end = 0, len(data)
-        # Messages are parsed first into a list so that a chunk damaged past its CRC
-        # (impossible unless the CRC is absent) cannot deliver half its contents twice.
+            self._bad_chunk(offset, "CRC mismatch (corrupted)")
+            return None
+        return data
+
+    def _bad_chunk(self, offset: int, reason: str) -> None:
+        self.pending_bad = {"offset": offset, "reason": reason, "messages_lost": None}
+        self.report.bad_chunks.append(self.pending_bad)
+
+    def _read_chunk_records(self, mv: memoryview) -> None:
+        """The schema, channel and message records of one chunk's decompressed bytes."""
+        add_message, unpack_record, unpack_message = (
+            self.add_message, _UNPACK_RECORD, _UNPACK_MESSAGE)  # locals: the loop is hot
+        pos, end = 0, len(mv)
         while pos + 9 <= end:
-            opcode, length = unpack_rec(mv, pos)
+            opcode, length = unpack_record(mv, pos)
             body = pos + 9
             nxt = body + length
             if nxt > end:
                 raise ValueError("a record inside a chunk runs past the chunk's end")
-            if opcode == 0x05:
-                cid, _seq, log_time, publish_time = unpack_msg(mv, body)
-                on_message(cid, log_time, publish_time, mv[body + 22:nxt])
-            elif opcode == 0x03:
-                from mcap.data_stream import ReadDataStream
-
-                add_schema(Schema.read(ReadDataStream(io.BytesIO(bytes(mv[body:nxt])))))
-            elif opcode == 0x04:
-                from mcap.data_stream import ReadDataStream
-
-                add_channel(Channel.read(ReadDataStream(io.BytesIO(bytes(mv[body:nxt])))))
+            if opcode == 0x05:  # message
+                cid, _seq, log_time, publish_time = unpack_message(mv, body)
+                add_message(cid, log_time, publish_time, mv[body + 22:nxt])
+            elif opcode == 0x03:  # schema
+                self.add_schema(Schema.read(ReadDataStream(io.BytesIO(bytes(mv[body:nxt])))))
+            elif opcode == 0x04:  # channel
+                self.add_channel(Channel.read(ReadDataStream(io.BytesIO(bytes(mv[body:nxt])))))
             pos = nxt
-        seen_chunks[ident] = report.messages - before
 
-    with p.open("rb", buffering=1 << 20) as fh:
-        # no record can be longer than the file: a damaged length field fails at once
-        reader = StreamReader(fh, emit_chunks=True, validate_crcs=True, record_size_limit=max(report.size, 64))
-        records = reader.records
-        stream = getattr(reader, "_stream", None)
-        offset = 8
-        footer = None
-        try:
-            for rec in records:
-                if isinstance(rec, Chunk):
-                    break_chunk(rec, offset)
-                elif isinstance(rec, MessageIndex):
-                    if pending_bad is not None:
-                        pending_bad["messages_lost"] = (pending_bad["messages_lost"] or 0) + len(rec.records)
-                        report.lost_messages += len(rec.records)
-                elif isinstance(rec, Message):
-                    on_message(rec.channel_id, rec.log_time, rec.publish_time, rec.data)
-                elif isinstance(rec, Channel):
-                    add_channel(rec)
-                elif isinstance(rec, Schema):
-                    add_schema(rec)
-                elif isinstance(rec, Header):
-                    report.header = {"profile": rec.profile, "library": rec.library}
-                elif isinstance(rec, Metadata):
-                    if not any(m["name"] == rec.name and m["data"] == dict(rec.metadata) for m in report.metadata):
-                        report.metadata.append({"name": rec.name, "data": dict(rec.metadata)})
-                elif isinstance(rec, Attachment):
-                    item = {"name": rec.name, "media_type": rec.media_type, "size": len(rec.data),
-                            "log_time": rec.log_time}
-                    if keep_attachments:
-                        item["data"] = bytes(rec.data)
-                    report.attachments.append(item)
-                elif isinstance(rec, DataEnd):
-                    # The stream reader has checked it (it raises on a mismatch).
-                    report.data_crc_ok = True if rec.data_section_crc != 0 else None
-                elif isinstance(rec, Statistics):
-                    report.summary_present = True
-                    report.statistics = {
-                        "message_count": rec.message_count,
-                        "channel_message_counts": dict(rec.channel_message_counts),
-                        "message_start_time": rec.message_start_time,
-                        "message_end_time": rec.message_end_time,
-                    }
-                elif isinstance(rec, Footer):
-                    report.summary_present = report.summary_present or rec.summary_start != 0
-                    footer = (offset, rec)
-                offset = stream.count if stream is not None else -1  # where the next record starts
-        except READ_ERRORS as exc:
-            name = type(exc).__name__
-            if "CRC" in name or "crc" in str(exc).lower():
-                report.data_crc_ok = False
-                if not report.bad_chunks:
-                    report.stop_reason = f"CRC check failed outside a chunk: {exc}"
-            else:
-                report.truncated = True
-                report.stop_reason = (
-                    f"truncated or damaged after {report.messages} messages "
-                    f"({name}{': ' + str(exc) if str(exc) else ''})"
-                )
-        if footer is not None:
-            _check_summary(fh, report, *footer)
-    report.time_range = [t_lo, t_hi]
-    return report
+    def on_message_index(self, rec: MessageIndex, offset: int) -> None:
+        """A bad chunk's message indexes follow it: they say how many messages it lost."""
+        if self.pending_bad is not None:
+            lost = len(rec.records)
+            self.pending_bad["messages_lost"] = (self.pending_bad["messages_lost"] or 0) + lost
+            self.report.lost_messages += lost
+
+    # -- records outside chunks -------------------------------------------------------------
+    def on_message_record(self, rec: Message, offset: int) -> None:
+        self.add_message(rec.channel_id, rec.log_time, rec.publish_time, rec.data)
+
+    def on_channel_record(self, rec: Channel, offset: int) -> None:
+        self.add_channel(rec)
+
+    def on_schema_record(self, rec: Schema, offset: int) -> None:
+        self.add_schema(rec)
+
+    def on_header(self, rec: Header, offset: int) -> None:
+        self.report.header = {"profile": rec.profile, "library": rec.library}
+
+    def on_metadata(self, rec: Metadata, offset: int) -> None:
+        item = {"name": rec.name, "data": dict(rec.metadata)}
+        if item not in self.report.metadata:  # a repeated record is kept once
+            self.report.metadata.append(item)
+
+    def on_attachment(self, rec: Attachment, offset: int) -> None:
+        item = {"name": rec.name, "media_type": rec.media_type, "size": len(rec.data),
+                "log_time": rec.log_time}
+        if self.keep_attachments:
+            item["data"] = bytes(rec.data)
+        self.report.attachments.append(item)
+
+    def on_data_end(self, rec: DataEnd, offset: int) -> None:
+        # The stream reader has checked it (it raises on a mismatch).
+        self.report.data_crc_ok = True if rec.data_section_crc != 0 else None
+
+    def on_statistics(self, rec: Statistics, offset: int) -> None:
+        self.report.summary_present = True
+        self.report.statistics = {
+            "message_count": rec.message_count,
+            "channel_message_counts": dict(rec.channel_message_counts),
+            "message_start_time": rec.message_start_time,
+            "message_end_time": rec.message_end_time,
+        }
+
+    def on_footer(self, rec: Footer, offset: int) -> None:
+        self.report.summary_present = self.report.summary_present or rec.summary_start != 0
+        self.footer = (offset, rec)
 
 
 def _check_summary(fh, report: ReadReport, footer_offset: int, footer: Footer) -> None:

@@ -63,46 +63,64 @@ class Field:
 
 
 def _parse_fields(text: str, package: str) -> list[Field]:
+    """The fields of one message section of a definition (constants left out)."""
     fields = []
     for raw in text.splitlines():
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        if line == "---":
-            raise UnsupportedType("a service or action definition ('---'), not a message")
-        parts = line.split(None, 2)
-        if len(parts) < 2:
-            raise UnsupportedType(f"cannot parse definition line {raw!r}")
-        tp, name = parts[0], parts[1]
-        if "=" in name or (len(parts) > 2 and parts[2].startswith("=")):
-            continue  # a constant
-        if "=" in tp:
-            continue
-        array, length = "", 0
-        if tp.endswith("]"):
-            base, _, inner = tp[:-1].partition("[")
-            tp = base
-            if inner == "" or inner.startswith("<="):
-                array = "seq"
-            else:
-                try:
-                    array, length = "fixed", int(inner)
-                except ValueError:
-                    raise UnsupportedType(f"cannot parse array size in {raw!r}") from None
-                if length < 0:
-                    raise UnsupportedType(f"negative array size in {raw!r}")
-        if "<=" in tp:  # bounded string
-            tp = tp.split("<=", 1)[0]
-        if tp == "wstring":
-            raise UnsupportedType("wstring fields are not supported")
-        if tp not in PRIMITIVES and tp != "string":
-            if tp == "Header":
-                tp = "std_msgs/Header"
-            elif "/" not in tp:
-                tp = f"{package}/{tp}"
-            tp = normalise_type(tp)
-        fields.append(Field(name, tp, array, length))
+        f = _parse_field_line(raw, package)
+        if f is not None:
+            fields.append(f)
     return fields
+
+
+def _parse_field_line(raw: str, package: str) -> Field | None:
+    """One definition line: a field, or None for a blank or comment line or a constant."""
+    line = raw.split("#", 1)[0].strip()
+    if not line:
+        return None
+    if line == "---":
+        raise UnsupportedType("a service or action definition ('---'), not a message")
+    parts = line.split(None, 2)
+    if len(parts) < 2:
+        raise UnsupportedType(f"cannot parse definition line {raw!r}")
+    tp, name = parts[0], parts[1]
+    if "=" in name or (len(parts) > 2 and parts[2].startswith("=")) or "=" in tp:
+        return None  # a constant
+    tp, array, length = _split_array(tp, raw)
+    return Field(name, _element_type(tp, package), array, length)
+
+
+def _split_array(tp: str, raw: str) -> tuple[str, str, int]:
+    """``T[]`` and ``T[<=N]`` (sequences), ``T[N]`` (fixed) or ``T``: ``(T, array, length)``
+    with ``array`` one of ``"seq"``, ``"fixed"``, ``""``."""
+    if not tp.endswith("]"):
+        return tp, "", 0
+    base, _, inner = tp[:-1].partition("[")
+    if inner == "" or inner.startswith("<="):
+        return base, "seq", 0
+    try:
+        length = int(inner)
+    except ValueError:
+        raise UnsupportedType(f"cannot parse array size in {raw!r}") from None
+    if length < 0:
+        raise UnsupportedType(f"negative array size in {raw!r}")
+    return base, "fixed", length
+
+
+def _element_type(tp: str, package: str) -> str:
+    """A field's type as :class:`Field` holds it: a primitive, ``string`` (bounded strings
+    too), or a message type's normalised full name (``Header`` and same-package names
+    resolved)."""
+    if "<=" in tp:  # bounded string
+        tp = tp.split("<=", 1)[0]
+    if tp == "wstring":
+        raise UnsupportedType("wstring fields are not supported")
+    if tp in PRIMITIVES or tp == "string":
+        return tp
+    if tp == "Header":
+        tp = "std_msgs/Header"
+    elif "/" not in tp:
+        tp = f"{package}/{tp}"
+    return normalise_type(tp)
 
 
 def parse_definition(name: str, text: str) -> dict[str, list[Field]]:
@@ -198,10 +216,10 @@ class MessageType:
                 end = pos + count * size
                 if end > len(buf):
                     raise DecodeError(f"array {f.name} runs past the payload")
-                if f.type in ("uint8", "byte") :
+                if f.type in ("uint8", "byte"):
                     return bytes(buf[pos:end]), end
-                arr = np.frombuffer(buf, dtype=np.dtype(dt).newbyteorder(e), count=count, offset=pos)
-                return arr, end
+                dtype = np.dtype(dt).newbyteorder(e)
+                return np.frombuffer(buf, dtype=dtype, count=count, offset=pos), end
             if count > len(buf) - pos:  # every element takes at least one byte
                 raise DecodeError(f"array {f.name} of {count} elements runs past the payload")
             items = []
@@ -291,12 +309,14 @@ int32 chunk
 """,
     # ros-drivers' flavour, for tests of the reader (the simulator does not write it).
     AUDIO_DATA: "uint8[] data\n",
-    AUDIO_DATA_STAMPED: "std_msgs/Header header\naudio_common_msgs/AudioData audio\n" + _HEADER + """
+    AUDIO_DATA_STAMPED: "std_msgs/Header header\naudio_common_msgs/AudioData audio\n"
+    + _HEADER + """
 ================================================================================
 MSG: audio_common_msgs/AudioData
 uint8[] data
 """,
-    AUDIO_INFO: "uint8 channels\nuint32 sample_rate\nstring sample_format\nuint32 bitrate\nstring coding_format\n",
+    AUDIO_INFO: "uint8 channels\nuint32 sample_rate\nstring sample_format\nuint32 bitrate\n"
+    "string coding_format\n",
 }
 
 PA_INT16 = 8  # PortAudio's paInt16, the format code mgonzs13's nodes use
@@ -317,7 +337,8 @@ def encode_float32(value: float) -> bytes:
     return struct.pack("<4sf", b"\x00\x01\x00\x00", value)
 
 
-def encode_point_stamped(stamp_ns: int, frame_id: str, x: float, y: float, z: float = 0.0) -> bytes:
+def encode_point_stamped(stamp_ns: int, frame_id: str, x: float, y: float,
+                         z: float = 0.0) -> bytes:
     buf = bytearray(_header_bytes(stamp_ns, frame_id))
     _pad(buf, 8)
     buf += struct.pack("<ddd", x, y, z)
@@ -331,17 +352,18 @@ def encode_laser_scan(
 ) -> bytes:
     buf = bytearray(_header_bytes(stamp_ns, frame_id))
     _pad(buf, 4)
-    buf += struct.pack(
-        "<7f", angle_min, angle_max, angle_increment, time_increment, scan_time, range_min, range_max
-    )
+    buf += struct.pack("<7f", angle_min, angle_max, angle_increment, time_increment, scan_time,
+                       range_min, range_max)
     r = np.ascontiguousarray(ranges, dtype="<f4")
     buf += struct.pack("<I", r.size) + r.tobytes()
-    i = np.zeros(0, "<f4") if intensities is None else np.ascontiguousarray(intensities, dtype="<f4")
+    i = (np.zeros(0, "<f4") if intensities is None
+         else np.ascontiguousarray(intensities, dtype="<f4"))
     buf += struct.pack("<I", i.size) + i.tobytes()
     return bytes(buf)
 
 
-def encode_audio_stamped(stamp_ns: int, frame_id: str, pcm: np.ndarray, rate: int, channels: int = 1) -> bytes:
+def encode_audio_stamped(stamp_ns: int, frame_id: str, pcm: np.ndarray, rate: int,
+                         channels: int = 1) -> bytes:
     """mgonzs13's AudioStamped with int16 PCM in ``int16_data``."""
     buf = bytearray(_header_bytes(stamp_ns, frame_id))
     pcm = np.ascontiguousarray(pcm, dtype="<i2")
@@ -359,7 +381,8 @@ def encode_audio_data(pcm_bytes: bytes) -> bytes:
     return b"\x00\x01\x00\x00" + struct.pack("<I", len(pcm_bytes)) + pcm_bytes
 
 
-def encode_audio_info(channels: int, sample_rate: int, sample_format: str, bitrate: int, coding: str) -> bytes:
+def encode_audio_info(channels: int, sample_rate: int, sample_format: str, bitrate: int,
+                      coding: str) -> bytes:
     buf = bytearray(b"\x00\x01\x00\x00")
     buf += struct.pack("<B", channels)
     _pad(buf, 4)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,10 +48,14 @@ GROUND_TRUTH_SCHEMA = {
     "properties": {
         "epoch": {"type": "integer"},
         "t_start": {"type": "number", "description": "epoch start, seconds since the Unix epoch"},
-        "state": {"type": "object", "properties": {"index": {"type": "integer"}, "name": {"type": "string"}}},
-        "action": {"type": "object", "properties": {"index": {"type": "integer"}, "name": {"type": "string"}}},
-        "next_state": {"type": "object", "properties": {"index": {"type": "integer"}, "name": {"type": "string"}}},
-        "position": {"type": "array", "items": {"type": "number"}, "description": "metres, at t_start"},
+        "state": {"type": "object", "properties": {"index": {"type": "integer"},
+                                                   "name": {"type": "string"}}},
+        "action": {"type": "object", "properties": {"index": {"type": "integer"},
+                                                    "name": {"type": "string"}}},
+        "next_state": {"type": "object", "properties": {"index": {"type": "integer"},
+                                                        "name": {"type": "string"}}},
+        "position": {"type": "array", "items": {"type": "number"},
+                     "description": "metres, at t_start"},
         "heading": {"type": "number", "description": "radians, 0 = east"},
         "next_position": {"type": "array", "items": {"type": "number"}},
         "next_heading": {"type": "number"},
@@ -91,7 +96,8 @@ def expert_run(domain: Domain, policy: np.ndarray, epochs: int, start: int | Non
         row = s * mdp.num_actions + a
         lo, hi = t.indptr[row], t.indptr[row + 1]
         p = t.data[lo:hi]
-        j = int(min(np.searchsorted(np.cumsum(p), rng.random() * p.sum(), side="right"), hi - lo - 1))
+        j = int(min(np.searchsorted(np.cumsum(p), rng.random() * p.sum(), side="right"),
+                    hi - lo - 1))
         s = int(t.indices[lo + j])
     states[epochs] = s
     return states, actions
@@ -120,7 +126,8 @@ def coverage_windows(cfg: Config, epochs: np.ndarray, rng: np.random.Generator) 
     return rng.random(len(epochs)) * (d - span)
 
 
-def sound_schedule(cfg: Config, n_epochs: int, window_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def sound_schedule(cfg: Config, n_epochs: int,
+                   window_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sample times: (epoch index, offset in seconds within the epoch), flat arrays."""
     d = cfg.simulate.epoch_seconds
     rate = cfg.sound.sample_rate_hz
@@ -132,7 +139,8 @@ def sound_schedule(cfg: Config, n_epochs: int, window_start: np.ndarray) -> tupl
     return epoch[keep], offset[keep]
 
 
-def intensity_at(domain: Domain, cfg: Config, s: np.ndarray, s_next: np.ndarray, tau: np.ndarray) -> np.ndarray:
+def intensity_at(domain: Domain, cfg: Config, s: np.ndarray, s_next: np.ndarray,
+                 tau: np.ndarray) -> np.ndarray:
     """Noise-free ``k / r^2(tau)`` of motions ``s -> s_next`` at normalised times ``tau``."""
     g = domain.geometry
     abc = motion_curve(g.positions[s], g.positions[s_next], g.listener)
@@ -159,18 +167,21 @@ class _Channels:
 
     def add(self, topic: str, type_name: str, encoding: str = "cdr") -> int:
         if encoding == "cdr":
-            sid = self.writer.register_schema(type_name, "ros2msg", ros2.DEFINITIONS[type_name].encode())
+            sid = self.writer.register_schema(type_name, "ros2msg",
+                                              ros2.DEFINITIONS[type_name].encode())
         else:
             sid = self.writer.register_schema(
                 type_name, "jsonschema", json.dumps(GROUND_TRUTH_SCHEMA, sort_keys=True).encode()
             )
-        cid = self.writer.register_channel(topic, encoding, sid, {"offered_qos_profiles": ""} if encoding == "cdr" else {})
+        metadata = {"offered_qos_profiles": ""} if encoding == "cdr" else {}
+        cid = self.writer.register_channel(topic, encoding, sid, metadata)
         self.ids[topic] = cid
         self.seq[cid] = 0
         return cid
 
     def write(self, cid: int, log_time: int, data: bytes, publish_time: int | None = None) -> None:
-        self.writer.add_message(cid, log_time, data, publish_time if publish_time is not None else log_time,
+        self.writer.add_message(cid, log_time, data,
+                                publish_time if publish_time is not None else log_time,
                                 sequence=self.seq[cid])
         self.seq[cid] += 1
 
@@ -220,128 +231,199 @@ def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None
     return {"path": str(out), "domain": domain.name, **summary}
 
 
-def _write(tmp: Path, cfg: Config, seed: int, domain: Domain, states: np.ndarray, actions: np.ndarray,
-           n_epochs: int, config_text: str) -> dict:
-    counts: dict[str, int] = {}
+# A message to write: (log_time, channel id, order among equal times, payload, publish_time).
+Msg = tuple[int, int, int, bytes, int]
+
+
+def _write(tmp: Path, cfg: Config, seed: int, domain: Domain, states: np.ndarray,
+           actions: np.ndarray, n_epochs: int, config_text: str) -> dict:
+    """Write the run's log to ``tmp``, ``BLOCK_EPOCHS`` epochs at a time; returns the summary
+    (message counts per topic)."""
     import mcap
     from mcap.writer import CompressionType, Writer
 
-    d = cfg.simulate.epoch_seconds
-    d_ns = int(round(d * NS))
-    t0 = int(round(cfg.simulate.start_time * NS))
-    mdp, g = domain.mdp, domain.geometry
-    frame = cfg.simulate.frame_id
-    rng_sound, rng_audio, rng_range, rng_scan = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(5)[1:])
+    run = _Run(cfg, domain, states, actions, int(round(cfg.simulate.start_time * NS)),
+               int(round(cfg.simulate.epoch_seconds * NS)))
     with open(tmp, "wb") as fh:
-        writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_data_crcs=True)
+        writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
+                        enable_data_crcs=True)
         writer.start(profile="ros2", library=f"rirl {__version__} (python mcap {mcap.__version__})")
         ch = _Channels(writer)
-        # An empty topics.ground_truth writes no ground-truth channel (tools that only know
-        # ROS 2 schemas, e.g. rosbags, refuse a jsonschema channel).
-        c_gt = ch.add(cfg.topics.ground_truth, "rirl.GroundTruthEpoch", "json") if cfg.topics.ground_truth else None
-        c_sound = ch.add(cfg.topics.sound, ros2.FLOAT32)
-        c_audio = ch.add(cfg.topics.audio, ros2.AUDIO_STAMPED) if cfg.sound.raw_audio else None
-        c_range = c_scan = None
-        if cfg.range.enabled:
-            if cfg.range.laser_scan:
-                c_scan = ch.add(cfg.topics.scan, ros2.LASER_SCAN)
-            else:
-                c_range = ch.add(cfg.topics.range, ros2.POINT_STAMPED)
-
-        scan = _ScanSetup(domain, cfg) if c_scan is not None else None
-        audio_ns = int(round(cfg.sound.audio_chunk * NS / cfg.sound.audio_rate_hz))
-        span = cfg.sound.coverage * d
-        next_audio = 0  # global chunk counter
-        range_ns = int(round(NS / cfg.range.rate_hz))
-        next_range = 0
-        noise = cfg.sound.noise_std
+        sensors = _Sensors(run, ch, seed)
         for b0 in range(0, n_epochs, BLOCK_EPOCHS):
-            b1 = min(n_epochs, b0 + BLOCK_EPOCHS)
-            ep = np.arange(b0, b1)
-            msgs: list[tuple[int, int, int, bytes, int]] = []  # (log_time, channel, order, data, publish)
-            for i in (ep if c_gt is not None else ()):
-                s, a, s2 = int(states[i]), int(actions[i]), int(states[i + 1])
-                rec = {
-                    "epoch": int(i), "t_start": (t0 + int(i) * d_ns) / NS,
-                    "state": {"index": s, "name": mdp.state_names[s]},
-                    "action": {"index": a, "name": mdp.action_names[a]},
-                    "next_state": {"index": s2, "name": mdp.state_names[s2]},
-                    "position": [float(v) for v in g.positions[s]], "heading": float(g.headings[s]),
-                    "next_position": [float(v) for v in g.positions[s2]],
-                    "next_heading": float(g.headings[s2]),
-                    "motion": MOTION_NAMES[int(motion_types(domain, np.array([s]), np.array([s2]))[0])],
-                }
-                tt = t0 + int(i) * d_ns
-                msgs.append((tt, c_gt, 0, json.dumps(rec, sort_keys=True).encode(), tt))
-            # sound intensity samples
-            wstart = coverage_windows(cfg, ep, rng_sound)
-            e_loc, off = sound_schedule(cfg, len(ep), wstart)
-            e = ep[e_loc]
-            tau = off / d
-            val = intensity_at(domain, cfg, states[e], states[e + 1], tau)
-            if noise > 0:
-                val = val + rng_sound.normal(0.0, noise, size=val.shape)
-            times = t0 + e * d_ns + np.rint(off * NS).astype(np.int64)
-            for t, v in zip(times.tolist(), val.astype(np.float32).tolist()):
-                msgs.append((t, c_sound, 1, ros2.encode_float32(v), t))
-            block_end = t0 + b1 * d_ns
-            # raw audio chunks: a continuous stream, kept where the chunk's middle is covered
-            if c_audio is not None:
-                m_end = (block_end - t0) // audio_ns + 1
-                m = np.arange(next_audio, m_end)
-                starts = t0 + m * audio_ns
-                mids = starts + audio_ns // 2
-                m = m[mids < block_end]
-                next_audio = int(m[-1]) + 1 if m.size else next_audio
-                starts = t0 + m * audio_ns
-                mids = starts + audio_ns // 2
-                ei = (mids - t0) // d_ns
-                within = (mids - t0 - ei * d_ns) / NS - wstart[ei - b0]
-                keep = (within >= 0) & (within < span)
-                starts, mids, ei = starts[keep], mids[keep], ei[keep]
-                tau_a = (mids - t0 - ei * d_ns) / d_ns
-                val_a = intensity_at(domain, cfg, states[ei], states[ei + 1], tau_a)
-                if noise > 0:
-                    val_a = val_a + rng_audio.normal(0.0, noise, size=val_a.shape)
-                pcm = audio_pcm(val_a, cfg, rng_audio)
-                for k, st in enumerate(starts.tolist()):
-                    data = ros2.encode_audio_stamped(st, frame, pcm[k], cfg.sound.audio_rate_hz)
-                    msgs.append((st + audio_ns, c_audio, 2, data, st + audio_ns))
-            # range: sightings or scans at a fixed rate over the run
-            if c_range is not None or c_scan is not None:
-                j_end = (block_end - t0 + range_ns - 1) // range_ns
-                j = np.arange(next_range, j_end)
-                next_range = int(j_end)
-                tj = t0 + j * range_ns
-                ei = (tj - t0) // d_ns
-                tau_r = (tj - t0 - ei * d_ns) / d_ns
-                p0, p1 = g.positions[states[ei]], g.positions[states[ei + 1]]
-                pos = p0 + tau_r[:, None] * (p1 - p0)
-                if c_range is not None:
-                    cell_state = np.where(tau_r < 0.5, states[ei], states[ei + 1])
-                    seen = g.in_view[cell_state] & (rng_range.random(len(tj)) < cfg.range.detect_prob)
-                    obs = pos + rng_range.normal(0.0, cfg.range.noise_std, size=pos.shape)
-                    for t, (x, y) in zip(tj[seen].tolist(), obs[seen].tolist()):
-                        msgs.append((t, c_range, 3, ros2.encode_point_stamped(t, frame, x, y), t))
-                else:
-                    for t, (x, y) in zip(tj.tolist(), pos.tolist()):
-                        msgs.append((t, c_scan, 3, scan.message(t, x, y, rng_scan), t))
+            msgs = sensors.block_messages(b0, min(n_epochs, b0 + BLOCK_EPOCHS))
+            # time order; at equal times by sensor (the stable sort keeps each one's own order)
             msgs.sort(key=lambda m: (m[0], m[2]))
             for t, cid, _, data, pub in msgs:
                 ch.write(cid, t, data, pub)
-        meta = {
-            "domain": domain.name, "kind": domain.kind, "seed": str(int(seed)),
-            "features": json.dumps(list(mdp.feature_names)),
-            "reward": json.dumps({n: float(w) for n, w in zip(mdp.feature_names, domain.theta_true)}),
-            "epochs": str(n_epochs), "epoch_seconds": repr(float(d)), "start_time_ns": str(t0),
-            "listener": json.dumps([float(v) for v in g.listener]), "rirl_version": __version__,
-        }
-        writer.add_metadata("rirl", meta)
-        writer.add_attachment(t0, t0, "config.yaml", "application/yaml", config_text.encode())
+        writer.add_metadata("rirl", _run_metadata(run, seed, n_epochs))
+        writer.add_attachment(run.t0, run.t0, "config.yaml", "application/yaml",
+                              config_text.encode())
         writer.finish()
         counts = {topic: ch.seq[cid] for topic, cid in ch.ids.items()}
-    return {"epochs": n_epochs, "seed": int(seed), "messages": counts, "duration_s": n_epochs * d}
+    return {"epochs": n_epochs, "seed": int(seed), "messages": counts,
+            "duration_s": n_epochs * cfg.simulate.epoch_seconds}
+
+
+def _run_metadata(run: _Run, seed: int, n_epochs: int) -> dict[str, str]:
+    """The log's ``rirl`` metadata record: domain, true reward, seed, timing, listener."""
+    domain, mdp = run.domain, run.domain.mdp
+    return {
+        "domain": domain.name, "kind": domain.kind, "seed": str(int(seed)),
+        "features": json.dumps(list(mdp.feature_names)),
+        "reward": json.dumps({n: float(w) for n, w in zip(mdp.feature_names, domain.theta_true)}),
+        "epochs": str(n_epochs), "epoch_seconds": repr(float(run.cfg.simulate.epoch_seconds)),
+        "start_time_ns": str(run.t0),
+        "listener": json.dumps([float(v) for v in domain.geometry.listener]),
+        "rirl_version": __version__,
+    }
+
+
+@dataclass(frozen=True, eq=False)
+class _Run:
+    """The expert's run as the message generators see it: ``states (epochs+1,)``,
+    ``actions (epochs,)``; epoch ``i`` starts at ``t0 + i d_ns`` (integer nanoseconds)."""
+
+    cfg: Config
+    domain: Domain
+    states: np.ndarray
+    actions: np.ndarray
+    t0: int
+    d_ns: int
+
+    def intensity(self, e: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Noise-free intensity during epochs ``e`` at normalised times ``tau``."""
+        return intensity_at(self.domain, self.cfg, self.states[e], self.states[e + 1], tau)
+
+
+class _Sensors:
+    """The log's channels (registered in a fixed order: ground truth, sound, audio, range or
+    scan) and their messages, drawn block of epochs by block. Each sensor has its own random
+    stream, spawned from the seed, so switching one on or off changes no other's draws."""
+
+    def __init__(self, run: _Run, ch: _Channels, seed: int):
+        cfg = run.cfg
+        self.run = run
+        self.rng_sound, self.rng_audio, self.rng_range, self.rng_scan = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(5)[1:])
+        # An empty topics.ground_truth writes no ground-truth channel (tools that only know
+        # ROS 2 schemas, e.g. rosbags, refuse a jsonschema channel).
+        self.c_gt = (ch.add(cfg.topics.ground_truth, "rirl.GroundTruthEpoch", "json")
+                     if cfg.topics.ground_truth else None)
+        self.c_sound = ch.add(cfg.topics.sound, ros2.FLOAT32)
+        self.c_audio = ch.add(cfg.topics.audio, ros2.AUDIO_STAMPED) if cfg.sound.raw_audio else None
+        self.c_range = self.c_scan = None
+        if cfg.range.enabled:
+            if cfg.range.laser_scan:
+                self.c_scan = ch.add(cfg.topics.scan, ros2.LASER_SCAN)
+            else:
+                self.c_range = ch.add(cfg.topics.range, ros2.POINT_STAMPED)
+        self.scan = _ScanSetup(run.domain, cfg) if self.c_scan is not None else None
+        self.audio_ns = int(round(cfg.sound.audio_chunk * NS / cfg.sound.audio_rate_hz))
+        self.next_audio = 0  # the audio stream's next chunk number, counted from t0
+        self.range_ns = int(round(NS / cfg.range.rate_hz))
+        self.next_range = 0  # the range finder's next reading number, counted from t0
+
+    def block_messages(self, b0: int, b1: int) -> list[Msg]:
+        """Every message of epochs ``b0 .. b1-1``, unsorted."""
+        ep = np.arange(b0, b1)
+        msgs: list[Msg] = []
+        if self.c_gt is not None:
+            msgs += self._ground_truth(ep)
+        # the sampled windows: the sound samples lie in them, and so do the kept audio chunks
+        window_start = coverage_windows(self.run.cfg, ep, self.rng_sound)
+        msgs += self._sound(ep, window_start)
+        block_end = self.run.t0 + b1 * self.run.d_ns
+        if self.c_audio is not None:
+            msgs += self._audio(b0, window_start, block_end)
+        if self.c_range is not None or self.c_scan is not None:
+            msgs += self._range(block_end)
+        return msgs
+
+    def _ground_truth(self, ep: np.ndarray) -> list[Msg]:
+        """One JSON record per epoch: its state, action and next state, where and how the
+        expert moves."""
+        run = self.run
+        mdp, g = run.domain.mdp, run.domain.geometry
+        msgs = []
+        for i in ep:
+            s, a, s2 = int(run.states[i]), int(run.actions[i]), int(run.states[i + 1])
+            kind = motion_types(run.domain, np.array([s]), np.array([s2]))[0]
+            tt = run.t0 + int(i) * run.d_ns
+            rec = {
+                "epoch": int(i), "t_start": tt / NS,
+                "state": {"index": s, "name": mdp.state_names[s]},
+                "action": {"index": a, "name": mdp.action_names[a]},
+                "next_state": {"index": s2, "name": mdp.state_names[s2]},
+                "position": [float(v) for v in g.positions[s]], "heading": float(g.headings[s]),
+                "next_position": [float(v) for v in g.positions[s2]],
+                "next_heading": float(g.headings[s2]),
+                "motion": MOTION_NAMES[int(kind)],
+            }
+            msgs.append((tt, self.c_gt, 0, json.dumps(rec, sort_keys=True).encode(), tt))
+        return msgs
+
+    def _sound(self, ep: np.ndarray, window_start: np.ndarray) -> list[Msg]:
+        """Float32 intensity samples, every ``1 / sample_rate_hz`` s of each sampled window."""
+        run, cfg = self.run, self.run.cfg
+        d = cfg.simulate.epoch_seconds
+        e_loc, off = sound_schedule(cfg, len(ep), window_start)
+        e = ep[e_loc]
+        val = run.intensity(e, off / d)
+        if cfg.sound.noise_std > 0:
+            val = val + self.rng_sound.normal(0.0, cfg.sound.noise_std, size=val.shape)
+        times = run.t0 + e * run.d_ns + np.rint(off * NS).astype(np.int64)
+        return [(t, self.c_sound, 1, ros2.encode_float32(v), t)
+                for t, v in zip(times.tolist(), val.astype(np.float32).tolist())]
+
+    def _audio(self, b0: int, window_start: np.ndarray, block_end: int) -> list[Msg]:
+        """Raw audio: a continuous stream of chunks, kept where the chunk's middle lies in a
+        sampled window; each stamped at its start and logged at its end."""
+        run, cfg = self.run, self.run.cfg
+        t0, d_ns, audio_ns = run.t0, run.d_ns, self.audio_ns
+        m_end = (block_end - t0) // audio_ns + 1
+        m = np.arange(self.next_audio, m_end)
+        mids = t0 + m * audio_ns + audio_ns // 2
+        m = m[mids < block_end]
+        self.next_audio = int(m[-1]) + 1 if m.size else self.next_audio
+        starts = t0 + m * audio_ns
+        mids = starts + audio_ns // 2
+        ei = (mids - t0) // d_ns
+        within = (mids - t0 - ei * d_ns) / NS - window_start[ei - b0]
+        keep = (within >= 0) & (within < cfg.sound.coverage * cfg.simulate.epoch_seconds)
+        starts, mids, ei = starts[keep], mids[keep], ei[keep]
+        val = run.intensity(ei, (mids - t0 - ei * d_ns) / d_ns)
+        if cfg.sound.noise_std > 0:
+            val = val + self.rng_audio.normal(0.0, cfg.sound.noise_std, size=val.shape)
+        pcm = audio_pcm(val, cfg, self.rng_audio)
+        frame, rate = cfg.simulate.frame_id, cfg.sound.audio_rate_hz
+        return [(st + audio_ns, self.c_audio, 2,
+                 ros2.encode_audio_stamped(st, frame, pcm[k], rate), st + audio_ns)
+                for k, st in enumerate(starts.tolist())]
+
+    def _range(self, block_end: int) -> list[Msg]:
+        """Sightings or scans at a fixed rate over the run, of the expert's continuous
+        position."""
+        run, cfg = self.run, self.run.cfg
+        t0, d_ns, g = run.t0, run.d_ns, run.domain.geometry
+        j_end = (block_end - t0 + self.range_ns - 1) // self.range_ns
+        j = np.arange(self.next_range, j_end)
+        self.next_range = int(j_end)
+        tj = t0 + j * self.range_ns
+        ei = (tj - t0) // d_ns
+        tau = (tj - t0 - ei * d_ns) / d_ns
+        p0, p1 = g.positions[run.states[ei]], g.positions[run.states[ei + 1]]
+        pos = p0 + tau[:, None] * (p1 - p0)
+        frame = cfg.simulate.frame_id
+        if self.c_range is None:
+            return [(t, self.c_scan, 3, self.scan.message(t, x, y, self.rng_scan), t)
+                    for t, (x, y) in zip(tj.tolist(), pos.tolist())]
+        # seen iff the state whose cell the expert is in (s, then s' from mid-epoch) is in view
+        cell_state = np.where(tau < 0.5, run.states[ei], run.states[ei + 1])
+        seen = g.in_view[cell_state] & (self.rng_range.random(len(tj)) < cfg.range.detect_prob)
+        obs = pos + self.rng_range.normal(0.0, cfg.range.noise_std, size=pos.shape)
+        return [(t, self.c_range, 3, ros2.encode_point_stamped(t, frame, x, y), t)
+                for t, (x, y) in zip(tj[seen].tolist(), obs[seen].tolist())]
 
 
 class _ScanSetup:
@@ -365,8 +447,8 @@ class _ScanSetup:
         self.inc = fov / self.n if full else fov / max(self.n - 1, 1)
         self.angle_min = -fov / 2.0
         self.angle_max = self.angle_min + self.inc * (self.n - 1)
-        self.base = cast_scan(self.opaque, self.cell, self.origin, self.yaw, self.angle_min, self.inc,
-                              self.n, r.scan_range_min, r.scan_range_max)
+        self.base = cast_scan(self.opaque, self.cell, self.origin, self.yaw, self.angle_min,
+                              self.inc, self.n, r.scan_range_min, r.scan_range_max)
         self.scan_time = 1.0 / r.rate_hz
 
     def ranges(self, x: float, y: float) -> np.ndarray:

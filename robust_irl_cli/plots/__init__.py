@@ -22,7 +22,8 @@ def save_figure(fig, path: str | Path) -> Path:
         raise UserError(f"{path}: unsupported plot format {fmt!r} (use .png, .svg or .pdf)")
     if not path.parent.exists():
         raise UserError(f"{path.parent}: output directory does not exist")
-    metadata = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[fmt]
+    no_dates = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
+    metadata = no_dates[fmt]
     with plt.rc_context({"svg.hashsalt": "rirl", "svg.fonttype": "none"}):
         fig.savefig(path, format=fmt, metadata=metadata, dpi=120, bbox_inches="tight")
     plt.close(fig)

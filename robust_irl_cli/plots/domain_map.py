@@ -23,10 +23,8 @@ def _route_arrows(ax, domain: Domain, route, offsets: np.ndarray, label: str) ->
         x0, y0 = pos[s]
         x1, y1 = pos[s_next]
         if (x0, y0) != (x1, y1):
-            ax.annotate(
-                "", xy=(x1, y1), xytext=(x0, y0),
-                arrowprops=dict(arrowstyle="-|>", color="tab:blue", lw=1.6, shrinkA=2, shrinkB=2),
-            )
+            arrow = dict(arrowstyle="-|>", color="tab:blue", lw=1.6, shrinkA=2, shrinkB=2)
+            ax.annotate("", xy=(x1, y1), xytext=(x0, y0), arrowprops=arrow)
     xs = [pos[s][0] for s, _ in route]
     ys = [pos[s][1] for s, _ in route]
     ax.plot(xs, ys, ".", color="tab:blue", ms=3, label=label)
@@ -51,8 +49,10 @@ def _plot_patrol(domain: Domain, route):
     hx, hy = domain.geometry.listener
     ax.plot(hx, hy, "^", color="tab:green", ms=12, label="learner's hiding spot (listener)")
     gr, gc = grid.goal
-    ax.plot((gc + 0.5) * cell, (rows - 1 - gr + 0.5) * cell, "*", color="tab:red", ms=16, label="goal")
-    ax.add_patch(Rectangle((0, 0), 0, 0, facecolor="#fff3b0", edgecolor="#bbbbbb", label="range finder's field of view"))
+    ax.plot((gc + 0.5) * cell, (rows - 1 - gr + 0.5) * cell, "*", color="tab:red", ms=16,
+            label="goal")
+    ax.add_patch(Rectangle((0, 0), 0, 0, facecolor="#fff3b0", edgecolor="#bbbbbb",
+                           label="range finder's field of view"))
     # headings offset the two directions of travel so back-and-forth routes stay readable
     offsets = 0.15 * cell * np.stack([np.cos(domain.geometry.headings - np.pi / 2),
                                       np.sin(domain.geometry.headings - np.pi / 2)], axis=1)
@@ -74,7 +74,8 @@ def _plot_corridor(domain: Domain, route):
     lx, ly = domain.geometry.listener
     fig, ax = plt.subplots(figsize=(max(7, n * 0.45), 3.2))
     for i in range(n):
-        ax.add_patch(Rectangle((i * cell, -0.5 * cell), cell, cell, facecolor="white", edgecolor="#888888"))
+        ax.add_patch(Rectangle((i * cell, -0.5 * cell), cell, cell, facecolor="white",
+                               edgecolor="#888888"))
     ax.plot(lx, ly, "^", color="tab:green", ms=12, label="learner (listener)")
     offsets = np.stack([np.zeros_like(xs), 0.2 * cell * np.cos(domain.geometry.headings)], axis=1)
     _route_arrows(ax, domain, route, offsets, "optimal patrol route (true reward)")

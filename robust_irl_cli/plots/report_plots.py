@@ -18,7 +18,8 @@ def _label(row) -> str:
         return "oracle (true trajectories)"
     if row["method"] == "robust":
         return f"robust-IRL ({row['estep']} E-step)"
-    return {"mlt": "most likely trajectory", "viterbi": "Viterbi hard-EM"}.get(row["method"], row["method"])
+    names = {"mlt": "most likely trajectory", "viterbi": "Viterbi hard-EM"}
+    return names.get(row["method"], row["method"])
 
 
 def _band(ax, x, mean, low, high, label, color=None, marker="o"):
@@ -44,7 +45,8 @@ def _log_x(ax, x) -> None:
 
 
 def ile_vs_noise(table: pd.DataFrame, domain: str):
-    """ILE (mean, 95% CI) against sound noise per method, for the domain's main observation model."""
+    """ILE (mean, 95% CI) against sound noise per method, for the domain's main observation
+    model."""
     t = table[(table["domain"] == domain)]
     main = _main_observation(t)
     t = t[(t["observation"] == main) | (t["method"] == "oracle")]
@@ -80,7 +82,8 @@ def _default_gibbs(t: pd.DataFrame) -> str:
 
 
 def ile_vs_threshold(table: pd.DataFrame, domain: str):
-    """Robust-IRL's ILE against the Gibbs E-step's convergence threshold, one line per noise level."""
+    """Robust-IRL's ILE against the Gibbs E-step's convergence threshold, one line per noise
+    level."""
     t = table[(table["domain"] == domain) & (table["method"] == "robust")
               & table["estep"].str.startswith("gibbs eps=")].copy()
     if t["estep"].nunique() < 2:
@@ -93,7 +96,8 @@ def ile_vs_threshold(table: pd.DataFrame, domain: str):
               f"{obs}, noise {noise:g}")
     ax.set_xscale("log")
     ax.invert_xaxis()
-    ax.set_xlabel("Gibbs convergence threshold epsilon (relative change of the feature expectation)")
+    ax.set_xlabel("Gibbs convergence threshold epsilon "
+                  "(relative change of the feature expectation)")
     ax.set_ylabel("ILE")
     ax.set_title(f"{domain}: robust-IRL with the Gibbs E-step, ILE against its threshold\n"
                  "(tighter to the right; mean and 95% CI over seeds)")
@@ -104,10 +108,12 @@ def ile_vs_threshold(table: pd.DataFrame, domain: str):
 
 def observation_models(table: pd.DataFrame, domain: str):
     """Robust-IRL (exact E-step) with each observation model, ILE against noise."""
-    t = table[(table["domain"] == domain) & (table["method"] == "robust") & (table["estep"] == "exact")]
+    t = table[(table["domain"] == domain) & (table["method"] == "robust")
+              & (table["estep"] == "exact")]
     if t["observation"].nunique() < 2 or t["noise"].nunique() < 2:
         return None
-    names = {"sound": "sound (samples likelihood)", "sound-params": "sound (paper's params likelihood)",
+    names = {"sound": "sound (samples likelihood)",
+             "sound-params": "sound (paper's params likelihood)",
              "range": "range only", "fused": "fused sound + range",
              "fused-params": "fused, params likelihood"}
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -191,13 +197,16 @@ def position_posterior(post, noise=None):
                    extent=(-0.5, t - 0.5, -0.5, c - 0.5), interpolation="nearest")
     ok = post.true_place >= 0
     if ok.any():
-        ax.plot(np.flatnonzero(ok), post.true_place[ok], ".", color="cyan", ms=3, label="true position")
+        ax.plot(np.flatnonzero(ok), post.true_place[ok], ".", color="cyan", ms=3,
+                label="true position")
         ax.legend(loc="upper right", fontsize=8)
     step = max(1, c // 12)
     ax.set_yticks(range(0, c, step), post.place_labels[::step], fontsize=7)
     ax.set_xlabel("decision epoch")
-    ax.set_ylabel("cell, in patrol-route order" if "x=" not in post.place_labels[0] else "corridor cell")
+    ax.set_ylabel("cell, in patrol-route order" if "x=" not in post.place_labels[0]
+                  else "corridor cell")
     where = f", sound noise {noise:g}" if noise is not None else ""
-    ax.set_title(f"{post.domain}: posterior over the expert's position ({post.method} policy{where})")
+    ax.set_title(f"{post.domain}: posterior over the expert's position "
+                 f"({post.method} policy{where})")
     fig.colorbar(im, ax=ax, label="posterior probability")
     return fig

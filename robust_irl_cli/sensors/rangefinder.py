@@ -48,40 +48,33 @@ def cast_scan(
     corner) the x face is crossed first.
     """
     grid = np.asarray(opaque, dtype=bool)
-    rows, cols = grid.shape
     cell = float(cell_size)
     ox, oy = (float(v) for v in origin_xy)
     ang = _beam_angles(n_beams, angle_min, angle_increment, yaw)
     dx, dy = np.cos(ang), np.sin(ang)
-    n = ang.size
+    hit = _wall_distances(grid, ox / cell, oy / cell, dx, dy, float(range_max) / cell) * cell
+    b = np.asarray(bodies, dtype=np.float64).reshape(-1, 3)
+    if b.size:
+        hit = np.minimum(hit, _body_distances(b, ox, oy, dx, dy))
+    out = np.where(hit > float(range_max), np.inf, hit)
+    out = np.where(out < float(range_min), -np.inf, out)
+    return out.astype(np.float32)
 
-    # --- walls, in grid units (1 = one cell); x grid = column, y grid = rows from the bottom
-    gx0, gy0 = ox / cell, oy / cell
-    t_max_grid = float(range_max) / cell
+
+def _wall_distances(grid: np.ndarray, gx0: float, gy0: float, dx: np.ndarray, dy: np.ndarray,
+                    t_max: float) -> np.ndarray:
+    """Distance ``(n,)`` along each beam from ``(gx0, gy0)`` to the first face of an opaque
+    cell of ``grid`` ``(rows, cols)``, ``inf`` if there is none within ``t_max``. Grid units
+    (1 = one cell): x is the column, y the rows from the bottom; ``dx, dy`` ``(n,)`` are the
+    beams' unit directions."""
+    rows, cols = grid.shape
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_x = np.where(dx != 0.0, 1.0 / dx, np.inf)
         inv_y = np.where(dy != 0.0, 1.0 / dy, np.inf)
-        # Slab entry into the map's bounding box [0, cols] x [0, rows].
-        tx1, tx2 = (0.0 - gx0) * inv_x, (cols - gx0) * inv_x
-        ty1, ty2 = (0.0 - gy0) * inv_y, (rows - gy0) * inv_y
-    tx1 = np.where(dx == 0.0, np.where((gx0 >= 0) & (gx0 < cols), -np.inf, np.inf), tx1)
-    tx2 = np.where(dx == 0.0, np.where((gx0 >= 0) & (gx0 < cols), np.inf, -np.inf), tx2)
-    ty1 = np.where(dy == 0.0, np.where((gy0 >= 0) & (gy0 < rows), -np.inf, np.inf), ty1)
-    ty2 = np.where(dy == 0.0, np.where((gy0 >= 0) & (gy0 < rows), np.inf, -np.inf), ty2)
-    t_enter = np.maximum.reduce([np.minimum(tx1, tx2), np.minimum(ty1, ty2), np.zeros(n)])
-    t_exit = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
-    active = (t_enter < t_exit) & (t_enter <= t_max_grid)
-
+    t_enter, t_exit = _map_entry(rows, cols, gx0, gy0, dx, dy, inv_x, inv_y)
+    active = (t_enter < t_exit) & (t_enter <= t_max)
     t = np.where(active, t_enter, 0.0)
-    px = gx0 + t * dx
-    py = gy0 + t * dy
-    # On a cell boundary the ray is in the cell it is moving into.
-    ci = np.floor(px)
-    cj = np.floor(py)
-    ci = np.where((dx < 0) & (px == ci), ci - 1, ci)
-    cj = np.where((dy < 0) & (py == cj), cj - 1, cj)
-    ci = np.clip(ci, 0, cols - 1).astype(np.int64)
-    cj = np.clip(cj, 0, rows - 1).astype(np.int64)
+    ci, cj = _entry_cells(gx0 + t * dx, gy0 + t * dy, dx, dy, rows, cols)
     step_i = np.where(dx > 0, 1, -1)
     step_j = np.where(dy > 0, 1, -1)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -91,8 +84,8 @@ def cast_scan(
         t_next_y = np.where(dy != 0.0, (next_y - gy0) * inv_y, np.inf)
     t_delta_x = np.abs(inv_x)
     t_delta_y = np.abs(inv_y)
-    wall_t = np.full(n, np.inf)
-    idx = np.flatnonzero(active)
+    wall_t = np.full(dx.size, np.inf)
+    idx = np.flatnonzero(active)  # the beams still travelling
     for _ in range(rows + cols + 2):
         if idx.size == 0:
             break
@@ -109,26 +102,56 @@ def cast_scan(
         cj[iy] += step_j[iy]
         t_next_y[iy] += t_delta_y[iy]
         inside = (ci[idx] >= 0) & (ci[idx] < cols) & (cj[idx] >= 0) & (cj[idx] < rows)
-        idx = idx[inside & (t[idx] <= t_max_grid)]
-    hit = wall_t * cell
+        idx = idx[inside & (t[idx] <= t_max)]
+    return wall_t
 
-    # --- bodies: first intersection of each beam with each circle
-    b = np.asarray(bodies, dtype=np.float64).reshape(-1, 3)
-    if b.size:
-        ex, ey = b[:, 0] - ox, b[:, 1] - oy  # (B,)
-        proj = dx[:, None] * ex + dy[:, None] * ey  # (n, B)
-        perp2 = (ex * ex + ey * ey) - proj * proj
-        disc = b[:, 2] ** 2 - perp2
-        with np.errstate(invalid="ignore"):
-            root = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
-        near, far = proj - root, proj + root
-        s = np.where(near >= 0.0, near, np.where(far >= 0.0, 0.0, np.inf))
-        s = np.where(disc >= 0.0, s, np.inf)
-        hit = np.minimum(hit, s.min(axis=1))
 
-    out = np.where(hit > float(range_max), np.inf, hit)
-    out = np.where(out < float(range_min), -np.inf, out)
-    return out.astype(np.float32)
+def _map_entry(rows: int, cols: int, gx0: float, gy0: float, dx: np.ndarray, dy: np.ndarray,
+               inv_x: np.ndarray, inv_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where each beam enters and leaves the map's box ``[0, cols] x [0, rows]`` (slab method),
+    as distances ``(n,)`` along it; entry is 0 from inside, and entry >= exit for a beam that
+    misses the box."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx1, tx2 = (0.0 - gx0) * inv_x, (cols - gx0) * inv_x
+        ty1, ty2 = (0.0 - gy0) * inv_y, (rows - gy0) * inv_y
+    # A beam parallel to an axis: the slab is everything or nothing.
+    tx1 = np.where(dx == 0.0, np.where((gx0 >= 0) & (gx0 < cols), -np.inf, np.inf), tx1)
+    tx2 = np.where(dx == 0.0, np.where((gx0 >= 0) & (gx0 < cols), np.inf, -np.inf), tx2)
+    ty1 = np.where(dy == 0.0, np.where((gy0 >= 0) & (gy0 < rows), -np.inf, np.inf), ty1)
+    ty2 = np.where(dy == 0.0, np.where((gy0 >= 0) & (gy0 < rows), np.inf, -np.inf), ty2)
+    t_enter = np.maximum.reduce([np.minimum(tx1, tx2), np.minimum(ty1, ty2), np.zeros(dx.size)])
+    t_exit = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+    return t_enter, t_exit
+
+
+def _entry_cells(px: np.ndarray, py: np.ndarray, dx: np.ndarray, dy: np.ndarray, rows: int,
+                 cols: int) -> tuple[np.ndarray, np.ndarray]:
+    """The cell ``(column, row from the bottom)`` int64 ``(n,)`` each beam starts its
+    traversal in, from its entry point ``(px, py)``: on a cell boundary, the cell it is
+    moving into."""
+    ci = np.floor(px)
+    cj = np.floor(py)
+    ci = np.where((dx < 0) & (px == ci), ci - 1, ci)
+    cj = np.where((dy < 0) & (py == cj), cj - 1, cj)
+    ci = np.clip(ci, 0, cols - 1).astype(np.int64)
+    cj = np.clip(cj, 0, rows - 1).astype(np.int64)
+    return ci, cj
+
+
+def _body_distances(bodies: np.ndarray, ox: float, oy: float, dx: np.ndarray,
+                    dy: np.ndarray) -> np.ndarray:
+    """Distance ``(n,)`` in metres along each beam from ``(ox, oy)`` to the first surface of
+    the circles ``bodies`` ``(B, 3)`` it meets (0 from inside one), ``inf`` if none."""
+    ex, ey = bodies[:, 0] - ox, bodies[:, 1] - oy  # (B,)
+    proj = dx[:, None] * ex + dy[:, None] * ey  # (n, B)
+    perp2 = (ex * ex + ey * ey) - proj * proj
+    disc = bodies[:, 2] ** 2 - perp2
+    with np.errstate(invalid="ignore"):
+        root = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
+    near, far = proj - root, proj + root
+    s = np.where(near >= 0.0, near, np.where(far >= 0.0, 0.0, np.inf))
+    s = np.where(disc >= 0.0, s, np.inf)
+    return s.min(axis=1)
 
 
 def scan_to_points(
@@ -181,7 +204,8 @@ def extract_sightings(
     max_cluster_gap: float = 0.3,
     body_radius: float = 0.0,
 ) -> np.ndarray:
-    """Sightings ``(m, 2)`` in world coordinates: clusters of beams much shorter than the background.
+    """Sightings ``(m, 2)`` in world coordinates: clusters of beams much shorter than the
+    background.
 
     A beam is foreground when its range is finite and shorter than its
     (non-NaN) background by more than ``min_gap`` metres. Foreground beams
@@ -220,25 +244,35 @@ def extract_sightings(
     idx = np.flatnonzero(fg)
     if idx.size == 0:
         return np.zeros((0, 2))
+    out = []
+    for members in _clusters(idx, link, nxt):
+        if len(members) < int(min_beams):
+            continue
+        p = pts[members]
+        out.append(_body_centre(p, o, float(body_radius)) if body_radius > 0 else p.mean(axis=0))
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
+def _clusters(foreground: np.ndarray, link: np.ndarray, nxt: np.ndarray) -> list[list[int]]:
+    """The beams of each cluster, in beam order: runs of ``foreground`` beam indices joined
+    by ``link`` (``link[i]``: beam i and beam ``nxt[i]`` are one body)."""
+    n = nxt.size
     # Clusters start at foreground beams not linked from their predecessor
     # (index -1 is the last beam: linked only on a full circle).
-    starts = [int(i) for i in idx if not link[i - 1]]
+    starts = [int(i) for i in foreground if not link[i - 1]]
     if not starts:  # one cluster all round the circle
-        starts = [int(idx[0])]
+        starts = [int(foreground[0])]
         link = link.copy()
         link[starts[0] - 1] = False
-    out = []
+    clusters = []
     for s in starts:
         members = [s]
         i = s
         while link[i] and len(members) < n:
             i = int(nxt[i])
             members.append(i)
-        if len(members) < int(min_beams):
-            continue
-        p = pts[members]
-        out.append(_body_centre(p, o, float(body_radius)) if body_radius > 0 else p.mean(axis=0))
-    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+        clusters.append(members)
+    return clusters
 
 
 def _body_centre(points: np.ndarray, origin: np.ndarray, radius: float) -> np.ndarray:

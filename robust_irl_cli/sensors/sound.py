@@ -120,7 +120,8 @@ def motion_curve(p0: np.ndarray, p1: np.ndarray, listener: np.ndarray) -> np.nda
 def expected_fit_params(
     p0: np.ndarray, p1: np.ndarray, listener: np.ndarray, k_motion, k_ref: float
 ) -> np.ndarray:
-    """Mean ``(..., 3)`` of the parameters fitted with loudness ``k_ref`` for a motion of loudness ``k_motion``.
+    """Mean ``(..., 3)`` of the parameters fitted with loudness ``k_ref`` for a motion of
+    loudness ``k_motion``.
 
     ``(k_ref / k_motion) * motion_curve(p0, p1, listener)``; ``k_motion`` is a
     scalar or broadcastable to the leading shape ``(...)``.
@@ -195,17 +196,45 @@ def fit_sound_curve(
         return _fit(tau, y, k, n)
 
 
+class _NoFit(Exception):
+    """A step of the fit found that there is none; ``reason`` is one of the ``REASON_*``."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
 def _fit(tau: np.ndarray, y: np.ndarray, k: float, n: int) -> SoundFit:
-    # Rescale: z = I / (k Y) with max |z| = 1; parameters p' = Y p.
+    """The fit of sorted, finite samples (``tau``, ``y`` ``(n,)``, at least 3 distinct times)."""
+    try:
+        scale_y, z, x = _rescale(tau, y, k)
+        p, rss = _solve_rescaled(tau, z, x)
+        cov_scaled = _scaled_covariance(x, p, rss, n)
+        return _unscaled_fit(p, cov_scaled, rss, scale_y, k, n)
+    except _NoFit as exc:
+        return _no_fit(n, exc.reason)
+
+
+def _rescale(tau: np.ndarray, y: np.ndarray, k: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(Y, z, X)``: the scale ``Y = max |y / k|``, the samples ``z = y / (k Y)`` ``(n,)`` (so
+    that max |z| = 1; the parameters become ``p' = Y p``) and the design ``X`` ``(n, 3)``, rows
+    ``(tau^2, tau, 1)``."""
     scale_y = float(np.max(np.abs(y / k)))
     if not math.isfinite(scale_y):
-        return _no_fit(n, REASON_NON_FINITE)
+        raise _NoFit(REASON_NON_FINITE)
     if not np.any(y > 0.0) or scale_y == 0.0:
-        return _no_fit(n, REASON_NO_SIGNAL)
+        raise _NoFit(REASON_NO_SIGNAL)
     z = (y / k) / scale_y
     x = np.stack([tau * tau, tau, np.ones_like(tau)], axis=1)
     if not np.all(np.isfinite(x)):
-        return _no_fit(n, REASON_NON_FINITE)
+        raise _NoFit(REASON_NON_FINITE)
+    return scale_y, z, x
+
+
+def _solve_rescaled(tau: np.ndarray, z: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least squares ``p'`` ``(3,)`` of ``z = 1 / (X p')`` and its residual sum of squares:
+    Levenberg-Marquardt from the best feasible start, every step feasible (``r^2 > 0`` on
+    ``[min(0, tau_min), max(1, tau_max)]``)."""
     lo, hi = min(0.0, float(tau[0])), max(1.0, float(tau[-1]))
 
     def rss_of(p: np.ndarray) -> float:
@@ -215,11 +244,29 @@ def _fit(tau: np.ndarray, y: np.ndarray, k: float, n: int) -> SoundFit:
     def feasible(p: np.ndarray) -> bool:
         return bool(np.all(np.isfinite(p))) and _min_on_interval(p, lo, hi) > 0.0
 
+    starts = [p for p in _start_candidates(tau, z, x) if feasible(p)]
+    if not starts:
+        raise _NoFit(REASON_NO_CONVERGENCE)
+    rss_starts = [rss_of(p) for p in starts]
+    p = starts[int(np.argmin(rss_starts))]
+    rss = min(rss_starts)
+
+    p, rss = _levenberg_marquardt(p, rss, x, z, feasible, rss_of)
+    if float(np.max(np.abs(p))) >= _DIVERGED:
+        raise _NoFit(REASON_BELOW_NOISE)
+    if not (feasible(p) and math.isfinite(rss)):
+        raise _NoFit(REASON_NO_CONVERGENCE)
+    return p, rss
+
+
+def _start_candidates(tau: np.ndarray, z: np.ndarray, x: np.ndarray) -> list[np.ndarray]:
+    """Starting points ``(3,)`` for the refinement, from the positive samples: the constant
+    curve through their mean, and weighted linear fits of ``1/z`` (quadratic, then linear in
+    ``tau``) where they have enough distinct times."""
     pos = z > 0.0
-    candidates: list[np.ndarray] = []
     zp = z[pos]
     mean_pos = float(np.mean(zp))
-    candidates.append(np.array([0.0, 0.0, 1.0 / mean_pos]))
+    candidates = [np.array([0.0, 0.0, 1.0 / mean_pos])]
     for cols in ([0, 1, 2], [1, 2]):
         if np.unique(tau[pos]).size >= len(cols):
             # Rows of 1/z = X p weighted by z^2: z^2 (X p) ~ z.
@@ -228,37 +275,36 @@ def _fit(tau: np.ndarray, y: np.ndarray, k: float, n: int) -> SoundFit:
             p = np.zeros(3)
             p[cols] = sol
             candidates.append(p)
-    starts = [p for p in candidates if feasible(p)]
-    if not starts:
-        return _no_fit(n, REASON_NO_CONVERGENCE)
-    rss_starts = [rss_of(p) for p in starts]
-    p = starts[int(np.argmin(rss_starts))]
-    rss = min(rss_starts)
+    return candidates
 
-    p, rss = _levenberg_marquardt(p, rss, x, z, feasible, rss_of)
-    if float(np.max(np.abs(p))) >= _DIVERGED:
-        return _no_fit(n, REASON_BELOW_NOISE)
-    if not (feasible(p) and math.isfinite(rss)):
-        return _no_fit(n, REASON_NO_CONVERGENCE)
+
+def _scaled_covariance(x: np.ndarray, p: np.ndarray, rss: float, n: int) -> np.ndarray:
+    """``sigma_hat^2 (J^T J)^-1`` ``(3, 3)`` at ``p'`` in the rescaled units,
+    ``sigma_hat^2 = rss / (n - 3)``."""
     m = x @ p
     jac = x / (m * m)[:, None]  # d(1/m)/dp up to sign; J^T J is the same
     col = np.sqrt(np.sum(jac * jac, axis=0))
     if not np.all(np.isfinite(col)) or np.any(col == 0.0):
-        return _no_fit(n, REASON_DEGENERATE)
+        raise _NoFit(REASON_DEGENERATE)
     js = jac / col
     # Invert J^T J through the SVD of the column-scaled Jacobian (stable for the
     # ill-conditioned a/b/c columns of a short observed window).
     _, sv, vt = np.linalg.svd(js, full_matrices=False)
     if sv[-1] <= sv[0] * 1e-12:
-        return _no_fit(n, REASON_DEGENERATE)
+        raise _NoFit(REASON_DEGENERATE)
     inv_scaled = (vt.T / (sv * sv)) @ vt
     sigma2 = rss / (n - 3)
-    cov_scaled = sigma2 * inv_scaled / np.outer(col, col)
+    return sigma2 * inv_scaled / np.outer(col, col)
+
+
+def _unscaled_fit(p: np.ndarray, cov_scaled: np.ndarray, rss: float, scale_y: float, k: float,
+                  n: int) -> SoundFit:
+    """The fit back in m^2 and intensity units (``p = p' / Y``, ``cov = cov' / Y^2``)."""
     params = p / scale_y
     cov = cov_scaled / (scale_y * scale_y)
     rmse = math.sqrt(rss / n) * k * scale_y
     if not (np.all(np.isfinite(params)) and np.all(np.isfinite(cov)) and math.isfinite(rmse)):
-        return _no_fit(n, REASON_NON_FINITE)
+        raise _NoFit(REASON_NON_FINITE)
     cov = 0.5 * (cov + cov.T)
     return SoundFit(params, cov, rmse, n, True, "")
 

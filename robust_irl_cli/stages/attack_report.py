@@ -99,7 +99,8 @@ def success_vs_noise(table: pd.DataFrame, domain: str, observation: str):
     setting = t["setting"].value_counts().sort_index().idxmax()
     t = t[t["setting"] == setting]
     names = {"oracle": "oracle (true policy)", "robust": "robust-IRL",
-             "mlt": "most likely trajectory", "viterbi": "Viterbi hard-EM", "random": "random attack"}
+             "mlt": "most likely trajectory", "viterbi": "Viterbi hard-EM",
+             "random": "random attack"}
     colors = {**STYLE, "random": "tab:gray"}
     fig, ax = plt.subplots(figsize=(7, 4.2))
     methods = sorted(t["method"].unique(), key=lambda m: ORDER.get(m, 9))

@@ -68,7 +68,8 @@ def config_part(cfg: Config) -> dict:
         "ingest": to_mapping(cfg.ingest),
         "simulate_epoch_seconds": cfg.simulate.epoch_seconds,
         "sound": {k: getattr(cfg.sound, k) for k in ("k_move", "audio_reference", "audio_rate_hz")},
-        "range": {k: v for k, v in r.items() if k.startswith("scan_") or k in ("body_radius", "background_scans")},
+        "range": {k: v for k, v in r.items()
+                  if k.startswith("scan_") or k in ("body_radius", "background_scans")},
     }
 
 
@@ -97,7 +98,8 @@ def ingest_entry(paths: Sequence[str | Path], config: Config, cache: Cache | Non
         from ..logs.mcap_read import check_file
 
         path = check_file(p)
-        sources.append({"path": str(path), "sha256": sha256_file(path), "size": path.stat().st_size})
+        sources.append({"path": str(path), "sha256": sha256_file(path),
+                        "size": path.stat().st_size})
     part = config_part(config)
     inputs = [s["sha256"] for s in sources]
     version = code_version(__name__)
@@ -146,103 +148,183 @@ def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserErr
     )
 
 
-def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1) -> tuple[pd.DataFrame, dict, dict]:
+def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
+              jobs=1) -> tuple[pd.DataFrame, dict, dict]:
+    """One log -> its rows of the epochs table, its ``meta["sources"]`` entry, and its
+    fits and cleaned streams (``{"fits", "sound": (stream, offsets), "range": (...)}``)."""
     path = src["path"]
     col = LogCollector(cfg, domain, pool, jobs)
     report = scan_log(path, col.on_channel)
     col.finish()
     if report.problems():
-        say(f"{path}: damaged log, salvaged {report.messages} messages; " + "; ".join(report.problems()))
+        say(f"{path}: damaged log, salvaged {report.messages} messages; "
+            + "; ".join(report.problems()))
     rirl_meta = next((m["data"] for m in report.metadata if m["name"] == "rirl"), {})
-    try:
-        logged_d = float(rirl_meta["epoch_seconds"]) if "epoch_seconds" in rirl_meta else None
-    except ValueError:
-        logged_d = None
-    if cfg.ingest.epoch_seconds is not None:
-        d = cfg.ingest.epoch_seconds
-    else:  # the log's own epoch duration (a simulated log says it), else the simulator's setting
-        d = logged_d if logged_d is not None and logged_d > 0 else cfg.simulate.epoch_seconds
-    d_ns = int(round(d * NS))
+    logged_d = _logged_epoch_seconds(rirl_meta)
+    d = _epoch_seconds(cfg, logged_d)
 
-    # sound source
+    source, st, sv = _sound_stream(path, cfg, report, col)
+    rsrc, rt, rxy = _range_stream(path, cfg, col)
+    grid = _epoch_grid(path, cfg, report, col.gt, d, (st, rt))
+    n_epochs = grid.n
+
+    # st is ours (a view of the collector's buffer): clean it in place, then let it go
+    sound = ep.clean_stream(st, sv, grid.t0, grid.d_ns, n_epochs, inplace=True)
+    del st, sv
+    col.sound_t = col.sound_v = col.audio_t = col.audio_v = None  # free the raw streams early
+    rng = ep.clean_stream(rt, rxy, grid.t0, grid.d_ns, n_epochs)
+    fits, reasons = ep.fit_epochs(sound, n_epochs, cfg.sound.k_move, cfg.ingest.min_samples,
+                                  pool, jobs)
+    off = ep.offsets_of(sound.epoch, n_epochs)
+    table = _epoch_columns(index, cfg, grid, off, fits, rng)
+    notes = _notes(path, cfg, report, rsrc, logged_d, d, bool(col.gt), say)
+    if col.gt:
+        _check_ground_truth(path, cfg, domain, col.gt, rirl_meta)
+        table.update(_ground_truth_columns(col.gt, n_epochs))
+    df = pd.DataFrame(table)
+    samples = {"sound": (sound, off), "range": (rng, ep.offsets_of(rng.epoch, n_epochs))}
+    meta = _log_meta(src, report, col, grid, (source, rsrc), sound, rng, fits, reasons, off,
+                     notes)
+    say(f"{path}: {n_epochs} epochs, {meta['fits']['ok']} fitted, {sound.counts['kept']} sound "
+        f"samples ({source}), {rng.counts['kept']} sightings ({rsrc})"
+        + (f", ground truth for {len(col.gt)}" if col.gt else ""))
+    return df, meta, {"fits": fits, **samples}
+
+
+@dataclass(frozen=True)
+class _EpochGrid:
+    """How one log's run is cut: epoch ``i`` spans ``[t0 + i d_ns, t0 + (i+1) d_ns)``."""
+
+    t0: int  # nanoseconds
+    d: float  # epoch duration, seconds
+    d_ns: int
+    n: int  # epochs
+    rule: str  # where t0 came from: start_time, ground_truth or first_message
+
+
+def _logged_epoch_seconds(rirl_meta: dict) -> float | None:
+    """The epoch duration a simulated log records in its ``rirl`` metadata, if readable."""
+    try:
+        return float(rirl_meta["epoch_seconds"]) if "epoch_seconds" in rirl_meta else None
+    except ValueError:
+        return None
+
+
+def _epoch_seconds(cfg: Config, logged_d: float | None) -> float:
+    """``ingest.epoch_seconds``, else the log's own epoch duration, else the simulator's."""
+    if cfg.ingest.epoch_seconds is not None:
+        return cfg.ingest.epoch_seconds
+    return logged_d if logged_d is not None and logged_d > 0 else cfg.simulate.epoch_seconds
+
+
+def _sound_stream(path: str, cfg: Config, report, col: LogCollector
+                  ) -> tuple[str, np.ndarray, np.ndarray]:
+    """The sound source used (``intensity`` or ``audio``) and its samples: times ``(n,)``
+    int64 ns and intensities ``(n,)``. Raises ``UserError`` when there is none."""
     source = cfg.ingest.sound_source
     if source == "auto":
         source = "intensity" if "sound" in col.used else ("audio" if "audio" in col.used else "")
-    if source == "intensity" and "sound" not in col.used or source == "audio" and "audio" not in col.used or not source:
+    wanted_role = {"intensity": "sound", "audio": "audio"}.get(source)
+    if wanted_role not in col.used:
         raise _missing_sound(path, cfg, report, col)
     if source == "intensity":
-        st, sv = np.frombuffer(col.sound_t, np.int64), np.frombuffer(col.sound_v, np.float64)
-    elif col.audio_kind == "raw":
+        return source, np.frombuffer(col.sound_t, np.int64), np.frombuffer(col.sound_v, np.float64)
+    if col.audio_kind == "raw":
         try:
-            st, sv = col.raw_audio_streams()
+            return (source, *col.raw_audio_streams())
         except ValueError as exc:
             raise UserError(f"{path}: {exc}") from None
-    else:
-        st, sv = np.frombuffer(col.audio_t, np.int64), np.frombuffer(col.audio_v, np.float64)
-    # range source
-    rsrc = "none"
-    if cfg.ingest.range_source in ("auto", "sightings") and "range" in col.used:
-        rsrc = "sightings"
-        rt, rxy = np.frombuffer(col.range_t, np.int64), np.frombuffer(col.range_xy, np.float64)
-    elif cfg.ingest.range_source in ("auto", "scan") and "scan" in col.used:
-        rsrc = "scan"
-        rt, rxy = np.frombuffer(col.scan_t, np.int64), np.frombuffer(col.scan_xy, np.float64)
-    if rsrc == "none":
-        rt, rxy = np.zeros(0, np.int64), np.zeros(0)
-        if cfg.ingest.range_source in ("sightings", "scan"):
-            t = cfg.topics.range if cfg.ingest.range_source == "sightings" else cfg.topics.scan
-            raise UserError(f"{path}: ingest.range_source is {cfg.ingest.range_source} but topic {t} "
-                            "is absent or unusable")
-    rxy = rxy.reshape(-1, 2)
+    return source, np.frombuffer(col.audio_t, np.int64), np.frombuffer(col.audio_v, np.float64)
 
-    # where the run starts, how many epochs
-    gt = col.gt
-    gt_t0 = None
-    if gt:
+
+def _range_stream(path: str, cfg: Config, col: LogCollector
+                  ) -> tuple[str, np.ndarray, np.ndarray]:
+    """The range source used (``sightings``, ``scan`` or ``none``) and its sightings: times
+    ``(m,)`` int64 ns and points ``(m, 2)`` metres. Raises ``UserError`` when the configured
+    source is absent."""
+    want = cfg.ingest.range_source
+    if want in ("auto", "sightings") and "range" in col.used:
+        rt, rxy = np.frombuffer(col.range_t, np.int64), np.frombuffer(col.range_xy, np.float64)
+        return "sightings", rt, rxy.reshape(-1, 2)
+    if want in ("auto", "scan") and "scan" in col.used:
+        rt, rxy = np.frombuffer(col.scan_t, np.int64), np.frombuffer(col.scan_xy, np.float64)
+        return "scan", rt, rxy.reshape(-1, 2)
+    if want in ("sightings", "scan"):
+        t = cfg.topics.range if want == "sightings" else cfg.topics.scan
+        raise UserError(f"{path}: ingest.range_source is {want} but topic {t} "
+                        "is absent or unusable")
+    return "none", np.zeros(0, np.int64), np.zeros(0).reshape(-1, 2)
+
+
+def _epoch_grid(path: str, cfg: Config, report, gt: dict, d: float,
+                streams: tuple[np.ndarray, ...]) -> _EpochGrid:
+    """Where the run starts and how many epochs of ``d`` seconds it has; ``streams`` are the
+    sensor streams' times ``(n,)`` int64 ns."""
+    d_ns = int(round(d * NS))
+    t0, rule = _run_start(path, cfg, report, gt, d_ns, streams)
+    n_epochs = _epoch_count(path, gt, report.messages, t0, d, d_ns, streams)
+    return _EpochGrid(t0, d, d_ns, n_epochs, rule)
+
+
+def _run_start(path: str, cfg: Config, report, gt: dict, d_ns: int,
+               streams: tuple[np.ndarray, ...]) -> tuple[int, str]:
+    """Epoch 0's start ``t0`` in ns and the rule that chose it (see ``IngestConfig``)."""
+    if cfg.ingest.start_time is not None:
+        return int(round(cfg.ingest.start_time * NS)), "start_time"
+    if cfg.ingest.start in ("auto", "ground_truth") and gt:
         starts = [(g["t_start"] * NS if g["t_start"] is not None else g["log_time"]) - e * d_ns
                   for e, g in gt.items()]
-        gt_t0 = int(round(min(starts)))
-    if cfg.ingest.start_time is not None:
-        t0, rule = int(round(cfg.ingest.start_time * NS)), "start_time"
-    elif cfg.ingest.start in ("auto", "ground_truth") and gt_t0 is not None:
-        t0, rule = gt_t0, "ground_truth"
-    elif cfg.ingest.start == "ground_truth":
+        return int(round(min(starts))), "ground_truth"
+    if cfg.ingest.start == "ground_truth":
         raise UserError(f"{path}: ingest.start is ground_truth but the log has no ground truth on "
                         f"{cfg.topics.ground_truth}")
-    else:
-        firsts = [int(a.min()) for a in (st, rt) if a.size]
-        if not firsts:
-            raise UserError(f"{path}: no sensor messages to cut into epochs{_damage_note(report)}")
-        t0, rule = min(firsts), "first_message"
+    firsts = [int(a.min()) for a in streams if a.size]
+    if not firsts:
+        raise UserError(f"{path}: no sensor messages to cut into epochs{_damage_note(report)}")
+    return min(firsts), "first_message"
+
+
+def _epoch_count(path: str, gt: dict, held: int, t0: int, d: float, d_ns: int,
+                 streams: tuple[np.ndarray, ...]) -> int:
+    """How many epochs the run has: through the ground truth's last epoch, else through the
+    last sensor message. Raises ``UserError`` for none, or for far more than the ``held``
+    messages read could fill (a damaged timestamp or epoch number: refused rather than
+    allocated for)."""
     if gt:
         n_epochs = max(gt) + 1
     else:
-        lasts = [int(a.max()) for a in (st, rt) if a.size]
+        lasts = [int(a.max()) for a in streams if a.size]
         n_epochs = max(0, (max(lasts) - t0) // d_ns + 1) if lasts else 0
     if n_epochs <= 0:
         raise UserError(f"{path}: every sensor message lies before the run's start")
-    held = report.messages
     if n_epochs > MAX_EPOCHS_PER_MESSAGE * held + 1000:
-        # a damaged timestamp or epoch number: refuse rather than allocate for it
         what = (f"its ground truth names epoch {max(gt)}" if gt else
                 f"its messages span {(max(lasts) - t0) / NS:.6g} s")
-        raise UserError(f"{path}: {what}, i.e. {n_epochs} epochs of {d:g} s, but the log holds only "
-                        f"{held} messages: a damaged timestamp? (set ingest.start_time or repair the log)")
+        raise UserError(f"{path}: {what}, i.e. {n_epochs} epochs of {d:g} s, but the log holds "
+                        f"only {held} messages: a damaged timestamp? (set ingest.start_time or "
+                        "repair the log)")
+    return n_epochs
 
-    sound = ep.clean_stream(st, sv, t0, d_ns, n_epochs, inplace=True)  # st is ours: reuse it
-    del st, sv
-    col.sound_t = col.sound_v = col.audio_t = col.audio_v = None  # free the raw streams early
-    rng = ep.clean_stream(rt, rxy, t0, d_ns, n_epochs)
-    fits, reasons = ep.fit_epochs(sound, n_epochs, cfg.sound.k_move, cfg.ingest.min_samples, pool, jobs)
-    off = ep.offsets_of(sound.epoch, n_epochs)
+
+def _epoch_columns(index: int, cfg: Config, grid: _EpochGrid, off: np.ndarray, fits: list,
+                   rng: ep.Stream) -> dict[str, np.ndarray]:
+    """The table's columns for one log, each ``(n_epochs,)``: where each epoch is, its sound
+    fit and its sightings (ground truth is added by the caller)."""
+    n = grid.n
     table = {
-        "log": np.full(n_epochs, index), "window": np.arange(n_epochs) // cfg.ingest.window,
-        "epoch": np.arange(n_epochs), "t_start": (t0 + np.arange(n_epochs) * d_ns) / NS,
+        "log": np.full(n, index), "window": np.arange(n) // cfg.ingest.window,
+        "epoch": np.arange(n), "t_start": (grid.t0 + np.arange(n) * grid.d_ns) / NS,
         "n_sound": np.diff(off),
     }
     table.update(ep.fit_columns(fits))
-    table.update(ep.sighting_columns(rng, n_epochs))
-    mismatch = 0
+    table.update(ep.sighting_columns(rng, n))
+    return table
+
+
+def _notes(path: str, cfg: Config, report, rsrc: str, logged_d: float | None, d: float,
+           has_gt: bool, say) -> list[str]:
+    """What a user should know about how the log was read. Raises ``UserError`` when the log
+    has ground truth per epoch of another duration than the one it is cut into."""
     notes = []
     if report.chunks and report.chunks_without_crc == report.chunks:
         notes.append("the log stores no chunk CRCs: damage inside its chunks cannot be detected")
@@ -250,59 +332,79 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None, jobs=1
         notes.append(f"no usable range topic ({cfg.topics.range} or {cfg.topics.scan}): "
                      "no epoch has sightings")
     if logged_d is not None and abs(logged_d - d) > 1e-9:
-        if gt:
-            raise UserError(f"{path}: its ground truth is per {logged_d:g} s epoch but ingest.epoch_seconds "
-                            f"is {d:g}; leave ingest.epoch_seconds empty to use the log's")
-        notes.append(f"the log was simulated with epochs of {logged_d:g} s; cutting it into {d:g} s epochs")
+        if has_gt:
+            raise UserError(f"{path}: its ground truth is per {logged_d:g} s epoch but "
+                            f"ingest.epoch_seconds is {d:g}; leave ingest.epoch_seconds empty "
+                            "to use the log's")
+        notes.append(f"the log was simulated with epochs of {logged_d:g} s; cutting it into "
+                     f"{d:g} s epochs")
         say(f"{path}: warning: {notes[-1]}")
-    if gt:
-        kind = rirl_meta.get("kind")
-        if kind and kind != cfg.domain.kind:
-            raise UserError(f"{path}: the log was simulated in a {kind} domain, the config describes "
-                            f"a {cfg.domain.kind} domain (domain.kind)")
-        names = domain.mdp.state_names
-        bad = [g for g in gt.values() if not all(0 <= g[k] < len(names) for k in ("state", "next_state")) or
-               g["state_name"] is not None and names[g["state"]] != g["state_name"]]
-        bad_actions = [g for g in gt.values() if not 0 <= g["action"] < domain.mdp.num_actions]
-        if bad_actions and not bad:
-            raise UserError(f"{path}: {len(bad_actions)} ground-truth actions are not actions of the config's "
-                            f"domain (e.g. action {bad_actions[0]['action']})")
-        mismatch = len(bad)
-        if mismatch:
-            raise UserError(
-                f"{path}: {mismatch} ground-truth states do not match the config's domain (e.g. state "
-                f"{bad[0]['state']} is {bad[0]['state_name']!r} in the log); ingest with the config it was simulated with"
-            )
-        for k, key in (("true_state", "state"), ("true_action", "action"), ("true_next_state", "next_state")):
-            table[k] = np.array([gt[e][key] if e in gt else -1 for e in range(n_epochs)])
-    df = pd.DataFrame(table)
-    samples = {"sound": (sound, off), "range": (rng, ep.offsets_of(rng.epoch, n_epochs))}
-    ok = sum(f.ok for f in fits)
-    meta = {
+    return notes
+
+
+def _check_ground_truth(path: str, cfg: Config, domain, gt: dict, rirl_meta: dict) -> None:
+    """The log's ground truth must be of the config's domain: its kind, state indices and
+    names, action indices. Raises ``UserError`` otherwise."""
+    kind = rirl_meta.get("kind")
+    if kind and kind != cfg.domain.kind:
+        raise UserError(f"{path}: the log was simulated in a {kind} domain, the config describes "
+                        f"a {cfg.domain.kind} domain (domain.kind)")
+    names = domain.mdp.state_names
+    bad = [g for g in gt.values()
+           if not all(0 <= g[k] < len(names) for k in ("state", "next_state"))
+           or g["state_name"] is not None and names[g["state"]] != g["state_name"]]
+    bad_actions = [g for g in gt.values() if not 0 <= g["action"] < domain.mdp.num_actions]
+    if bad_actions and not bad:
+        raise UserError(f"{path}: {len(bad_actions)} ground-truth actions are not actions of the "
+                        f"config's domain (e.g. action {bad_actions[0]['action']})")
+    if bad:
+        raise UserError(
+            f"{path}: {len(bad)} ground-truth states do not match the config's domain (e.g. state "
+            f"{bad[0]['state']} is {bad[0]['state_name']!r} in the log); ingest with the config "
+            "it was simulated with"
+        )
+
+
+def _ground_truth_columns(gt: dict, n_epochs: int) -> dict[str, np.ndarray]:
+    """``true_state, true_action, true_next_state`` ``(n_epochs,)``, -1 where an epoch has
+    no ground truth."""
+    return {k: np.array([gt[e][key] if e in gt else -1 for e in range(n_epochs)])
+            for k, key in (("true_state", "state"), ("true_action", "action"),
+                           ("true_next_state", "next_state"))}
+
+
+def _log_meta(src: dict, report, col: LogCollector, grid: _EpochGrid, sources: tuple[str, str],
+              sound: ep.Stream, rng: ep.Stream, fits: list, reasons: Counter, off: np.ndarray,
+              notes: list[str]) -> dict:
+    """The log's entry of ``meta["sources"]``: the file, its health, what was read from it
+    (``sources``: the sound and range sources used) and what was left out, the epoch grid,
+    the fits by outcome."""
+    sound_source, range_source = sources
+    return {
         **src,
         "header": report.header,
-        "health": {"healthy": report.healthy, "problems": report.problems(), "truncated": report.truncated,
-                   "messages_read": report.messages, "messages_lost": report.lost_messages,
-                   "bad_chunks": len(report.bad_chunks)},
+        "health": {"healthy": report.healthy, "problems": report.problems(),
+                   "truncated": report.truncated, "messages_read": report.messages,
+                   "messages_lost": report.lost_messages, "bad_chunks": len(report.bad_chunks)},
         "topics_used": {role: rec for role, rec in col.used.items()},
-        "sound_source": source, "audio_flavour": col.audio_kind or None, "range_source": rsrc,
+        "sound_source": sound_source, "audio_flavour": col.audio_kind or None,
+        "range_source": range_source,
         "skipped_channels": col.skipped,
         "undecodable_messages": dict(col.undecodable),
         "out_of_order_messages": dict(col.out_of_order),
         "sound_samples": {**sound.counts, "non_positive_kept": ep.nonpositive(sound)},
         "range_sightings": rng.counts,
-        "scans": {"read": col.scans.scans, "beam_count_mismatch": col.scans.mismatched} if rsrc == "scan" else None,
-        "epochs": n_epochs, "start_rule": rule, "t0_ns": t0, "epoch_seconds": d,
-        "fits": {"ok": ok, "no_fit": dict(sorted(reasons.items()))},
+        "scans": ({"read": col.scans.scans, "beam_count_mismatch": col.scans.mismatched}
+                  if range_source == "scan" else None),
+        "epochs": grid.n, "start_rule": grid.rule, "t0_ns": grid.t0, "epoch_seconds": grid.d,
+        "fits": {"ok": sum(f.ok for f in fits), "no_fit": dict(sorted(reasons.items()))},
         "epochs_without_sound": int((np.diff(off) == 0).sum()),
-        "ground_truth_epochs": len(gt), "ground_truth_state_mismatches": mismatch,
+        # a state mismatch is an error (_check_ground_truth): none gets this far
+        "ground_truth_epochs": len(col.gt), "ground_truth_state_mismatches": 0,
         "log_metadata": {m["name"]: m["data"] for m in report.metadata},
         "notes": notes,
         "pooled_noise_std_log": _finite(pooled_noise_std(fits)),
     }
-    say(f"{path}: {n_epochs} epochs, {ok} fitted, {sound.counts['kept']} sound samples ({source}), "
-        f"{rng.counts['kept']} sightings ({rsrc})" + (f", ground truth for {len(gt)}" if gt else ""))
-    return df, meta, {"fits": fits, **samples}
 
 
 def _finite(x: float):
@@ -360,7 +462,8 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
     meta = {
         "stage": STAGE, "version": code_version(__name__), "rirl_version": __version__,
         "sources": metas,
-        "epochs": len(table), "windows": int(table.groupby(["log", "window"]).ngroups) if len(table) else 0,
+        "epochs": len(table),
+        "windows": int(table.groupby(["log", "window"]).ngroups) if len(table) else 0,
         "epoch_seconds": durations[0], "window": cfg.ingest.window,
         "pooled_noise_std": _finite(pooled),
         "fit_loudness": cfg.sound.k_move,
@@ -369,7 +472,8 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
         "listener": [float(v) for v in domain.geometry.listener],
         "config": config_part(cfg),
     }
-    (out / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
+    (out / "meta.json").write_text(
+        json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
 
 
 def save_npz(path: Path, **arrays: np.ndarray) -> None:
@@ -380,7 +484,8 @@ def save_npz(path: Path, **arrays: np.ndarray) -> None:
         for name in sorted(arrays):
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             with zf.open(info, "w", force_zip64=True) as fh:
-                np.lib.format.write_array(fh, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+                np.lib.format.write_array(fh, np.ascontiguousarray(arrays[name]),
+                                          allow_pickle=False)
 
 
 def _json_default(o):
@@ -452,5 +557,6 @@ def load_ingest(path: str | Path) -> IngestResult:
     with np.load(p / "samples.npz", allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     meta = json.loads((p / "meta.json").read_text())
-    return IngestResult(p, df, arrays["sound_offsets"], arrays["sound_tau"], arrays["sound_intensity"],
-                        arrays["range_offsets"], arrays["range_tau"], arrays["range_xy"], meta)
+    return IngestResult(p, df, arrays["sound_offsets"], arrays["sound_tau"],
+                        arrays["sound_intensity"], arrays["range_offsets"], arrays["range_tau"],
+                        arrays["range_xy"], meta)

@@ -47,27 +47,11 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
     attack outcomes from the ``attack.json`` of ``rirl attack --out``."""
     results, skipped, seen, attack_runs = [], [], set(), 0
     for raw in paths:
-        p = Path(raw)
-        if not p.exists():
-            raise UserError(f"{p}: no such file or directory")
-        files = sorted(p.rglob("*.json")) if p.is_dir() else [p]
-        for f in files:
-            if f.name == "manifest.json" or f.name == "meta.json":
-                continue
-            if f.name == "result.json" and (f.parent / "manifest.json").is_file():
-                bad = _damaged(f.parent)
-                if bad:
-                    skipped.append(f"{f} (its cache entry fails its checksums: {', '.join(bad)})")
-                    continue
-            obj = _load_json(f)
-            found = [obj] if _is_result(obj) else (
-                [o for o in obj if _is_result(o)] if isinstance(obj, list) else [])
-            if obj is None:
-                skipped.append(f"{f} (not readable JSON)")
-            elif isinstance(obj, dict) and "outcome" in obj and "run" in obj:
-                attack_runs += 1
-            elif not found and not _is_attack(obj):
-                skipped.append(f"{f} (no learn result in it)")
+        for f in _json_files(Path(raw)):
+            found, why_skipped, is_attack_run = _results_in(f)
+            if why_skipped:
+                skipped.append(f"{f} ({why_skipped})")
+            attack_runs += is_attack_run
             for r in found:
                 key = _identity(r)
                 if key not in seen:
@@ -78,6 +62,36 @@ def collect_results(paths: Iterable[str | Path]) -> tuple[list[dict], list[str]]
         skipped.append(f"{attack_runs} attack run records (rirl attack's cache entries; the "
                        "report counts the attack.json files of rirl attack --out)")
     return results, skipped
+
+
+def _json_files(p: Path) -> list[Path]:
+    """``p`` itself, or the JSON files under directory ``p`` (by name) but the cache's own
+    ``manifest.json`` and ``meta.json``."""
+    if not p.exists():
+        raise UserError(f"{p}: no such file or directory")
+    files = sorted(p.rglob("*.json")) if p.is_dir() else [p]
+    return [f for f in files if f.name not in ("manifest.json", "meta.json")]
+
+
+def _results_in(f: Path) -> tuple[list[dict], str, bool]:
+    """``(learn results in f, why f is skipped or "", whether f is an attack run record)``.
+    A learn cache entry whose files fail their checksums is skipped."""
+    if f.name == "result.json" and (f.parent / "manifest.json").is_file():
+        bad = _damaged(f.parent)
+        if bad:
+            return [], f"its cache entry fails its checksums: {', '.join(bad)}", False
+    obj = _load_json(f)
+    if _is_result(obj):
+        found = [obj]
+    else:
+        found = [o for o in obj if _is_result(o)] if isinstance(obj, list) else []
+    if obj is None:
+        return found, "not readable JSON", False
+    if isinstance(obj, dict) and "outcome" in obj and "run" in obj:
+        return found, "", True
+    if not found and not _is_attack(obj):
+        return found, "no learn result in it", False
+    return found, "", False
 
 
 def _damaged(entry: Path) -> list[str]:
