@@ -18,7 +18,8 @@ runner = CliRunner()
 
 
 def _result(method, noise, seed, ile, estep="exact", obs="fused"):
-    return {"method": method, "domain": "d", "observation": obs if method != "oracle" else "truth",
+    return {"kind": "learn_result", "method": method, "domain": "d",
+            "observation": obs if method != "oracle" else "truth",
             "estep": estep if method == "robust" else None, "sound_likelihood": "samples",
             "noise_std_config": noise, "log_seeds": [seed], "theta": {"f": 1.0},
             "theta_true": {"f": 1.0}, "ile": ile, "evd": ile / 10,
@@ -96,7 +97,8 @@ def test_report_skips_a_tampered_cache_entry(tmp_path):
     from robust_irl_cli.stages.report import collect_results
 
     cache = Cache(tmp_path / "c")
-    result = {"method": "mlt", "theta": {"a": 1.0}, "domain": "d", "ile": 0.0}
+    result = {"kind": "learn_result", "method": "mlt", "theta": {"a": 1.0}, "domain": "d",
+              "ile": 0.0}
     for key, ile in (("k1", 0.0), ("k2", 5.0)):
         cache.put("learn", key, lambda tmp, i=ile: (tmp / "result.json").write_text(
             json.dumps({**result, "ile": i})), version="1", config={}, seed=0, inputs=[])

@@ -28,7 +28,7 @@ import numpy as np
 
 from .. import __version__
 from ..core.planning import value_iteration
-from ..domains import Domain, build_domain, motion_kinds
+from ..domains import Domain, Motion, build_domain, motion_kinds
 from ..errors import ConfigError, UserError
 from ..sensors.sound import motion_curve
 from ..settings import Config
@@ -59,7 +59,7 @@ GROUND_TRUTH_SCHEMA = {
         "heading": {"type": "number", "description": "radians, 0 = east"},
         "next_position": {"type": "array", "items": {"type": "number"}},
         "next_heading": {"type": "number"},
-        "motion": {"type": "string", "enum": ["move", "turn", "stop"]},
+        "motion": {"type": "string", "enum": [m.label for m in Motion]},
     },
     "required": ["epoch", "t_start", "state", "action", "next_state"],
 }
@@ -104,16 +104,13 @@ def expert_run(domain: Domain, policy: np.ndarray, epochs: int, start: int | Non
 
 
 def motion_types(domain: Domain, s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
-    """0 move (positions differ), 1 turn (only the heading differs), 2 stop
-    (``domains.motion_kinds``, shared with the observation models)."""
+    """The ``domains.Motion`` of each ``s -> s'`` (shared with the observation models)."""
     return motion_kinds(domain.geometry, s, s_next)
 
 
-MOTION_NAMES = ("move", "turn", "stop")
-
-
 def motion_loudness(cfg: Config, kinds: np.ndarray) -> np.ndarray:
-    k = np.array([cfg.sound.k_move, cfg.sound.k_turn, cfg.sound.k_stop])
+    """The configured loudness (``sound.k_move`` ...) of each motion in ``kinds``."""
+    k = np.array([getattr(cfg.sound, m.gain_key) for m in Motion])
     return k[kinds]
 
 
@@ -358,7 +355,7 @@ class _Sensors:
                 "position": [float(v) for v in g.positions[s]], "heading": float(g.headings[s]),
                 "next_position": [float(v) for v in g.positions[s2]],
                 "next_heading": float(g.headings[s2]),
-                "motion": MOTION_NAMES[int(kind)],
+                "motion": Motion(int(kind)).label,
             }
             msgs.append((tt, self.c_gt, 0, json.dumps(rec, sort_keys=True).encode(), tt))
         return msgs

@@ -22,14 +22,16 @@ import pandas as pd
 from scipy import stats
 
 from ..errors import UserError
+from .attack import RUN_KIND
+from .learn import RESULT_KIND
 
 GROUP = ["domain", "observation", "estep", "method", "noise"]
 METRICS = {"ile": "ile", "evd": "evd", "agreement": "policy_agreement"}
 
 
 def _is_result(obj) -> bool:
-    """A learn result (an attack run record also names a method and theta, and an outcome)."""
-    return isinstance(obj, dict) and "method" in obj and "theta" in obj and "outcome" not in obj
+    """A learn result: a record of kind ``learn_result`` (``stages.learn.RESULT_KIND``)."""
+    return isinstance(obj, dict) and obj.get("kind") == RESULT_KIND
 
 
 def _load_json(path: Path):
@@ -87,7 +89,7 @@ def _results_in(f: Path) -> tuple[list[dict], str, bool]:
         found = [o for o in obj if _is_result(o)] if isinstance(obj, list) else []
     if obj is None:
         return found, "not readable JSON", False
-    if isinstance(obj, dict) and "outcome" in obj and "run" in obj:
+    if isinstance(obj, dict) and obj.get("kind") == RUN_KIND:
         return found, "", True
     if not found and not _is_attack(obj):
         return found, "no learn result in it", False
