@@ -198,3 +198,10 @@ def test_learn_after_editing_build_domain_is_recomputed(tmp_path):
     after = run()
     assert after[0]["cache_hit"] is False
     assert np.allclose(list(after[0]["theta"].values()), list(first[0]["theta"].values()))
+
+
+def test_the_method_names_agree():
+    from robust_irl_cli.irl.methods import METHODS as FIT_METHODS
+    from robust_irl_cli.settings import METHODS as CONFIG_METHODS
+
+    assert FIT_METHODS == CONFIG_METHODS
