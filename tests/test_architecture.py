@@ -205,3 +205,20 @@ def test_the_method_names_agree():
     from robust_irl_cli.settings import METHODS as CONFIG_METHODS
 
     assert FIT_METHODS == CONFIG_METHODS
+
+
+def test_the_repository_names_no_path_outside_it():
+    """A stranger's clone has nothing beside it: no file refers to the team's folder."""
+    import re
+
+    outside = re.compile(r"\.\./shared|\.parent / \"shared\"|/shared/testdata")
+    offenders = []
+    for path in ROOT.rglob("*"):
+        if (path.suffix not in {".py", ".sh", ".md", ".toml", ".yaml", ".cfg"}
+                or any(p.startswith(".") or p in {"runs", "build"} for p in
+                       path.relative_to(ROOT).parts)
+                or path == Path(__file__)):
+            continue
+        if outside.search(path.read_text(errors="replace")):
+            offenders.append(str(path.relative_to(ROOT)))
+    assert offenders == []

@@ -7,14 +7,13 @@ import os
 import shutil
 from pathlib import Path
 
-import pytest
 from paths import CORRIDOR_YAML, PATROL_YAML
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
 
 ROOT = Path(__file__).resolve().parents[2]
-REAL = ROOT.parent / "shared" / "testdata" / "real-mcap"
+REAL = ROOT / "tests" / "data" / "real-mcap"
 runner = CliRunner()
 ENV = {"COLUMNS": "200", "TERM": "dumb"}
 
@@ -40,7 +39,6 @@ def test_simulate_refuses_to_overwrite_its_config(tmp_path):
     assert cfg.read_bytes() == before
 
 
-@pytest.mark.skipif(not (REAL / "talker.mcap").is_file(), reason="no real-mcap test data")
 def test_simulate_refuses_to_overwrite_a_recorded_log(tmp_path):
     log = tmp_path / "field.mcap"
     shutil.copy(REAL / "talker.mcap", log)
