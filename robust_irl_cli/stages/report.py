@@ -91,6 +91,9 @@ def _results_in(f: Path) -> tuple[list[dict], str, bool]:
         return found, "not readable JSON", False
     if isinstance(obj, dict) and obj.get("kind") == RUN_KIND:
         return found, "", True
+    if not found and isinstance(obj, dict) and "theta" in obj and "kind" not in obj:
+        return found, "a result of an earlier rirl, which its cache no longer serves: " \
+            "rerun rirl learn", False
     if not found and not _is_attack(obj):
         return found, "no learn result in it", False
     return found, "", False
