@@ -91,7 +91,8 @@ def _results_in(f: Path) -> tuple[list[dict], str, bool]:
         return found, "not readable JSON", False
     if isinstance(obj, dict) and obj.get("kind") == RUN_KIND:
         return found, "", True
-    if not found and isinstance(obj, dict) and "theta" in obj and "kind" not in obj:
+    if (not found and isinstance(obj, dict) and {"method", "theta"} <= obj.keys()
+            and obj.get("kind") not in (RESULT_KIND, RUN_KIND)):
         return found, "a result of an earlier rirl, which its cache no longer serves: " \
             "rerun rirl learn", False
     if not found and not _is_attack(obj):
