@@ -44,7 +44,7 @@ from ..domains import penetration as attack
 from ..errors import UserError
 from ..settings import Config
 from ..settings.schema import to_mapping
-from .cache import Cache, stage_key
+from .cache import Cache, CacheEntry, stage_key
 from .source import code_version
 
 STAGE = "attack"
@@ -129,10 +129,12 @@ def attack_run(cfg: Config, run: int, seed: int, methods: list[str], cache: Cach
     out = {}
     for m in methods:
         key, part = keys[m]
-        record = computed.get(m)  # simulate-ingest-learn is shared by a run's methods: done once
-        entry = cache.get_or_build(STAGE, key, lambda tmp, r=record: _write(tmp, r),
-                                   version=code_version(__name__), config=part,
-                                   seed=run_seed(seed, run), inputs=[], force=force and m in todo)
+        if found[m] is not None:
+            entry = CacheEntry(found[m], True)
+        else:  # simulate-ingest-learn is shared by a run's methods: computed once above
+            entry = cache.get_or_build(STAGE, key, lambda tmp, r=computed[m]: _write(tmp, r),
+                                       version=code_version(__name__), config=part,
+                                       seed=run_seed(seed, run), inputs=[], force=force)
         out[m] = {**json.loads((entry.path / "run.json").read_text()), "cache_hit": entry.hit}
     return [out[m] for m in methods]
 
