@@ -17,6 +17,13 @@ stand-in for the sound model, which needs a log).
     python benchmarks/bench_estep.py [--states 10000] [--epochs 50] [--windows 8] [--scaling]
     python benchmarks/bench_estep.py --patrol
     python benchmarks/bench_estep.py --epochs 1250 --repeat 1 --no-gibbs   # 1e4 epochs in all
+    python benchmarks/bench_estep.py --epochs 1250 --repeat 1 --no-gibbs --summary-only
+
+Each case also times ``smooth_summary`` (the E-step a fit calls: windows in blocks, the
+posterior summed over windows) on float64 and on float32 log-emissions, with its peak
+traced memory beyond the inputs, and prints the machine's memory bandwidth (a numpy copy
+and a sum over a 1 GiB array) to put the ns per entry against. ``--summary-only`` skips
+the full ``smooth`` (its (W, L, S, A) marginals alone are 3.2 GB at 1e4 x 1e4).
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from robust_irl_cli.core.mdp import TabularMDP
 from robust_irl_cli.inference.ffbs import ffbs_feature_expectations
 from robust_irl_cli.inference.gibbs import gibbs_feature_expectations
 from robust_irl_cli.inference.smoothing import expected_feature_counts, smooth
+from robust_irl_cli.inference.summary import smooth_summary, summary_feature_counts
 
 
 def random_sparse_mdp(states: int, actions: int, successors: int, features: int, seed: int):
@@ -48,6 +56,7 @@ def random_sparse_mdp(states: int, actions: int, successors: int, features: int,
     return TabularMDP(t, phi, np.full(states, 1.0 / states))
 
 
+THREADS = 2  # smooth_summary's second timing; --threads
 CPU = {"last": np.nan}  # process CPU seconds of the best timed run (less sensitive to load)
 
 
@@ -70,11 +79,59 @@ def timed(fn, *args, repeat: int = 3, **kwargs):
     return out, best, peak
 
 
-def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=None, repeat=3):
+def bandwidth(gib: float = 1.0) -> tuple[float, float]:
+    """``(copy GB/s counting read + write, sum GB/s read)`` over a ``gib`` GiB float64 array,
+    best of 3 after a warm-up (first touches fault pages in)."""
+    a = np.ones(int(gib * 2**27))
+    b = np.empty_like(a)
+    np.copyto(b, a)
+    copy = min(_seconds(np.copyto, b, a) for _ in range(3))
+    read = min(_seconds(np.sum, a) for _ in range(3))
+    return 2 * a.nbytes / copy / 1e9, a.nbytes / read / 1e9
+
+
+def _seconds(fn, *args) -> float:
+    t0 = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0
+
+
+def summary_case(mdp, policy, le, repeat: int, full=None) -> None:
+    """Time ``smooth_summary`` on ``le`` as float64 and as float32 (peak beyond inputs)."""
+    entries = le.shape[0] * le.shape[1] * mdp.nnz
+    runs = (("float64", le, 1), ("float64", le, THREADS), ("float32", None, 1),
+            ("float32", None, THREADS))
+    emissions = None
+    for label, given, threads in runs:
+        if given is not None:
+            emissions = given
+        elif emissions.dtype != np.float32:
+            emissions = le.astype(np.float32)
+        summ, sec, peak = timed(smooth_summary, mdp, policy, emissions, repeat=repeat,
+                                threads=threads)
+        err = ""
+        if full is not None:
+            got = summary_feature_counts(mdp, summ)
+            err = f", feature error vs smooth {np.abs(got - full).max() / np.abs(full).max():.1e}"
+        print(f"    smooth_summary ({label} input, {emissions.nbytes / 2**30:.2f} GiB, "
+              f"threads={threads}): "
+              f"{sec:7.3f} s (cpu {CPU['last']:7.3f} s), peak beyond inputs "
+              f"{peak / 2**20:8.1f} MiB, {sec / entries * 1e9:5.1f} ns per (window, epoch, "
+              f"nnz){err}", flush=True)
+
+
+def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=None, repeat=3,
+         summary_only=False):
     mdp = random_sparse_mdp(states, actions, successors, 4, seed)
     rng = np.random.default_rng(seed + 1)
     policy = rng.dirichlet(np.ones(actions), size=(epochs, states))
-    le = rng.normal(scale=1.0, size=(windows, epochs, mdp.nnz))
+    le = rng.standard_normal(size=(windows, epochs, mdp.nnz))
+    print(f"S={states:>6} A={actions} nnz={mdp.nnz:>7} W={windows} L={epochs:>4}: input "
+          f"log-emissions {le.nbytes / 2**30:.2f} GiB (float64), policy "
+          f"{policy.nbytes / 2**20:.0f} MiB", flush=True)
+    if summary_only:
+        summary_case(mdp, policy, le, repeat)
+        return
     post, seconds, peak = timed(smooth, mdp, policy, le, repeat=repeat)
     exact = expected_feature_counts(mdp, post)
     line = (f"S={states:>6} A={actions} nnz={mdp.nnz:>7} W={windows} L={epochs:>4}: smooth "
@@ -82,9 +139,10 @@ def case(states, actions, successors, epochs, windows, seed=0, gibbs_threshold=N
             f"{seconds / (windows * epochs * mdp.nnz) * 1e9:5.1f} ns per (window, epoch, nnz)")
     print(line, flush=True)
     _, lean, _ = timed(smooth, mdp, policy, le, repeat=repeat, transition_counts=False)
-    print(f"    without transition counts (as EM calls it): {lean:7.3f} s (cpu "
+    print(f"    without transition counts: {lean:7.3f} s (cpu "
           f"{CPU['last']:7.3f} s), {lean / (windows * epochs * mdp.nnz) * 1e9:5.1f} ns per "
           f"(window, epoch, nnz)", flush=True)
+    summary_case(mdp, policy, le, repeat, exact)
     if gibbs_threshold is not None:
         res, gsec, gpeak = timed(gibbs_feature_expectations, mdp, policy, le, repeat=1,
                                  threshold=gibbs_threshold, seed=0)
@@ -168,15 +226,24 @@ def main() -> None:
     ap.add_argument("--patrol", action="store_true", help="exact vs Gibbs on the patrol domain")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per measurement (best kept)")
     ap.add_argument("--no-gibbs", action="store_true", help="skip the Gibbs E-step")
+    ap.add_argument("--summary-only", action="store_true",
+                    help="time smooth_summary only (not the full smooth)")
+    ap.add_argument("--threads", type=int, default=2, help="smooth_summary's threads")
     args = ap.parse_args()
+    global THREADS
+    THREADS = args.threads
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs, python {platform.python_version()}, numpy {np.__version__}, "
           f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    copy, read = bandwidth()
+    print(f"memory bandwidth: copy {copy:.1f} GB/s (read + write), sum {read:.1f} GB/s (read)",
+          flush=True)
     if args.patrol:
         patrol()
         return
     case(args.states, args.actions, args.successors, args.epochs, args.windows,
-         gibbs_threshold=None if args.no_gibbs else args.gibbs_threshold, repeat=args.repeat)
+         gibbs_threshold=None if args.no_gibbs else args.gibbs_threshold, repeat=args.repeat,
+         summary_only=args.summary_only)
     if args.scaling:
         case(args.states, args.actions, args.successors, 2 * args.epochs, args.windows,
              repeat=args.repeat)

@@ -80,14 +80,18 @@ def blocks(mdp: TabularMDP, w_count: int) -> Blocks:
 def epoch_shifts(le: np.ndarray) -> np.ndarray:
     """``m[w, i] = max_j le[w, i, j]`` (0 where an epoch is all ``-inf``):
     ``(W, L, nnz) -> (W, L)``."""
-    m = np.max(le, axis=2)
+    m = np.max(le, axis=2).astype(np.float64)  # float32 input: the shifts stay float64
     m[~np.isfinite(m)] = 0.0
     return m
 
 
 def _fill(b: Blocks, le_i: np.ndarray, shift_i: np.ndarray) -> None:
     """``b.data = T exp(le_i - shift_i)`` for ``le_i (W, nnz)``, ``shift_i (W,)``."""
-    np.subtract(le_i, shift_i[:, None], out=b.data)
+    if le_i.dtype == np.float64:
+        np.subtract(le_i, shift_i[:, None], out=b.data)
+    else:  # float32: one casting copy, then float64 arithmetic (mixed-type ufuncs buffer)
+        np.copyto(b.data, le_i)
+        np.subtract(b.data, shift_i[:, None], out=b.data)
     np.exp(b.data, out=b.data)
     np.multiply(b.data, b.t, out=b.data)
 
@@ -97,14 +101,19 @@ def _fill(b: Blocks, le_i: np.ndarray, shift_i: np.ndarray) -> None:
 STORE_BYTES = 2**29
 
 
-def factors(b: Blocks, le: np.ndarray, shift: np.ndarray) -> np.ndarray | None:
+def factors(b: Blocks, le: np.ndarray, shift: np.ndarray,
+            limit: int | None = None) -> np.ndarray | None:
     """Every epoch's ``D_i`` as ``(L, W, nnz)`` (contiguous per epoch), or None if larger
-    than ``STORE_BYTES``."""
-    if le.nbytes > STORE_BYTES:
+    than ``limit`` bytes (default ``STORE_BYTES``)."""
+    if le.size * 8 > (STORE_BYTES if limit is None else limit):  # float64 whatever le is
         return None
     out = np.empty((le.shape[1], le.shape[0], le.shape[2]))
     for i in range(le.shape[1]):  # epoch by epoch: a transposing ufunc call is ~2x slower
-        np.subtract(le[:, i], shift[:, i, None], out=out[i])
+        if le.dtype == np.float64:
+            np.subtract(le[:, i], shift[:, i, None], out=out[i])
+        else:
+            np.copyto(out[i], le[:, i])
+            out[i] -= shift[:, i, None]
     np.exp(out, out=out)
     np.multiply(out, b.t, out=out)
     return out

@@ -100,19 +100,21 @@ def prepare_emissions(mdp: TabularMDP, log_emissions: np.ndarray | Emissions) ->
     """``log_emissions`` (any form ``smooth`` takes) checked and factored once."""
     if isinstance(log_emissions, Emissions):
         return log_emissions
-    le, batched = support_log_emissions(mdp, log_emissions)
-    b, shift = kernels.blocks(mdp, le.shape[0]), kernels.epoch_shifts(le)
+    le, batched, shift = _support_form(mdp, log_emissions)
+    b = kernels.blocks(mdp, le.shape[0])
     return Emissions(le, batched, shift, kernels.factors(b, le, shift), b)
 
 
 class _Prepared(NamedTuple):
     """Checked inputs in batched support form (internal)."""
 
-    log_e: np.ndarray  # (W, L, nnz)
+    log_e: np.ndarray  # (W, L, nnz), float64 or float32
+    shift: np.ndarray  # (W, L) float64, kernels.epoch_shifts(log_e)
     pi: np.ndarray  # (L, S, A), rows summing to 1 (a broadcast view if stationary)
     p0: np.ndarray  # (S,), summing to 1
     batched: bool
     emissions: Emissions | None  # prepared factors, if the caller passed them
+    store_bytes: int | None = None  # bound on computed factors (None: kernels.STORE_BYTES)
 
 
 def _scaled_then_log(
@@ -143,7 +145,30 @@ def support_log_emissions(mdp: TabularMDP, log_emissions: np.ndarray) -> tuple[n
 
     Dense input ``(..., S, A, S)`` is read on the transition's support only.
     """
-    le = np.asarray(log_emissions, dtype=np.float64)
+    le, batched = _support_array(mdp, np.asarray(log_emissions, dtype=np.float64))
+    if not np.max(le) < np.inf:  # one pass, no temporary: max is NaN or +inf if any entry is
+        raise ValueError("log_emissions: contains NaN or +infinity")
+    return le, batched
+
+
+def _support_form(mdp: TabularMDP, log_emissions: np.ndarray) -> tuple[np.ndarray, bool,
+                                                                        np.ndarray]:
+    """``support_log_emissions`` for the E-step: float32 input is kept as it is (no float64
+    copy; the kernels compute in float64 epoch by epoch), and the check rides on the one
+    pass that finds each epoch's shift. Returns ``(le (W, L, nnz), batched, shift (W, L))``."""
+    le = np.asarray(log_emissions)
+    if le.dtype not in (np.float32, np.float64):
+        le = le.astype(np.float64)
+    le, batched = _support_array(mdp, le)
+    shift = np.max(le, axis=2).astype(np.float64)  # NaN or +inf if any entry is
+    if not np.max(shift) < np.inf:
+        raise ValueError("log_emissions: contains NaN or +infinity")
+    shift[~np.isfinite(shift)] = 0.0  # as kernels.epoch_shifts: an all -inf epoch
+    return le, batched, shift
+
+
+def _support_array(mdp: TabularMDP, le: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The shape handling of ``support_log_emissions`` (no value checks)."""
     s_count, a_count, nnz = mdp.num_states, mdp.num_actions, mdp.nnz
     if le.ndim in (4, 5) and le.shape[-3:] == (s_count, a_count, s_count):
         s, a, s_next = mdp.support()
@@ -158,8 +183,6 @@ def support_log_emissions(mdp: TabularMDP, log_emissions: np.ndarray) -> tuple[n
         le = le[None]
     if le.shape[1] < 1 or le.shape[0] < 1:
         raise ValueError(f"log_emissions: need at least one window and one epoch, got {le.shape}")
-    if not np.max(le) < np.inf:  # one pass, no temporary: max is NaN or +inf if any entry is
-        raise ValueError("log_emissions: contains NaN or +infinity")
     return le, batched
 
 
@@ -188,17 +211,17 @@ def policy_per_epoch(mdp: TabularMDP, policy: np.ndarray, length: int) -> np.nda
 def _prepare(mdp, policy, log_emissions, initial) -> _Prepared:
     prepared = log_emissions if isinstance(log_emissions, Emissions) else None
     if prepared is not None:
-        le, batched = prepared.log_e, prepared.batched
+        le, batched, shift = prepared.log_e, prepared.batched, prepared.shift
     else:
-        le, batched = support_log_emissions(mdp, log_emissions)
+        le, batched, shift = _support_form(mdp, log_emissions)
     pi = policy_per_epoch(mdp, policy, le.shape[1])
     p0 = check_initial(mdp, initial)
     # exact distributions (inputs are checked to 1e-8), so forward normalisers are plain sums
     if pi.strides[0] == 0:  # stationary: normalise once, keep the view
         pi = np.broadcast_to(pi[0] / pi[0].sum(axis=-1, keepdims=True), pi.shape)
-    else:
+    elif np.max(np.abs(pi.sum(axis=-1) - 1.0)) > 1e-13:  # a soft backup's are exact: no copy
         pi = pi / pi.sum(axis=-1, keepdims=True)
-    return _Prepared(le, pi, p0 / p0.sum(), batched, prepared)
+    return _Prepared(le, shift, pi, p0 / p0.sum(), batched, prepared)
 
 
 def _scaled_inputs(mdp: TabularMDP, prep: _Prepared) -> tuple:
@@ -207,8 +230,8 @@ def _scaled_inputs(mdp: TabularMDP, prep: _Prepared) -> tuple:
     if prep.emissions is not None:
         e = prep.emissions
         return e.blocks, e.shift, e.factors
-    b, shift = kernels.blocks(mdp, prep.log_e.shape[0]), kernels.epoch_shifts(prep.log_e)
-    return b, shift, kernels.factors(b, prep.log_e, shift)
+    b = kernels.blocks(mdp, prep.log_e.shape[0])
+    return b, prep.shift, kernels.factors(b, prep.log_e, prep.shift, prep.store_bytes)
 
 
 def _log_inputs(prep: _Prepared) -> tuple[np.ndarray, np.ndarray]:
@@ -258,11 +281,23 @@ def smooth(
     that cannot vouch for the result, again in log space (``estep_kernels``).
     """
     prep = _prepare(mdp, policy, log_emissions, initial)
-    le = prep.log_e
-    w_count, length, nnz = le.shape
+    w_count, length, nnz = prep.log_e.shape
     s_count, a_count = mdp.num_states, mdp.num_actions
     marg = np.empty((w_count, length, s_count * a_count))
     counts = np.zeros((w_count, nnz)) if transition_counts else None
+    loglik = _smooth_prepared(mdp, prep, marg, counts, implementation)
+    marg = marg.reshape(w_count, length, s_count, a_count)
+    if not prep.batched:
+        return Posterior(marg[0], float(loglik[0]), None if counts is None else counts[0])
+    return Posterior(marg, loglik, counts)
+
+
+def _smooth_prepared(mdp: TabularMDP, prep: _Prepared, marg: np.ndarray,
+                     counts: np.ndarray | None, implementation: Implementation) -> np.ndarray:
+    """``smooth``'s passes on checked inputs: writes ``gamma`` into ``marg (W, L, S*A)`` and
+    adds the transition counts to ``counts (W, nnz)`` (zeros, or None for none); returns
+    ``log P(o^w) (W,)``."""
+    le = prep.log_e
 
     def scaled():
         b, shift, stored = _scaled_inputs(mdp, prep)
@@ -273,17 +308,13 @@ def smooth(
     def in_log_space(redo):
         log_pi, log_p0 = _log_inputs(prep)
         m, ll, c = kernels.log_smooth(kernels.support(mdp), le[redo], log_pi, log_p0, redo,
-                                      transition_counts)
+                                      counts is not None)
         marg[redo] = m
         if counts is not None:
             counts[redo] = c
         return ll
 
-    loglik = _scaled_then_log(w_count, implementation, scaled, in_log_space)
-    marg = marg.reshape(w_count, length, s_count, a_count)
-    if not prep.batched:
-        return Posterior(marg[0], float(loglik[0]), None if counts is None else counts[0])
-    return Posterior(marg, loglik, counts)
+    return _scaled_then_log(le.shape[0], implementation, scaled, in_log_space)
 
 
 def log_likelihood(
@@ -301,8 +332,8 @@ def log_likelihood(
 
     def scaled():
         if prep.emissions is None:  # one pass: factors computed as it goes
-            return kernels.prob_forward(kernels.blocks(mdp, le.shape[0]), le,
-                                        kernels.epoch_shifts(le), prep.pi, prep.p0)
+            return kernels.prob_forward(kernels.blocks(mdp, le.shape[0]), le, prep.shift,
+                                        prep.pi, prep.p0)
         b, shift, stored = _scaled_inputs(mdp, prep)
         return kernels.prob_forward(b, le, shift, prep.pi, prep.p0, stored=stored)
 
@@ -336,8 +367,8 @@ def forward_messages(
 
     def scaled():
         if prep.emissions is None:
-            return kernels.prob_forward(kernels.blocks(mdp, w_count), le,
-                                        kernels.epoch_shifts(le), prep.pi, prep.p0, alpha)
+            return kernels.prob_forward(kernels.blocks(mdp, w_count), le, prep.shift, prep.pi,
+                                        prep.p0, alpha)
         b, shift, stored = _scaled_inputs(mdp, prep)
         return kernels.prob_forward(b, le, shift, prep.pi, prep.p0, alpha, stored)
 

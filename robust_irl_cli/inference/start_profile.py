@@ -26,6 +26,14 @@ import numpy as np
 from ..core.mdp import TabularMDP
 from . import kernels
 from .smoothing import Emissions, Posterior, _log_inputs, _prepare, _scaled_inputs
+from .summary import (
+    BLOCK_BYTES,
+    PosteriorSummary,
+    _block,
+    summarise,
+    summary_prepared,
+    window_blocks,
+)
 
 
 class StartProfile(NamedTuple):
@@ -112,10 +120,11 @@ def _squarem(b: np.ndarray, p: np.ndarray, tol: float, max_iter: int) -> np.ndar
     return p
 
 
-def _scaled_backward(b, le, shift, pi, beta, stored, ok) -> np.ndarray:
-    """Backward messages scaled by their maximum into ``beta (W, L, S*A)``; returns the log
-    scales ``(W, L)`` (shift plus log maximum per epoch). ``b_w(s) = exp(sum_i scale_wi)
-    u_0^w(s)`` with ``u_0 = sum_a pi_0 beta_0``. Clears ``ok`` where the messages vanish."""
+def _scaled_backward(b, le, shift, pi, beta, stored, ok) -> tuple[np.ndarray, np.ndarray]:
+    """Backward messages scaled by their maximum into ``beta (W, L, S*A)`` (or None: not
+    kept); returns the log scales ``(W, L)`` (shift plus log maximum per epoch) and
+    ``beta_0 (W, S*A)``. ``b_w(s) = exp(sum_i scale_wi) u_0^w(s)`` with
+    ``u_0 = sum_a pi_0 beta_0``. Clears ``ok`` where the messages vanish."""
     w_count, length, _ = le.shape
     s_count, a_count = pi.shape[1:]
     u = np.ones((w_count, s_count))
@@ -126,9 +135,10 @@ def _scaled_backward(b, le, shift, pi, beta, stored, ok) -> np.ndarray:
         c = kernels._guard(v.max(axis=1), ok)
         v /= c[:, None]
         log_scale[:, i] += np.log(c)
-        beta[:, i] = v
+        if beta is not None:
+            beta[:, i] = v
         u = np.einsum("wsa,sa->ws", v.reshape(w_count, s_count, a_count), pi[i])
-    return log_scale
+    return log_scale, v
 
 
 def _start_likelihood(beta0: np.ndarray, pi0: np.ndarray, log_scale: np.ndarray) -> np.ndarray:
@@ -228,8 +238,8 @@ def _scaled_passes(mdp, prep, allowed, guess, in_log_space, log_b_log):
     b, shift, stored = _scaled_inputs(mdp, prep)
     marg = np.empty((w_count, length, mdp.num_states * mdp.num_actions))
     ok = np.ones(w_count, dtype=bool)
-    log_scale = _scaled_backward(b, prep.log_e, shift, prep.pi, marg, stored, ok)
-    log_b = _start_likelihood(marg[:, 0], prep.pi[0], log_scale)
+    log_scale, beta0 = _scaled_backward(b, prep.log_e, shift, prep.pi, marg, stored, ok)
+    log_b = _start_likelihood(beta0, prep.pi[0], log_scale)
     if (~ok & ~in_log_space).any():  # their log b first: p0 depends on every window's
         return marg, log_b, None, ok
     log_b[in_log_space] = log_b_log[in_log_space]
@@ -244,3 +254,67 @@ def _scaled_passes(mdp, prep, allowed, guess, in_log_space, log_b_log):
 def _logsumexp_rows(x: np.ndarray) -> np.ndarray:
     m = np.max(x, axis=1)
     return m + np.log(np.exp(x - m[:, None]).sum(axis=1))
+
+
+class StartSummary(NamedTuple):
+    """``StartProfile`` with the posterior reduced to a ``summary.PosteriorSummary``."""
+
+    summary: PosteriorSummary
+    initial: np.ndarray
+    log_start_likelihood: np.ndarray
+
+
+def best_start_summary(
+    mdp: TabularMDP,
+    policy: np.ndarray,
+    log_emissions: np.ndarray | Emissions,
+    allowed: np.ndarray | None = None,
+    guess: np.ndarray | None = None,
+    block_bytes: int = BLOCK_BYTES,
+) -> StartSummary:
+    """``smooth_best_start`` reduced to what a fit uses, in bounded memory (``summary``).
+
+    When all windows' marginals fit ``block_bytes`` this is ``smooth_best_start``
+    summarised. Otherwise two sweeps over blocks of windows: backward passes that keep
+    only ``log b_w``, then, under the best ``p0``, ``smooth_summary``'s passes; a window
+    whose forward ``log P(o^w)`` disagrees with ``log sum_s p0(s) b_w(s)`` (to 1e-9
+    relative) gets its ``log b_w`` again in log space, and ``p0`` is solved again.
+    """
+    allowed = mdp.initial > 0 if allowed is None else np.asarray(allowed, dtype=bool)
+    prep = _prepare(mdp, policy, log_emissions, None)
+    w_count, length, _ = prep.log_e.shape
+    window_bytes = length * mdp.num_states * mdp.num_actions * 8
+    if w_count * window_bytes <= block_bytes:
+        profile = smooth_best_start(mdp, policy, log_emissions, allowed, guess)
+        return StartSummary(summarise(profile.posterior), profile.initial,
+                            np.atleast_2d(profile.log_start_likelihood))
+    log_b, in_log_space = _blocked_start_likelihood(mdp, prep, window_bytes, block_bytes)
+    while True:
+        p0 = best_start(log_b, allowed, guess)
+        summary = summary_prepared(mdp, prep._replace(p0=p0), block_bytes=block_bytes)
+        with np.errstate(divide="ignore"):
+            mixture = _logsumexp_rows(log_b + np.log(p0))
+        bad = (np.abs(summary.log_likelihood - mixture)
+               > 1e-9 * np.maximum(1.0, np.abs(mixture))) & ~in_log_space
+        if not bad.any():
+            return StartSummary(summary._replace(log_likelihood=mixture), p0, log_b)
+        log_b[bad] = _log_space_start_likelihood(mdp, prep, np.flatnonzero(bad))
+        in_log_space |= bad
+
+
+def _blocked_start_likelihood(mdp, prep, window_bytes: int, block_bytes: int):
+    """``(log b_w (W, S), in_log_space (W,) bool)`` by scaled backward passes over blocks
+    of windows (``beta_0`` kept, no messages stored), log space where those fail."""
+    w_count = prep.log_e.shape[0]
+    log_b = np.empty((w_count, mdp.num_states))
+    ok = np.ones(w_count, dtype=bool)
+    for block in window_blocks(w_count, window_bytes, block_bytes):
+        sub = _block(mdp, prep, block)
+        b, shift, stored = _scaled_inputs(mdp, sub)
+        log_scale, beta0 = _scaled_backward(b, sub.log_e, shift, sub.pi, None, stored,
+                                            ok[block])
+        log_b[block] = _start_likelihood(beta0, sub.pi[0], log_scale)
+    redo = ~ok
+    if redo.any():
+        log_b[redo] = _log_space_start_likelihood(mdp, prep, np.flatnonzero(redo))
+    return log_b, redo

@@ -50,13 +50,11 @@ from ..core.mdp import TabularMDP
 from ..core.planning import soft_backup
 from ..inference.ffbs import ffbs_feature_expectations
 from ..inference.gibbs import gibbs_feature_expectations
-from ..inference.smoothing import (
-    Emissions,
-    Posterior,
-    expected_feature_counts,
-    log_likelihood,
-    smooth,
-    start_marginal,
+from ..inference.smoothing import Emissions, log_likelihood
+from ..inference.summary import (
+    smooth_summary,
+    summary_feature_counts,
+    summary_start_marginal,
 )
 from .maxent import maxent_irl
 from .options import FitOptions
@@ -190,9 +188,10 @@ def _estep(mdp, policy, emissions: Emissions, p0, options: FitOptions, seed: int
     """One E-step; the Gibbs chain starts from the previous iteration's last sample
     (``chain``), or from the Viterbi chain on the first iteration."""
     if options.estep == "exact":
-        post: Posterior = smooth(mdp, policy, emissions, p0, transition_counts=False)
-        return _EStepOut(float(np.sum(post.log_likelihood)), expected_feature_counts(mdp, post),
-                         start_marginal(post), post.marginals.mean(axis=0), None)
+        post = smooth_summary(mdp, policy, emissions, p0)
+        w_count = post.start_marginals.shape[0]
+        return _EStepOut(float(np.sum(post.log_likelihood)), summary_feature_counts(mdp, post),
+                         summary_start_marginal(post), post.epoch_marginals / w_count, None)
     le = emissions.log_e
     if options.estep == "ffbs":  # independent draws: no chain to continue, no burn-in
         res = ffbs_feature_expectations(mdp, policy, le, p0, threshold=options.gibbs_threshold,

@@ -36,8 +36,9 @@ import scipy.optimize as opt
 
 from ..core.mdp import TabularMDP
 from ..core.planning import soft_backup
-from ..inference.smoothing import Emissions, Posterior, expected_feature_counts, smooth
-from ..inference.start_profile import smooth_best_start
+from ..inference.smoothing import Emissions
+from ..inference.start_profile import best_start_summary
+from ..inference.summary import PosteriorSummary, smooth_summary, summary_feature_counts
 from .em import log_policy_gradient
 from .options import FitOptions
 from .records import FitProgress, FitRun
@@ -72,17 +73,17 @@ def marginal_objective(mdp: TabularMDP, emissions: Emissions, theta: np.ndarray,
     w_count, length, _ = emissions.log_e.shape
     policy = soft_backup(mdp, theta, length).policy
     if allowed is not None:
-        profiled = smooth_best_start(mdp, policy, emissions, allowed, p0)
-        post: Posterior = profiled.posterior
+        profiled = best_start_summary(mdp, policy, emissions, allowed, p0)
+        post: PosteriorSummary = profiled.summary
         p0 = profiled.initial
     else:
-        post = smooth(mdp, policy, emissions, p0, transition_counts=False)
-    gamma = post.marginals.sum(axis=0)  # (L, S, A), summed over windows
+        post = smooth_summary(mdp, policy, emissions, p0)
+    gamma = post.epoch_marginals  # (L, S, A), summed over windows
     ll = float(np.sum(post.log_likelihood))
     grad_theta = log_policy_gradient(mdp, policy, gamma) - w_count * l2 * theta
     objective = ll - w_count * 0.5 * l2 * float(theta @ theta)
     return MarginalValue(objective, ll, grad_theta, p0, policy,
-                         expected_feature_counts(mdp, post))
+                         summary_feature_counts(mdp, post))
 
 
 def lbfgs_fit(mdp: TabularMDP, emissions: Emissions, theta: np.ndarray, p0: np.ndarray,
