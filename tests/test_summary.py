@@ -166,3 +166,52 @@ def test_best_start_summary_redoes_a_failed_window_in_log_space():
     got = best_start_summary(mdp, policy, huge, block_bytes=1)
     np.testing.assert_allclose(got.initial, want.initial, atol=1e-8)
     _assert_same(got.summary, summarise(want.posterior), exact=False)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("counts", [False, True])
+def test_checkpointed_windows_give_the_full_smooth_to_the_last_bit(threads, counts):
+    """Windows longer than the budget: checkpoints every k epochs (k = 4 here, with a short
+    last segment), each segment's messages recomputed for the backward pass."""
+    from robust_irl_cli.inference.checkpoint import segment_length
+
+    mdp, policy, le = _case(30, w=5, s=3, a=2, length=50)
+    k = segment_length(50, 6, mdp.nnz)
+    assert 1 < k < 50 and 50 % k
+    want = summarise(smooth(mdp, policy, le, transition_counts=counts))
+    for emissions in (le, prepare_emissions(mdp, le), le.astype(np.float32)):
+        got = smooth_summary(mdp, policy, emissions, transition_counts=counts, block_bytes=1,
+                             threads=threads)
+        if isinstance(emissions, np.ndarray) and emissions.dtype == np.float32:
+            _assert_same(got, summarise(smooth(mdp, policy, emissions.astype(np.float64),
+                                               transition_counts=counts)))
+        else:
+            _assert_same(got, want)
+
+
+def test_a_backward_failure_in_a_checkpointed_block_starts_again_in_log_space(monkeypatch):
+    """A window whose backward pass fails after part of its marginals were summed is redone
+    from the start in log space (simulated here: window 2's backward is told it failed)."""
+    import robust_irl_cli.inference.checkpoint as checkpoint
+    import robust_irl_cli.inference.kernels as kernels
+
+    mdp, policy, le = _case(31, w=4, s=3, a=2, length=20)
+    real = kernels.backward_steps
+    calls = []
+
+    def failing(b, le_, shift, pi, marg, ok, *args, **kwargs):
+        out = real(b, le_, shift, pi, marg, ok, *args, **kwargs)
+        if le_.shape[0] == 1 and np.array_equal(le_[0], le[2]):  # window 2's block
+            calls.append(1)
+            if len(calls) == 2:  # its second segment, on the first pass only
+                ok[0] = False
+        return out
+
+    monkeypatch.setattr(checkpoint.kernels, "backward_steps", failing)
+    got = smooth_summary(mdp, policy, le, transition_counts=True, block_bytes=1)
+    want = summarise(smooth(mdp, policy, le, transition_counts=True))
+    _assert_same(got, want, exact=False)
+    alone = smooth(mdp, policy, le[2:3], transition_counts=True, implementation="log")
+    np.testing.assert_array_equal(got.transition_counts[2], alone.transition_counts[0])
+    np.testing.assert_array_equal(got.log_likelihood[2], alone.log_likelihood[0])
+    assert len(calls) > 2  # it started again

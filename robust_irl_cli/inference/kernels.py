@@ -120,13 +120,16 @@ def factors(b: Blocks, le: np.ndarray, shift: np.ndarray,
 
 
 def _load(b: Blocks, le: np.ndarray, shift: np.ndarray, stored: np.ndarray | None,
-          i: int) -> np.ndarray:
-    """Make epoch i's ``D_i`` the block matrices' data; returns it ``(W, nnz)``."""
+          i: int, offset: int = 0) -> np.ndarray:
+    """Make epoch i's ``D_i`` the block matrices' data (from ``stored[i - offset]`` if
+    given, else computed); returns it ``(W, nnz)``."""
     if stored is None:
+        if not np.may_share_memory(b.by_row.data, b.data):  # a pass before read ``stored``
+            b.by_row.data = b.by_next.data = b.data.reshape(-1)
         _fill(b, le[:, i], shift[:, i])
         return b.data
-    b.by_row.data = b.by_next.data = stored[i].reshape(-1)
-    return stored[i]
+    b.by_row.data = b.by_next.data = stored[i - offset].reshape(-1)
+    return stored[i - offset]
 
 
 def _guard(norm: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -137,6 +140,11 @@ def _guard(norm: np.ndarray, ok: np.ndarray) -> np.ndarray:
         ok &= good
         norm[~good] = 1.0
     return norm
+
+
+def initial_message(p0: np.ndarray, pi0: np.ndarray, w_count: int) -> np.ndarray:
+    """``alpha_0(s, a) = p0(s) pi_0(a|s)`` for each window: ``(W, S*A)``."""
+    return np.repeat((p0[:, None] * pi0).reshape(1, -1), w_count, axis=0)
 
 
 def prob_forward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray, p0: np.ndarray,
@@ -153,25 +161,42 @@ def prob_forward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray, p
         redone in log space).
     """
     w_count, length, _ = le.shape
+    loglik, ok = shift.sum(axis=1), np.ones(w_count, dtype=bool)
+    forward_steps(b, le, shift, pi, initial_message(p0, pi[0], w_count), range(length),
+                  loglik, ok, store, stored)
+    return loglik, ok
+
+
+def forward_steps(b: Blocks, le, shift, pi, alpha: np.ndarray, epochs: range,
+                  loglik: np.ndarray | None, ok: np.ndarray, store: np.ndarray | None = None,
+                  stored: np.ndarray | None = None, keep: np.ndarray | None = None,
+                  ) -> np.ndarray | None:
+    """``prob_forward``'s recursion over the consecutive ``epochs`` from ``alpha`` =
+    ``alpha_{epochs.start} (W, S*A)``: ``store[:, i - epochs.start] = alpha_i``, a copy of
+    ``D_i`` into ``keep[i - epochs.start]`` (``(len(epochs), W, nnz)``) if given, the log
+    normalisers added to ``loglik (W,)`` (None: not summed). Returns ``alpha_{epochs.stop}``,
+    or None after the last epoch (whose normaliser ``alpha_{L-1} . f_{L-1}`` it adds)."""
+    w_count, length, _ = le.shape
     s_count = pi.shape[1]
-    alpha = np.repeat((p0[:, None] * pi[0]).reshape(1, -1), w_count, axis=0)
-    loglik = shift.sum(axis=1)
-    ok = np.ones(w_count, dtype=bool)
-    for i in range(length - 1):
+    for i in epochs:
         if store is not None:
-            store[:, i] = alpha
-        _load(b, le, shift, stored, i)
+            store[:, i - epochs.start] = alpha
+        data = _load(b, le, shift, stored, i)
+        if keep is not None:
+            keep[i - epochs.start] = data
+        if i == length - 1:  # f_{L-1} exp(-m_{L-1}): the last epoch sums s_L out
+            f = (b.by_row @ np.ones(w_count * s_count)).reshape(w_count, -1)
+            c = _guard(np.einsum("wz,wz->w", alpha, f), ok)
+            if loglik is not None:
+                loglik += np.log(c)
+            return None
         pred = (b.by_next @ alpha.ravel()).reshape(w_count, s_count)
         c = _guard(pred.sum(axis=1), ok)
-        loglik += np.log(c)
+        if loglik is not None:
+            loglik += np.log(c)
         pred /= c[:, None]
         alpha = (pred[:, :, None] * pi[i + 1]).reshape(w_count, -1)
-    if store is not None:
-        store[:, -1] = alpha
-    _load(b, le, shift, stored, length - 1)
-    f = (b.by_row @ np.ones(w_count * s_count)).reshape(w_count, -1)  # f_{L-1} exp(-m_{L-1})
-    loglik += np.log(_guard(np.einsum("wz,wz->w", alpha, f), ok))
-    return loglik, ok
+    return alpha
 
 
 def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
@@ -187,12 +212,23 @@ def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
     ``beta_i = v_i / d_i`` (capped at ``CAP``), ``gamma_i = alpha_i beta_i``.
     """
     w_count, length, _ = le.shape
+    backward_steps(b, le, shift, pi, marg, ok, np.ones((w_count, pi.shape[1])),
+                   range(length), counts, stored)
+
+
+def backward_steps(b: Blocks, le, shift, pi, marg: np.ndarray, ok: np.ndarray, u: np.ndarray,
+                   epochs: range, counts: np.ndarray | None = None,
+                   stored: np.ndarray | None = None, offset: int = 0) -> np.ndarray:
+    """``prob_backward``'s recursion over the consecutive ``epochs``, last first, from
+    ``u = u_{epochs.stop} (W, S)``; ``marg[:, i - epochs.start]`` holds ``alpha_i`` and
+    receives ``gamma_i``; ``D_i`` from ``stored[i - offset]`` if given. Returns
+    ``u_{epochs.start}`` (unused when the range starts at 0)."""
+    w_count = le.shape[0]
     s_count, a_count = pi.shape[1:]
-    u = np.ones((w_count, s_count))
-    for i in range(length - 1, -1, -1):
-        data = _load(b, le, shift, stored, i)
+    for i in reversed(epochs):
+        data = _load(b, le, shift, stored, i, offset)
         v = (b.by_row @ u.ravel()).reshape(w_count, -1)  # <= max u <= CAP
-        alpha = marg[:, i]  # a view: overwritten with gamma_i below
+        alpha = marg[:, i - epochs.start]  # a view: overwritten with gamma_i below
         r = 1.0 / _guard(np.einsum("wz,wz->w", alpha, v), ok)
         if counts is not None:  # each alpha r D u <= gamma_i(z) <= 1: no overflow
             xi = np.repeat(alpha * r[:, None], b.row_len, axis=1)
@@ -212,6 +248,7 @@ def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
             if big.size:
                 beta[big] = capped
             u = np.einsum("wsa,sa->ws", beta.reshape(w_count, s_count, a_count), pi[i])
+    return u
 
 
 def _cap(alpha: np.ndarray, beta: np.ndarray, ok: np.ndarray, windows: np.ndarray) -> np.ndarray:

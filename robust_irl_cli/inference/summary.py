@@ -24,6 +24,7 @@ import numpy as np
 
 from ..core.mdp import TabularMDP
 from . import kernels
+from .checkpoint import CheckpointRedo, checkpointed_block, window_cost
 from .smoothing import (
     Emissions,
     Implementation,
@@ -120,30 +121,51 @@ def summary_prepared(mdp: TabularMDP, prep: _Prepared, transition_counts: bool =
     """``smooth_summary`` on inputs already checked by ``smoothing._prepare``."""
     if int(threads) < 1:
         raise ValueError(f"threads: expected at least 1, got {threads}")
+    threads = int(threads)
+    log_windows = np.zeros(prep.log_e.shape[0], dtype=bool)
+    pool = ThreadPoolExecutor(threads) if threads > 1 and prep.log_e.shape[0] > 1 else None
+    try:
+        while True:
+            try:
+                return _summary_pass(mdp, prep, transition_counts, implementation,
+                                     block_bytes, threads, pool, log_windows)
+            except CheckpointRedo as redo:  # windows in log space from the start, then
+                log_windows[redo.windows] = True
+    finally:
+        if pool is not None:
+            pool.shutdown()
+
+
+def _summary_pass(mdp, prep, transition_counts, implementation, block_bytes, threads, pool,
+                  log_windows) -> PosteriorSummary:
+    """One pass of ``summary_prepared`` over blocks of windows: whole windows where
+    ``threads`` of them fit ``block_bytes``, else checkpointed (``checkpoint``)."""
     w_count, length, nnz = prep.log_e.shape
     sa = mdp.num_states * mdp.num_actions
     total = np.zeros((length, sa))
     start = np.empty((w_count, mdp.num_states))
     loglik = np.empty(w_count)
     counts = np.zeros((w_count, nnz)) if transition_counts else None
+    checkpointed = implementation == "scaled" and threads * length * sa * 8 > block_bytes
+    window_bytes = window_cost(length, sa, nnz) if checkpointed else length * sa * 8
     work = None
-    window_bytes = length * sa * 8
-    pool = ThreadPoolExecutor(int(threads)) if threads > 1 and w_count > 1 else None
-    try:
-        for block in window_blocks(w_count, window_bytes, max(block_bytes,
-                                                              threads * window_bytes)):
-            n = block.stop - block.start
-            if work is None or work.shape[0] != n:
-                work = np.empty((n, length, sa))  # reused: no page faults after the first
-            loglik[block] = _smooth_block(mdp, _block(mdp, prep, block), work,
-                                          None if counts is None else counts[block],
-                                          implementation, pool, int(threads))
-            for m in work:  # window order, whatever the blocks and threads
-                total += m
-            start[block] = work[:, 0].reshape(n, mdp.num_states, -1).sum(axis=-1)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    for block in window_blocks(w_count, window_bytes, max(block_bytes, threads * window_bytes)):
+        n, sub = block.stop - block.start, _block(mdp, prep, block)
+        block_counts = None if counts is None else counts[block]
+        if checkpointed:
+            try:
+                loglik[block] = checkpointed_block(mdp, sub, total, start[block], block_counts,
+                                                   pool, threads, log_windows[block])
+            except CheckpointRedo as redo:
+                raise CheckpointRedo(redo.windows + block.start) from None
+            continue
+        if work is None or work.shape[0] != n:
+            work = np.empty((n, length, sa))  # reused: no page faults after the first
+        loglik[block] = _smooth_block(mdp, sub, work, block_counts, implementation, pool,
+                                      threads)
+        for m in work:  # window order, whatever the blocks and threads
+            total += m
+        start[block] = work[:, 0].reshape(n, mdp.num_states, -1).sum(axis=-1)
     return PosteriorSummary(total.reshape(length, mdp.num_states, mdp.num_actions), start,
                             loglik, counts)
 
