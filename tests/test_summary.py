@@ -215,3 +215,26 @@ def test_a_backward_failure_in_a_checkpointed_block_starts_again_in_log_space(mo
     np.testing.assert_array_equal(got.transition_counts[2], alone.transition_counts[0])
     np.testing.assert_array_equal(got.log_likelihood[2], alone.log_likelihood[0])
     assert len(calls) > 2  # it started again
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_threads_do_not_change_the_profiled_start_or_the_fit(threads):
+    """smooth_best_start, best_start_summary and a whole L-BFGS fit give the same bits
+    with the E-step's windows split among threads."""
+    from robust_irl_cli.irl.fit import robust_irl
+    from robust_irl_cli.irl.options import FitOptions
+
+    mdp, policy, le = _case(40, w=7)
+    one = smooth_best_start(mdp, policy, le)
+    many = smooth_best_start(mdp, policy, le, threads=threads)
+    np.testing.assert_array_equal(many.posterior.marginals, one.posterior.marginals)
+    np.testing.assert_array_equal(many.initial, one.initial)
+    for emissions in (le, prepare_emissions(mdp, le)):
+        got = best_start_summary(mdp, policy, emissions, threads=threads)
+        _assert_same(got.summary, summarise(one.posterior))
+    fits = [robust_irl(mdp, le, FitOptions(threads=t, max_iter=30)) for t in (1, threads)]
+    np.testing.assert_array_equal(fits[1].theta, fits[0].theta)
+    np.testing.assert_array_equal(fits[1].objective, fits[0].objective)
+    em = [robust_irl(mdp, le, FitOptions(optimizer="em", threads=t, max_iter=10))
+          for t in (1, threads)]
+    np.testing.assert_array_equal(em[1].theta, em[0].theta)

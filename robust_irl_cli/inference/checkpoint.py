@@ -99,7 +99,7 @@ def checkpointed_block(mdp: TabularMDP, sub: _Prepared, total: np.ndarray, start
         slice(i, min(i + -(-n // threads), n)) for i in range(0, n, -(-n // threads))]
     parts = [_Part(mdp, _sub(mdp, sub, p), checkpoints[:, p], seg_alpha[p], keep[:, p],
                    None if counts is None else counts[p]) for p in split]
-    _run(pool, [(part.forward, segments) for part in parts])
+    run_calls(pool, [(part.forward, segments) for part in parts])
     loglik = np.concatenate([part.loglik for part in parts])
     ok = np.concatenate([part.ok for part in parts])
     in_log = log_windows | ~ok
@@ -107,7 +107,7 @@ def checkpointed_block(mdp: TabularMDP, sub: _Prepared, total: np.ndarray, start
                                               counts is not None)
     loglik[in_log] = log_ll
     for j, seg in reversed(list(enumerate(segments))):
-        _run(pool, [(part.backward, j, seg) for part in parts])
+        run_calls(pool, [(part.backward, j, seg) for part in parts])
         failed = ~np.concatenate([part.ok for part in parts]) & ~in_log
         if failed.any():
             raise CheckpointRedo(np.flatnonzero(failed))
@@ -148,7 +148,7 @@ def _sub(mdp, prep: _Prepared, part: slice) -> _Prepared:
     return prep._replace(log_e=prep.log_e[part], shift=prep.shift[part], emissions=None)
 
 
-def _run(pool, calls) -> None:
+def run_calls(pool, calls) -> None:
     """Each ``(fn, *args)`` in ``calls``, in the pool's threads if any; re-raises."""
     if pool is None or len(calls) == 1:
         for fn, *args in calls:

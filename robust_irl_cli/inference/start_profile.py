@@ -19,12 +19,15 @@ result (a normaliser below ``kernels.TINY``) is redone in log space.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from typing import NamedTuple
 
 import numpy as np
 
 from ..core.mdp import TabularMDP
 from . import kernels
+from .checkpoint import run_calls
 from .smoothing import Emissions, Posterior, _log_inputs, _prepare, _scaled_inputs
 from .summary import (
     BLOCK_BYTES,
@@ -191,6 +194,7 @@ def smooth_best_start(
     log_emissions: np.ndarray | Emissions,
     allowed: np.ndarray | None = None,
     guess: np.ndarray | None = None,
+    threads: int = 1,
 ) -> StartProfile:
     """Posterior marginals under the start distribution that maximises the likelihood.
 
@@ -199,6 +203,8 @@ def smooth_best_start(
         allowed: ``(S,)`` bool, the states ``p0`` may give mass to (default: those of
             ``mdp.initial``).
         guess: a start for ``best_start``'s fixed point (e.g. the last fit step's p0).
+        threads: the windows split among this many threads for both passes (the same
+            result to the last bit for any number).
 
     A window is trusted to the scaled passes when neither loses its normaliser and the
     forward pass's ``log P(o^w)`` agrees with ``log sum_s p0(s) b_w(s)`` from the backward
@@ -210,14 +216,15 @@ def smooth_best_start(
     w_count, length, _ = prep.log_e.shape
     in_log_space = np.zeros(w_count, dtype=bool)
     log_b_log = np.zeros((w_count, mdp.num_states))  # rows of windows in log space
-    while True:
-        marg, log_b, p0, ok = _scaled_passes(mdp, prep, allowed, guess, in_log_space,
-                                             log_b_log)
-        newly = ~ok & ~in_log_space
-        if not newly.any():
-            break
-        log_b_log[newly] = _log_space_start_likelihood(mdp, prep, np.flatnonzero(newly))
-        in_log_space |= newly
+    with ThreadPoolExecutor(threads) if threads > 1 and w_count > 1 else nullcontext() as pool:
+        while True:
+            marg, log_b, p0, ok = _scaled_passes(mdp, prep, allowed, guess, in_log_space,
+                                                 log_b_log, pool, threads)
+            newly = ~ok & ~in_log_space
+            if not newly.any():
+                break
+            log_b_log[newly] = _log_space_start_likelihood(mdp, prep, np.flatnonzero(newly))
+            in_log_space |= newly
     if in_log_space.any():
         redo = np.flatnonzero(in_log_space)
         log_pi, log_p0 = _log_inputs(prep._replace(p0=p0))
@@ -231,20 +238,42 @@ def smooth_best_start(
     return StartProfile(Posterior(marg, loglik, None), p0, log_b)
 
 
-def _scaled_passes(mdp, prep, allowed, guess, in_log_space, log_b_log):
+def _scaled_passes(mdp, prep, allowed, guess, in_log_space, log_b_log, pool=None, threads=1):
     """Backward, best start, forward in probability space; windows ``in_log_space`` take
-    their ``log b`` from ``log_b_log``. Returns ``(marg, log_b, p0, ok)``."""
+    their ``log b`` from ``log_b_log``; the windows split among the ``pool``'s threads.
+    Returns ``(marg, log_b, p0, ok)``."""
     w_count, length, _ = prep.log_e.shape
-    b, shift, stored = _scaled_inputs(mdp, prep)
     marg = np.empty((w_count, length, mdp.num_states * mdp.num_actions))
     ok = np.ones(w_count, dtype=bool)
-    log_scale, beta0 = _scaled_backward(b, prep.log_e, shift, prep.pi, marg, stored, ok)
+    parts = [slice(0, w_count)] if pool is None else window_blocks(w_count, 1,
+                                                                   -(-w_count // threads))
+    limit = None if pool is None else kernels.STORE_BYTES // threads
+    subs = [_block(mdp, prep, part)._replace(store_bytes=limit) for part in parts]
+    inputs: list = [None] * len(parts)
+    log_scale = np.empty((w_count, length))
+    beta0 = np.empty((w_count, marg.shape[2]))
+
+    def backward(k: int) -> None:
+        inputs[k] = b, shift, stored = _scaled_inputs(mdp, subs[k])
+        part = parts[k]
+        log_scale[part], beta0[part] = _scaled_backward(b, subs[k].log_e, shift, subs[k].pi,
+                                                        marg[part], stored, ok[part])
+
+    run_calls(pool, [(backward, k) for k in range(len(parts))])
     log_b = _start_likelihood(beta0, prep.pi[0], log_scale)
     if (~ok & ~in_log_space).any():  # their log b first: p0 depends on every window's
         return marg, log_b, None, ok
     log_b[in_log_space] = log_b_log[in_log_space]
     p0 = best_start(log_b, allowed, guess)
-    forward_ll = _scaled_forward(b, prep.log_e, shift, prep.pi, p0, marg, stored, log_scale, ok)
+    forward_ll = np.empty(w_count)
+
+    def forward(k: int) -> None:
+        b, shift, stored = inputs[k]
+        part = parts[k]
+        forward_ll[part] = _scaled_forward(b, subs[k].log_e, shift, subs[k].pi, p0, marg[part],
+                                           stored, log_scale[part], ok[part])
+
+    run_calls(pool, [(forward, k) for k in range(len(parts))])
     with np.errstate(divide="ignore"):
         mixture_ll = _logsumexp_rows(log_b + np.log(p0))
     ok &= np.abs(forward_ll - mixture_ll) <= 1e-9 * np.maximum(1.0, np.abs(mixture_ll))
@@ -271,6 +300,7 @@ def best_start_summary(
     allowed: np.ndarray | None = None,
     guess: np.ndarray | None = None,
     block_bytes: int = BLOCK_BYTES,
+    threads: int = 1,
 ) -> StartSummary:
     """``smooth_best_start`` reduced to what a fit uses, in bounded memory (``summary``).
 
@@ -285,13 +315,14 @@ def best_start_summary(
     w_count, length, _ = prep.log_e.shape
     window_bytes = length * mdp.num_states * mdp.num_actions * 8
     if w_count * window_bytes <= block_bytes:
-        profile = smooth_best_start(mdp, policy, log_emissions, allowed, guess)
+        profile = smooth_best_start(mdp, policy, log_emissions, allowed, guess, threads)
         return StartSummary(summarise(profile.posterior), profile.initial,
                             np.atleast_2d(profile.log_start_likelihood))
     log_b, in_log_space = _blocked_start_likelihood(mdp, prep, window_bytes, block_bytes)
     while True:
         p0 = best_start(log_b, allowed, guess)
-        summary = summary_prepared(mdp, prep._replace(p0=p0), block_bytes=block_bytes)
+        summary = summary_prepared(mdp, prep._replace(p0=p0), block_bytes=block_bytes,
+                                   threads=threads)
         with np.errstate(divide="ignore"):
             mixture = _logsumexp_rows(log_b + np.log(p0))
         bad = (np.abs(summary.log_likelihood - mixture)

@@ -188,7 +188,7 @@ def _estep(mdp, policy, emissions: Emissions, p0, options: FitOptions, seed: int
     """One E-step; the Gibbs chain starts from the previous iteration's last sample
     (``chain``), or from the Viterbi chain on the first iteration."""
     if options.estep == "exact":
-        post = smooth_summary(mdp, policy, emissions, p0)
+        post = smooth_summary(mdp, policy, emissions, p0, threads=options.threads)
         w_count = post.start_marginals.shape[0]
         return _EStepOut(float(np.sum(post.log_likelihood)), summary_feature_counts(mdp, post),
                          summary_start_marginal(post), post.epoch_marginals / w_count, None)

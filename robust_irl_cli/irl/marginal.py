@@ -65,19 +65,19 @@ class MarginalValue(NamedTuple):
 
 
 def marginal_objective(mdp: TabularMDP, emissions: Emissions, theta: np.ndarray,
-                       p0: np.ndarray, l2: float,
-                       allowed: np.ndarray | None = None) -> MarginalValue:
+                       p0: np.ndarray, l2: float, allowed: np.ndarray | None = None,
+                       threads: int = 1) -> MarginalValue:
     """``J`` and its exact gradient in theta (module docstring). With ``allowed`` (``(S,)``
     bool) at ``p0*(theta)`` over those states, ``p0`` being the fixed point's start; else at
     ``p0``. ``emissions``: ``smoothing.prepare_emissions``, ``(W, L, nnz)``."""
     w_count, length, _ = emissions.log_e.shape
     policy = soft_backup(mdp, theta, length).policy
     if allowed is not None:
-        profiled = best_start_summary(mdp, policy, emissions, allowed, p0)
+        profiled = best_start_summary(mdp, policy, emissions, allowed, p0, threads=threads)
         post: PosteriorSummary = profiled.summary
         p0 = profiled.initial
     else:
-        post = smooth_summary(mdp, policy, emissions, p0)
+        post = smooth_summary(mdp, policy, emissions, p0, threads=threads)
     gamma = post.epoch_marginals  # (L, S, A), summed over windows
     ll = float(np.sum(post.log_likelihood))
     grad_theta = log_policy_gradient(mdp, policy, gamma) - w_count * l2 * theta
@@ -110,7 +110,8 @@ def lbfgs_fit(mdp: TabularMDP, emissions: Emissions, theta: np.ndarray, p0: np.n
             if np.array_equal(seen, x):
                 return value
         t0 = time.perf_counter()
-        value = marginal_objective(mdp, emissions, x, start[0], options.l2, allowed)
+        value = marginal_objective(mdp, emissions, x, start[0], options.l2, allowed,
+                                   options.threads)
         if options.learn_initial:
             start[0] = value.initial
         seconds["evaluation"] += time.perf_counter() - t0

@@ -44,6 +44,8 @@ class FitOptions:
         seed: seeds the restarts and the samplers.
         mstep_tol, mstep_max_iter: the inner L-BFGS of EM's M-step.
         gibbs_threshold, gibbs_burn_in, gibbs_max_sweeps: the samplers' stopping rule.
+        threads: the exact E-step's windows split among this many threads
+            (``inference.summary``); the fit is the same to the last bit for any number.
     """
 
     optimizer: Optimizer = "auto"
@@ -61,6 +63,7 @@ class FitOptions:
     gibbs_threshold: float = 1e-3
     gibbs_burn_in: int = 20
     gibbs_max_sweeps: int = 20_000
+    threads: int = 1
 
     def __post_init__(self) -> None:
         _one_of("optimizer", self.optimizer, ("auto", "lbfgs", "em"))
@@ -75,6 +78,8 @@ class FitOptions:
             raise ValueError("max_iter and restarts must be >= 0, mstep_max_iter >= 1")
         if not (self.tol > 0 and self.mstep_tol > 0 and self.gibbs_threshold > 0):
             raise ValueError("tol, mstep_tol and gibbs_threshold must be > 0")
+        if self.threads < 1:
+            raise ValueError(f"threads: must be >= 1, got {self.threads}")
         if self.restart_scale < 0 or self.gibbs_burn_in < 0 or self.gibbs_max_sweeps < 2:
             raise ValueError("restart_scale, gibbs_burn_in must be >= 0, gibbs_max_sweeps >= 2")
 
