@@ -11,7 +11,23 @@ import typer
 
 from ..core.planning import value_iteration
 from ..domains import Domain, build_domain, greedy_route
-from .common import ConfigArg, JsonOption, SetOption, load, print_json, user_errors
+from ..errors import ConfigError
+from .common import ConfigArg, JsonOption, SetOption, print_json, user_errors
+
+
+def _load(config: Path, overrides: list[str] | None):
+    """The config with its ``map_file`` (if any) read, relative to the config's folder, and
+    the map file's occupancy grid (None without one) for the plot."""
+    from ..logs.mapfile import load_map
+    from ..settings import load_config
+
+    with user_errors():
+        cfg = load_config(config, overrides or ())
+        try:
+            cfg, occupancy = load_map(cfg, Path(config).parent)
+            return cfg, occupancy, build_domain(cfg.domain)
+        except ConfigError as exc:
+            raise ConfigError(f"{config}: {exc}") from None
 
 
 def describe(domain: Domain) -> dict:
@@ -30,6 +46,7 @@ def describe(domain: Domain) -> dict:
         "discount": domain.discount,
         "true_reward": {n: float(w) for n, w in zip(mdp.feature_names, domain.theta_true)},
         "states_in_view": int(domain.geometry.in_view.sum()),
+        **_grid_info(domain),
         "listener_m": [float(x) for x in domain.geometry.listener],
         "optimal_policy_action_counts": {
             n: int(c) for n, c in zip(mdp.action_names, counts)
@@ -39,6 +56,15 @@ def describe(domain: Domain) -> dict:
         "route_prefix": [[mdp.state_names[s], mdp.action_names[a]] for s, a in prefix],
         "route_cycle": [[mdp.state_names[s], mdp.action_names[a]] for s, a in cycle],
     }
+
+
+def _grid_info(domain: Domain) -> dict:
+    if domain.grid is None:
+        return {}
+    rows, cols = domain.grid.shape
+    return {"grid": {"rows": rows, "cols": cols, "cell_size_m": domain.cell_size,
+                     "hallway_cells": int(domain.grid.walkable.sum()),
+                     "origin": [float(v) for v in domain.grid.origin]}}
 
 
 def _text(info: dict) -> str:
@@ -55,6 +81,7 @@ def _text(info: dict) -> str:
         f"true reward          {reward}",
         f"discount             {info['discount']:g}",
         f"states in view       {info['states_in_view']}",
+        *_grid_lines(info),
         f"optimal policy       {counts} (states per greedy action)",
         f"patrol route         a cycle of {len(info['route_cycle'])} epochs, "
         f"entered after {len(info['route_prefix'])} from {info['route_start']}",
@@ -62,6 +89,21 @@ def _text(info: dict) -> str:
         f"  cycle              {route}",
     ]
     return "\n".join(lines)
+
+
+def _grid_lines(info: dict) -> list[str]:
+    g = info.get("grid")
+    if g is None:
+        return []
+    x, y, yaw = g["origin"]
+    lines = [f"grid                 {g['rows']} x {g['cols']} cells of {g['cell_size_m']:g} m, "
+             f"{g['hallway_cells']} hallway; lower-left corner at ({x:g}, {y:g}) m, "
+             f"yaw {yaw:g} rad"]
+    m = info.get("map_image")
+    if m is not None:
+        lines.append(f"map image            {m['width']} x {m['height']} pixels of "
+                     f"{m['resolution_m']:g} m")
+    return lines
 
 
 def domain(
@@ -76,16 +118,18 @@ def domain(
 ) -> None:
     """Print a domain's sizes, its true reward's optimal policy and patrol route; optionally
     plot the map."""
-    cfg = load(config, set_)
+    _, occupancy, dom = _load(config, set_)
     with user_errors():
-        dom = build_domain(cfg.domain)
         info = describe(dom)
+        if occupancy is not None:
+            h, w = occupancy.data.shape
+            info["map_image"] = {"width": w, "height": h, "resolution_m": occupancy.resolution}
         if plot is not None:
             from ..plots import save_figure
             from ..plots.domain_map import plot_domain
 
             route = [(s, a) for s, a in _route_pairs(dom, info)]
-            save_figure(plot_domain(dom, route), plot)
+            save_figure(plot_domain(dom, route, occupancy), plot)
             info["plot"] = str(plot)
     if json_:
         print_json(info)

@@ -1,7 +1,8 @@
 """The paper's two domains, built from a config into a ``Domain``: MDP, true reward, geometry.
 
-``base`` holds the ``Domain`` record; ``grid`` the map; ``corridor`` and ``patrol`` build
-the two MDPs; ``penetration`` is the attack's math on a built patrol domain.
+``base`` holds the ``Domain`` record; ``grid`` the map; ``occupancy`` ROS occupancy grids and
+their resampling to the patrol's cells; ``corridor`` and ``patrol`` build the two MDPs;
+``penetration`` is the attack's math on a built patrol domain.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ import scipy.sparse as sp
 
 from ..core.mdp import TabularMDP
 from ..errors import ConfigError, escape_key
-from .grid import GridMap
+from .grid import GridMap, cell_of_point
 
 if TYPE_CHECKING:
     from ..settings import DomainConfig
@@ -60,6 +60,21 @@ class Domain:
     grid: GridMap | None
     cells: np.ndarray
     cell_size: float
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        """``(rows, cols)`` of the cell grid (corridor: one row of its cells)."""
+        if self.grid is not None:
+            return self.grid.shape
+        return int(self.cells[:, 0].max()) + 1, int(self.cells[:, 1].max()) + 1
+
+    def cell_at(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(row, col)`` int arrays of the cells under points ``xy (..., 2)`` (metres, map
+        frame), clipped to the grid: the inverse of the cell centres of ``geometry``."""
+        origin = self.grid.origin if self.grid is not None else (0.0, 0.0, 0.0)
+        shape = self.grid_shape
+        row, col = cell_of_point(xy, shape, self.cell_size, origin)
+        return np.clip(row, 0, shape[0] - 1), np.clip(col, 0, shape[1] - 1)
 
     def most_likely_successor(self, state: int, action: int) -> int:
         """The state the intended action most likely leads to (ties: lowest index)."""

@@ -1,4 +1,11 @@
-"""ASCII hallway maps: parsing, line of sight, the range finder's field of view."""
+"""Hallway maps: parsing ASCII maps, the grid's place in the map frame, line of sight, the
+range finder's field of view.
+
+Frames: a grid's own frame has its origin at the outer lower-left corner of its lower-left
+cell, x along the columns (east on the ASCII map), y up the rows; its ``origin``
+``(x, y, yaw)`` is that corner's pose in the map frame (as map_server's ``origin``), so a
+point ``q`` of the grid frame is ``origin_xy + R(yaw) q`` in the map frame.
+"""
 
 from __future__ import annotations
 
@@ -21,12 +28,15 @@ class GridMap:
         hide: ``(row, col)`` of the learner's hiding spot 'H'.
         goal: ``(row, col)`` of the goal 'G'.
         text: the map as given, one line per row.
+        origin: ``(x, y, yaw)``, metres and radians: the pose of the grid's outer lower-left
+            corner in the map frame (``(0, 0, 0)``: the grid frame is the map frame).
     """
 
     walkable: np.ndarray
     hide: tuple[int, int]
     goal: tuple[int, int]
     text: tuple[str, ...]
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -39,8 +49,10 @@ class GridMap:
         return ~clear
 
 
-def parse_map(text: str, where: str = "map") -> GridMap:
-    """Parse an ASCII map; raises ``ConfigError`` naming ``where`` on a bad map."""
+def parse_map(text: str, where: str = "map",
+              origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> GridMap:
+    """Parse an ASCII map placed at ``origin`` (see ``GridMap``); raises ``ConfigError``
+    naming ``where`` on a bad map."""
     rows = _map_rows(text, where)
     walkable, hide, goal = _read_cells(rows, where)
     if len(hide) != 1:
@@ -51,7 +63,7 @@ def parse_map(text: str, where: str = "map") -> GridMap:
     _check_hiding_spot(walkable, hide[0], where)
     if not _connected(walkable):
         raise ConfigError(f"{where}: the hallway ('.' and 'G') is not one connected piece")
-    return GridMap(walkable, hide[0], goal[0], tuple(rows))
+    return GridMap(walkable, hide[0], goal[0], tuple(rows), tuple(map(float, origin)))
 
 
 def _map_rows(text: str, where: str) -> list[str]:
@@ -157,8 +169,48 @@ def field_of_view(grid: GridMap, view_range_cells: float) -> np.ndarray:
 
 
 def cell_centre(row: int, col: int, n_rows: int, cell_size: float) -> tuple[float, float]:
-    """Metres, x east along columns, y north (row 0 is the top, so y grows upwards)."""
+    """Metres in the grid frame, x along columns, y up the rows (row 0 is the top)."""
     return ((col + 0.5) * cell_size, (n_rows - 1 - row + 0.5) * cell_size)
+
+
+def grid_to_map(xy: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
+    """Points ``(..., 2)`` of the grid frame in the map frame (metres)."""
+    x0, y0, yaw = origin
+    c, s = np.cos(yaw), np.sin(yaw)
+    xy = np.asarray(xy, dtype=np.float64)
+    if yaw == 0.0:
+        return xy + np.array([x0, y0])
+    return np.stack([x0 + c * xy[..., 0] - s * xy[..., 1],
+                     y0 + s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+def map_to_grid(xy: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
+    """Points ``(..., 2)`` of the map frame in the grid frame (metres)."""
+    x0, y0, yaw = origin
+    xy = np.asarray(xy, dtype=np.float64) - np.array([x0, y0])
+    if yaw == 0.0:
+        return xy
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * xy[..., 0] + s * xy[..., 1], -s * xy[..., 0] + c * xy[..., 1]],
+                    axis=-1)
+
+
+def cell_of_point(xy: np.ndarray, shape: tuple[int, int], cell_size: float,
+                  origin: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """``(row, col)`` int arrays of the cells under map-frame points ``xy (..., 2)``, not
+    clipped (a point off the grid gets an index outside ``shape``)."""
+    q = map_to_grid(xy, origin) / cell_size
+    col = np.floor(q[..., 0]).astype(np.int64)
+    row = shape[0] - 1 - np.floor(q[..., 1]).astype(np.int64)
+    return row, col
+
+
+def grid_text(walkable: np.ndarray, hide: tuple[int, int], goal: tuple[int, int]) -> str:
+    """The ASCII map of a grid: '#' wall, '.' hallway, 'G' goal, 'H' hiding spot."""
+    chars = np.where(walkable, ".", "#").astype("<U1")
+    chars[hide] = "H"
+    chars[goal] = "G"
+    return "".join("".join(row) + "\n" for row in chars)
 
 
 def shortest_path(walkable: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list:

@@ -7,7 +7,10 @@ them block by block (bounded memory for long runs) and writes an MCAP log as ros
 would: ROS 2 channels CDR-encoded with ``ros2msg`` schemas, a JSON ground-truth channel
 with a ``jsonschema`` schema, a metadata record ``rirl`` (domain, true reward, seed,
 timing) and the resolved config sections it used (``domain``, ``sound``, ``range``, ``simulate``,
-``topics``) as the attachment ``config.yaml``, which ``rirl`` reads back as a config.
+``topics``) as the attachment ``config.yaml``, which ``rirl`` reads back as a config. A patrol
+log carries its map on ``/map`` (``nav_msgs/msg/OccupancyGrid``, one cell per pixel, frame
+``simulate.frame_id``), published once at the start as a latched map_server's is; a
+``map_file`` is read and resolved into the ASCII map it stands for first.
 
 Timing: epoch ``i`` starts at ``t_i = start_time + i D`` (integer nanoseconds, a fixed
 origin, never the wall clock). Within it the expert moves at constant velocity from
@@ -34,6 +37,7 @@ from ..sensors.sound import motion_curve
 from ..settings import Config
 from ..settings.schema import to_mapping
 from . import ros2
+from .scan_sim import ScanSetup
 
 NS = 1_000_000_000
 SIMULATION_SECTIONS = ("domain", "sound", "range", "simulate", "topics")
@@ -162,15 +166,16 @@ class _Channels:
         self.ids: dict[str, int] = {}
         self.seq: dict[int, int] = {}
 
-    def add(self, topic: str, type_name: str, encoding: str = "cdr") -> int:
+    def add(self, topic: str, type_name: str, encoding: str = "cdr", definition: str = "",
+            qos: str = "") -> int:
         if encoding == "cdr":
-            sid = self.writer.register_schema(type_name, "ros2msg",
-                                              ros2.DEFINITIONS[type_name].encode())
+            sid = self.writer.register_schema(
+                type_name, "ros2msg", (definition or ros2.DEFINITIONS[type_name]).encode())
         else:
             sid = self.writer.register_schema(
                 type_name, "jsonschema", json.dumps(GROUND_TRUTH_SCHEMA, sort_keys=True).encode()
             )
-        metadata = {"offered_qos_profiles": ""} if encoding == "cdr" else {}
+        metadata = {"offered_qos_profiles": qos} if encoding == "cdr" else {}
         cid = self.writer.register_channel(topic, encoding, sid, metadata)
         self.ids[topic] = cid
         self.seq[cid] = 0
@@ -190,6 +195,9 @@ def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None
     when complete, so a killed run never leaves half a log under ``out``."""
     import yaml
 
+    from .mapfile import resolve_map_file
+
+    cfg = resolve_map_file(cfg)  # a no-op when the CLI resolved it against the config's folder
     domain = build_domain(cfg.domain)
     n_epochs = cfg.simulate.epochs if epochs is None else int(epochs)
     if cfg.range.enabled and cfg.range.laser_scan and domain.grid is None:
@@ -247,6 +255,7 @@ def _write(tmp: Path, cfg: Config, seed: int, domain: Domain, states: np.ndarray
         writer.start(profile="ros2", library=f"rirl {__version__} (python mcap {mcap.__version__})")
         ch = _Channels(writer)
         sensors = _Sensors(run, ch, seed)
+        _write_map(ch, run)
         for b0 in range(0, n_epochs, BLOCK_EPOCHS):
             msgs = sensors.block_messages(b0, min(n_epochs, b0 + BLOCK_EPOCHS))
             # time order; at equal times by sensor (the stable sort keeps each one's own order)
@@ -260,6 +269,17 @@ def _write(tmp: Path, cfg: Config, seed: int, domain: Domain, states: np.ndarray
         counts = {topic: ch.seq[cid] for topic, cid in ch.ids.items()}
     return {"epochs": n_epochs, "seed": int(seed), "messages": counts,
             "duration_s": n_epochs * cfg.simulate.epoch_seconds}
+
+
+def _write_map(ch: _Channels, run: _Run) -> None:
+    """The domain's map on ``/map`` at the log's start, latched (transient local)."""
+    from . import occupancy
+
+    occ = occupancy.domain_occupancy(run.domain, run.cfg.simulate.frame_id)
+    if occ is not None:
+        cid = ch.add(occupancy.MAP_TOPIC, occupancy.OCCUPANCY_GRID,
+                     definition=occupancy.DEFINITION, qos=occupancy.LATCHED_QOS)
+        ch.write(cid, run.t0, occupancy.encode_occupancy_grid(occ, run.t0))
 
 
 def _run_metadata(run: _Run, seed: int, n_epochs: int) -> dict[str, str]:
@@ -315,7 +335,7 @@ class _Sensors:
                 self.c_scan = ch.add(cfg.topics.scan, ros2.LASER_SCAN)
             else:
                 self.c_range = ch.add(cfg.topics.range, ros2.POINT_STAMPED)
-        self.scan = _ScanSetup(run.domain, cfg) if self.c_scan is not None else None
+        self.scan = ScanSetup(run.domain, cfg) if self.c_scan is not None else None
         self.audio_ns = int(round(cfg.sound.audio_chunk * NS / cfg.sound.audio_rate_hz))
         self.next_audio = 0  # the audio stream's next chunk number, counted from t0
         self.range_ns = int(round(NS / cfg.range.rate_hz))
@@ -421,71 +441,6 @@ class _Sensors:
         obs = pos + self.rng_range.normal(0.0, cfg.range.noise_std, size=pos.shape)
         return [(t, self.c_range, 3, ros2.encode_point_stamped(t, frame, x, y), t)
                 for t, (x, y) in zip(tj[seen].tolist(), obs[seen].tolist())]
-
-
-class _ScanSetup:
-    """LaserScan simulation: the static walls cast once; per scan only the beams that can
-    meet the expert's body are re-cast with it."""
-
-    def __init__(self, domain: Domain, cfg: Config):
-        from ..sensors.rangefinder import cast_scan
-
-        self.cast = cast_scan
-        r = cfg.range
-        self.cfg = r
-        self.frame = cfg.simulate.frame_id
-        self.opaque = domain.grid.opaque()
-        self.cell = domain.cell_size
-        self.origin = np.asarray(domain.geometry.listener, dtype=np.float64)
-        self.yaw = float(np.deg2rad(r.scan_yaw_deg))
-        fov = float(np.deg2rad(r.scan_fov_deg))
-        self.n = r.scan_beams
-        full = r.scan_fov_deg >= 360.0
-        self.inc = fov / self.n if full else fov / max(self.n - 1, 1)
-        self.angle_min = -fov / 2.0
-        self.angle_max = self.angle_min + self.inc * (self.n - 1)
-        self.base = cast_scan(self.opaque, self.cell, self.origin, self.yaw, self.angle_min,
-                              self.inc, self.n, r.scan_range_min, r.scan_range_max)
-        self.scan_time = 1.0 / r.rate_hz
-
-    def ranges(self, x: float, y: float) -> np.ndarray:
-        r = self.cfg
-        out = self.base.copy()
-        dx, dy = x - self.origin[0], y - self.origin[1]
-        dist = float(np.hypot(dx, dy))
-        rad = r.body_radius
-        if dist - rad > r.scan_range_max:
-            return out
-        half = np.pi if dist <= rad else float(np.arcsin(min(1.0, rad / dist)))
-        centre = float(np.arctan2(dy, dx)) - self.yaw - self.angle_min
-        lo = int(np.floor((centre - half) / self.inc)) - 1
-        hi = int(np.ceil((centre + half) / self.inc)) + 1
-        idx = np.arange(lo, hi + 1)
-        if self.cfg.scan_fov_deg >= 360.0:
-            idx = np.unique(idx % self.n)
-        else:
-            idx = idx[(idx >= 0) & (idx < self.n)]
-        if idx.size == 0:
-            return out
-        # Cast contiguous runs of beams (a run may wrap round on a full circle).
-        breaks = np.flatnonzero(np.diff(idx) != 1) + 1
-        for run in np.split(idx, breaks):
-            part = self.cast(self.opaque, self.cell, self.origin, self.yaw,
-                             self.angle_min + run[0] * self.inc, self.inc, run.size,
-                             r.scan_range_min, r.scan_range_max, bodies=[(x, y, rad)])
-            out[run] = part
-        return out
-
-    def message(self, t: int, x: float, y: float, rng: np.random.Generator) -> bytes:
-        r = self.cfg
-        ranges = self.ranges(x, y).astype(np.float64)
-        fin = np.isfinite(ranges)
-        if r.scan_noise_std > 0:
-            ranges[fin] += rng.normal(0.0, r.scan_noise_std, size=int(fin.sum()))
-        return ros2.encode_laser_scan(
-            t, self.frame, self.angle_min, self.angle_max, self.inc, self.scan_time / self.n,
-            self.scan_time, r.scan_range_min, r.scan_range_max, ranges.astype(np.float32),
-        )
 
 
 def check_seed(seed: int) -> int:

@@ -124,15 +124,13 @@ def in_view_fraction(motions: Motions, domain: Domain, points: int = 16) -> np.n
     The path from ``start`` to ``end`` is sampled at ``points`` midpoints; a point is in
     view if the grid cell under it is a viewed cell.
     """
-    cells, size = domain.cells, domain.cell_size
-    rows = int(cells[:, 0].max()) + 1 if domain.grid is None else domain.grid.shape[0]
-    seen = np.zeros((rows, int(cells[:, 1].max()) + 1), dtype=bool)
+    cells = domain.cells
+    seen = np.zeros(domain.grid_shape, dtype=bool)
     seen[cells[domain.geometry.in_view, 0], cells[domain.geometry.in_view, 1]] = True
     tau = (np.arange(points) + 0.5) / points
     path = (motions.start[:, None, :]
             + tau[None, :, None] * (motions.end - motions.start)[:, None, :])
-    col = np.clip(np.floor(path[..., 0] / size).astype(np.int64), 0, seen.shape[1] - 1)
-    row = np.clip(rows - 1 - np.floor(path[..., 1] / size).astype(np.int64), 0, rows - 1)
+    row, col = domain.cell_at(path)  # the map's origin and yaw included
     return seen[row, col].mean(axis=1)
 
 

@@ -1,0 +1,212 @@
+"""Reading a ROS map_server map (a YAML file beside a PGM or PNG image) into an
+``OccupancyGrid``, and resolving a config's ``domain.patrol.map_file`` into the ASCII map it
+stands for.
+
+The YAML is map_server's: ``image`` (relative to the YAML file's folder), ``resolution``
+(metres per pixel), ``origin`` ``[x, y, yaw]`` (the pose of the image's lower-left corner in
+the map frame, yaw in radians), ``negate`` (0 / 1 or a boolean), ``occupied_thresh``,
+``free_thresh`` and the optional ``mode`` (``trinary``, the default, ``scale`` or ``raw``);
+other keys are ignored, as map_server does. The image is read with Pillow: 8- or 16-bit
+PGM, PNG (grey, grey + alpha, RGB, RGBA, palette), or anything else Pillow reads as those.
+Pixels become occupancy values exactly as nav2_map_server's ``map_io.cpp`` makes them
+(``domains.occupancy.occupancy_from_image``).
+
+:func:`resolve_map_file` replaces ``map_file``, ``hiding_spot`` and ``goal`` by the
+resampled grid as an ASCII ``map`` and its ``map_origin``: everything downstream (cache keys,
+the simulated log's attached config, the ingest's record of its domain) then sees the map's
+contents, not a path, so editing the image changes the keys. Every problem is one
+``ConfigError`` line that names ``domain.patrol.map_file`` and the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..domains.occupancy import MODES, OccupancyGrid, metric_grid, occupancy_from_image
+from ..errors import ConfigError
+from ..settings import Config
+
+KEY = "domain.patrol.map_file"
+REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
+SIXTEEN_BIT = ("I;16", "I;16B", "I;16L", "I;16N", "I")
+
+
+def read_map_yaml(path: str | Path) -> dict[str, Any]:
+    """The map_server YAML's parameters, checked: ``image`` (a ``Path``, resolved against the
+    YAML's folder), ``resolution``, ``origin`` (3 floats), ``negate`` (bool),
+    ``occupied_thresh``, ``free_thresh`` and ``mode``."""
+    import yaml
+
+    path = Path(path)
+    where = f"{KEY}: {path}"
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{where}: map file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{where}: is a directory, not a map_server YAML file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: cannot read it ({exc})") from None
+    except yaml.YAMLError as exc:
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ConfigError(f"{where}: invalid YAML: {problem}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: not a map_server YAML file (expected a mapping of "
+                          f"{', '.join(REQUIRED)})")
+    missing = [k for k in REQUIRED if k not in data]
+    if missing:
+        raise ConfigError(f"{where}: missing key {missing[0]!r} (a map_server YAML needs "
+                          f"{', '.join(REQUIRED)}; mode is optional)")
+    return _checked_params(data, path, where)
+
+
+def _number(value: Any, key: str, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{where}: {key} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _checked_params(data: dict, path: Path, where: str) -> dict[str, Any]:
+    image = data["image"]
+    if not isinstance(image, str) or not image.strip():
+        raise ConfigError(f"{where}: image must name the map's image file, got {image!r}")
+    resolution = _number(data["resolution"], "resolution", where)
+    if resolution <= 0:
+        raise ConfigError(f"{where}: resolution must be > 0 metres per pixel, got {resolution:g}")
+    origin = data["origin"]
+    if not isinstance(origin, list) or len(origin) != 3:
+        raise ConfigError(f"{where}: origin must be [x, y, yaw], got {origin!r}")
+    origin = tuple(_number(v, "origin", where) for v in origin)
+    occ_t = _number(data["occupied_thresh"], "occupied_thresh", where)
+    free_t = _number(data["free_thresh"], "free_thresh", where)
+    if not 0.0 <= free_t < occ_t <= 1.0:
+        raise ConfigError(f"{where}: needs 0 <= free_thresh < occupied_thresh <= 1, got "
+                          f"free_thresh {free_t:g}, occupied_thresh {occ_t:g}")
+    negate = data["negate"]
+    if negate not in (0, 1) or isinstance(negate, float):
+        raise ConfigError(f"{where}: negate must be 0 or 1 (or a boolean), got {negate!r}")
+    mode = data.get("mode", "trinary")
+    if mode not in MODES:
+        raise ConfigError(f"{where}: mode must be one of {', '.join(MODES)}, got {mode!r}")
+    image_path = Path(image)
+    if not image_path.is_absolute():
+        image_path = path.parent / image_path
+    return {"image": image_path, "resolution": resolution, "origin": origin,
+            "negate": bool(negate), "occupied_thresh": occ_t, "free_thresh": free_t,
+            "mode": mode}
+
+
+def read_image(path: Path, where: str) -> tuple[np.ndarray, float]:
+    """``(pixels, max_value)``: ``(height, width)`` or ``(height, width, C)`` channels (grey,
+    grey + alpha, RGB or RGBA; first row the top) and a full channel's value (255 or
+    65535)."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            im.load()
+            return _pixels(im, where)
+    except FileNotFoundError:
+        raise ConfigError(f"{where}: image {path} not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{where}: image {path} is a directory") from None
+    except UnidentifiedImageError:
+        raise ConfigError(f"{where}: image {path} is not an image Pillow can read") from None
+    except Image.DecompressionBombError as exc:
+        raise ConfigError(f"{where}: image {path} is too large to read safely ({exc})") from None
+    except (OSError, ValueError, SyntaxError) as exc:  # truncated or damaged images
+        raise ConfigError(f"{where}: cannot read image {path} ({exc})") from None
+
+
+def _pixels(im, where: str) -> tuple[np.ndarray, float]:
+    mode = im.mode
+    if mode in SIXTEEN_BIT:
+        a = np.asarray(im)
+        if a.dtype != np.uint16 and a.size and (a.min() < 0 or a.max() > 65535):
+            raise ConfigError(f"{where}: image values beyond 16 bits ({mode})")
+        return a, 65535.0
+    if mode == "1":
+        im = im.convert("L")
+    elif mode == "P":
+        im = im.convert("RGBA" if "transparency" in im.info else "RGB")
+    elif mode == "PA":
+        im = im.convert("RGBA")
+    elif mode not in ("L", "LA", "RGB", "RGBA"):
+        try:
+            im = im.convert("RGBA" if "A" in mode else "RGB")
+        except ValueError:
+            raise ConfigError(f"{where}: unsupported image mode {mode}") from None
+    return np.asarray(im), 255.0
+
+
+def read_map_file(path: str | Path) -> OccupancyGrid:
+    """A map_server YAML and its image as an ``OccupancyGrid`` (frame ``map``)."""
+    params = read_map_yaml(path)
+    where = f"{KEY}: {Path(path)}"
+    pixels, max_value = read_image(params["image"], where)
+    if pixels.shape[0] == 0 or pixels.shape[1] == 0:
+        raise ConfigError(f"{where}: image {params['image']} is empty")
+    data = occupancy_from_image(pixels, max_value, mode=params["mode"], negate=params["negate"],
+                                free_thresh=params["free_thresh"],
+                                occupied_thresh=params["occupied_thresh"])
+    return OccupancyGrid(data, params["resolution"], params["origin"], "map")
+
+
+def map_file_path(cfg: Config, base_dir: str | Path | None = None) -> Path | None:
+    """The config's map file (relative paths against ``base_dir``, the config file's folder),
+    or None when it names none."""
+    d = cfg.domain
+    if d.kind != "patrol" or d.patrol is None or not d.patrol.map_file:
+        return None
+    path = Path(d.patrol.map_file).expanduser()
+    if not path.is_absolute() and base_dir is not None:
+        path = Path(base_dir) / path
+    return path
+
+
+def load_map(cfg: Config, base_dir: str | Path | None = None
+             ) -> tuple[Config, OccupancyGrid | None]:
+    """``(resolved config, the map file's occupancy grid)``; a config without a map file comes
+    back unchanged, with None."""
+    path = map_file_path(cfg, base_dir)
+    if path is None:
+        return cfg, None
+    occ = read_map_file(path)
+    return with_occupancy(cfg, occ, source=f"map file {path}"), occ
+
+
+def resolve_map_file(cfg: Config, base_dir: str | Path | None = None) -> Config:
+    """The config with its ``map_file`` read and resampled into an ASCII ``map`` (with
+    ``map_origin``; ``hiding_spot`` and ``goal`` become its 'H' and 'G'). Relative paths are
+    taken against ``base_dir`` (the config file's folder; None: the working directory)."""
+    return load_map(cfg, base_dir)[0]
+
+
+def replace_patrol(cfg: Config, **changes: Any) -> Config:
+    """``cfg`` with ``domain.patrol`` fields replaced."""
+    patrol = dataclasses.replace(cfg.domain.patrol, **changes)
+    return dataclasses.replace(cfg, domain=dataclasses.replace(cfg.domain, patrol=patrol))
+
+
+def with_occupancy(cfg: Config, occ: OccupancyGrid, source: str = "the map") -> Config:
+    """``cfg`` with ``domain.patrol`` resolved from ``occ``: the resampled grid as an ASCII
+    ``map`` and its ``map_origin``; ``map_file``, ``hiding_spot`` and ``goal`` cleared (they
+    are the map's 'H' and 'G' now)."""
+    d = cfg.domain
+    p = d.patrol
+    grid = metric_grid(occ, d.cell_size, free_fraction=p.free_fraction,
+                       free_occupancy=p.free_occupancy, hiding_spot=p.hiding_spot, goal=p.goal,
+                       where="domain.patrol", source=source)
+    return replace_patrol(cfg, map="".join(line + "\n" for line in grid.text), map_file="",
+                          hiding_spot=None, goal=None, map_origin=grid.origin)
+
+
+def names_no_map(cfg: Config) -> bool:
+    """Whether the config's domain comes from a log's ``/map``."""
+    d = cfg.domain
+    return d.kind == "patrol" and d.patrol is not None and d.patrol.map_source == "log"
