@@ -81,8 +81,10 @@ run_point() {
   fi
   local methods=()
   for m in "$@"; do methods+=(--method "$m"); done
-  if ! run_rirl learn "$log" --config "$config" "${sets[@]}" --estep "$estep" --observation "$obs" \
-      "${methods[@]}" --cache-dir "$CACHE" --json -q > "$result.tmp.$$"; then
+  # no bootstrap intervals per point: the sweeps' intervals are over seeds (rirl report)
+  if ! run_rirl learn "$log" --config "$config" "${sets[@]}" --set learn.bootstrap=0 \
+      --estep "$estep" --observation "$obs" "${methods[@]}" --cache-dir "$CACHE" --json -q \
+      > "$result.tmp.$$"; then
     rm -f "$result.tmp.$$"
     echo "failed $name (learn)" >&2
     return 1

@@ -14,14 +14,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Literal, NamedTuple
 
 import numpy as np
 
 from ..core.mdp import TabularMDP
 from ..core.metrics import score
+from ..core.planning import value_iteration
 from ..errors import UserError
 from . import baselines
+from .bootstrap import BootstrapOptions, BootstrapResult, Refit, bootstrap
 from .fit import robust_irl
 from .options import FitOptions
 from .records import FitProgress
@@ -97,6 +100,41 @@ def run_method(
         {"mstep_iterations": int(fit.iterations),
          "feature_gap": [float(x) for x in fit.feature_gap]},
     )
+
+
+def method_refit(mdp: TabularMDP, log_emissions: np.ndarray, method: str,
+                 options: FitOptions, truth: tuple[np.ndarray, np.ndarray] | None,
+                 estimate: np.ndarray) -> Refit:
+    """The bootstrap's refit of ``method`` on a resample of the windows (``bootstrap.Refit``):
+    robust-IRL warm-started at ``estimate`` (one start, the E-step in one thread: the
+    bootstrap's threads run whole refits), the baselines as they run."""
+    if method == "robust":
+        once = replace(options, restarts=0, threads=1)
+
+        def refit(rows: np.ndarray) -> tuple[np.ndarray, bool]:
+            res = robust_irl(mdp, log_emissions[rows], once, theta0=estimate)
+            return res.theta, bool(res.converged)
+        return refit
+
+    def refit_baseline(rows: np.ndarray) -> tuple[np.ndarray, bool]:
+        part = None if truth is None else (truth[0][rows], truth[1][rows])
+        out = run_method(mdp, log_emissions[rows], method, options, part)
+        return out.theta, out.converged
+    return refit_baseline
+
+
+def bootstrap_method(mdp: TabularMDP, log_emissions: np.ndarray, method: str,
+                     options: FitOptions, outcome: MethodOutcome, discount: float,
+                     boot: BootstrapOptions,
+                     truth: tuple[np.ndarray, np.ndarray] | None = None) -> BootstrapResult:
+    """``bootstrap.bootstrap`` of one method's ``outcome`` over the windows of
+    ``log_emissions (W, L, nnz)``; the stability compares greedy policies at ``discount``."""
+    refit = method_refit(mdp, log_emissions, method, options, truth, outcome.theta)
+
+    def greedy(theta: np.ndarray) -> np.ndarray:
+        return value_iteration(mdp, theta, discount).policy
+
+    return bootstrap(refit, log_emissions.shape[0], greedy, outcome.theta, boot)
 
 
 def scores(mdp: TabularMDP, theta_true: np.ndarray | None, theta: np.ndarray,

@@ -189,6 +189,53 @@ def weights(results: list[dict], domain: str):
     return fig
 
 
+def theta_intervals(table: pd.DataFrame, domain: str, limit: int = 8):
+    """Each learned weight with its bootstrap interval (error bar), per method, and the true
+    weight where known (``stages.theta_table``'s table). Left: the weights; right: the
+    direction ``theta / |theta|`` (what the data identify for a near-deterministic expert).
+    At most ``limit`` results per method (the first by noise and seed)."""
+    t = table[table["domain"] == domain]
+    if t.empty:
+        return None
+    features = list(dict.fromkeys(t["feature"]))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), squeeze=False)
+    runs = t.groupby(["method", "noise", "seed"], sort=True, dropna=False)
+    keys = [k for k in runs.groups][: limit * max(1, t["method"].nunique())]
+    width = 0.8 / max(1, len(keys))
+    for panel, (est, lo, hi, what) in enumerate((
+            ("estimate", "ci_low", "ci_high", "weight"),
+            ("direction", "direction_low", "direction_high", "weight / |theta|"))):
+        ax = axes[0, panel]
+        seen = set()
+        for j, key in enumerate(keys):
+            g = runs.get_group(key).set_index("feature").reindex(features)
+            x = np.arange(len(features)) + (j - (len(keys) - 1) / 2) * width
+            y = g[est].to_numpy(dtype=float)
+            err = np.abs(np.vstack([y - g[lo].to_numpy(dtype=float),
+                                    g[hi].to_numpy(dtype=float) - y]))
+            label = _label({"method": key[0], "estep": "exact"}) if key[0] not in seen else None
+            seen.add(key[0])
+            ax.errorbar(x, y, yerr=np.where(np.isfinite(err), err, 0.0), fmt="o", capsize=3,
+                        color=STYLE.get(key[0]), label=label)
+        true = t.drop_duplicates("feature").set_index("feature").reindex(features)["true"]
+        if np.isfinite(true.to_numpy(dtype=float)).any():
+            tv = true.to_numpy(dtype=float)
+            if panel == 1:
+                tv = tv / np.linalg.norm(tv[np.isfinite(tv)])
+            ax.scatter(np.arange(len(features)), tv, marker="x", s=80, color="black",
+                       zorder=5, label="true")
+        ax.axhline(0, color="grey", lw=0.8)
+        ax.set_xticks(range(len(features)), features)
+        ax.set_ylabel(what)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    level = "bootstrap intervals over windows" if np.isfinite(t["ci_low"]).any() \
+        else "no intervals computed (learn.bootstrap 0)"
+    fig.suptitle(f"{domain}: learned reward weights, {level}")
+    fig.tight_layout()
+    return fig
+
+
 def position_posterior(post, noise=None):
     """Heatmap of P(place | observations) over epochs with the true path drawn over it."""
     t, c = post.probs.shape

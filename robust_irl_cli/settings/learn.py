@@ -57,6 +57,13 @@ class LearnConfig:
     )
     gibbs_burn_in: int = spec(20, help="Gibbs sweeps discarded before averaging", min=0)
     gibbs_max_sweeps: int = spec(20_000, help="Gibbs sweeps at most", min=2)
+    bootstrap: int = spec(
+        100, help="refits on windows resampled with replacement, for each weight's interval, "
+        "the direction theta/|theta|'s and the policy stability (0: none; the paper's sweeps "
+        "set 0: one interval per sweep point would multiply their cost)", min=0,
+    )
+    bootstrap_level: float = spec(0.95, help="the bootstrap intervals' coverage",
+                                  min_exclusive=0, max=0.999)
 
     def check(self, path: str) -> None:
         from ..errors import ConfigError

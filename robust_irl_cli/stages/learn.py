@@ -3,8 +3,9 @@
 Input is an MCAP log (ingested on the way, through the cache) or an ingest artifact
 directory (a cache entry or an ``rirl ingest --out`` copy). Per method the cache entry
 holds ``result.json`` (method, settings, theta, metrics where the true reward is known,
-the EM log-likelihood trace, iterations, seconds) and ``policy.npz`` (the learned greedy
-policy for the evaluation discount and the soft finite-horizon policy).
+the EM log-likelihood trace, iterations, seconds, the bootstrap's ``intervals``) and
+``policy.npz`` (the learned greedy policy for the evaluation discount, the soft
+finite-horizon policy, the bootstrap's refitted weights).
 
 Windows: learning uses the ingest's windows of exactly ``ingest.window`` epochs; a
 shorter last window is skipped and counted in ``result.json`` (``epochs_skipped``).
@@ -24,7 +25,8 @@ import numpy as np
 from ..core.planning import soft_backup, value_iteration
 from ..domains import Domain, Motion, build_domain
 from ..errors import UserError
-from ..irl.methods import MethodOutcome, run_method, scores
+from ..irl.bootstrap import BootstrapOptions, BootstrapResult
+from ..irl.methods import MethodOutcome, bootstrap_method, run_method, scores
 from ..irl.options import FitOptions
 from ..sensors.observation import (
     in_view_fraction,
@@ -241,13 +243,47 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
             outcome = run_method(domain.mdp, data.log_emissions, method, fit_options(cfg),
                                  data.truth,
                                  progress=(lambda p: progress(method, p)) if progress else None)
-            _write(tmp, domain, data, outcome, _result(domain, cfg, ing, data, outcome, input_path))
+            boot = _bootstrap(domain, cfg, data, method, outcome)
+            result = _result(domain, cfg, ing, data, outcome, input_path)
+            result["intervals"] = intervals_record(domain, boot, cfg.learn.bootstrap)
+            _write(tmp, domain, data, outcome, result, boot)
 
         entry = cache.get_or_build(STAGE, key, build, version=version, config=part,
                                    seed=cfg.learn.seed, inputs=[input_key], force=force)
         # another process may have published the entry first: report what the cache holds
         out.append((json.loads((entry.path / "result.json").read_text()), entry.path, entry.hit))
     return out
+
+
+def _bootstrap(domain: Domain, cfg: Config, data: LearningData, method: str,
+               outcome: MethodOutcome) -> BootstrapResult | None:
+    """The bootstrap over windows of ``learn.bootstrap`` refits, or None when it is 0 or
+    there is one window (nothing to resample)."""
+    if cfg.learn.bootstrap < 1 or data.log_emissions.shape[0] < 2:
+        return None
+    boot = BootstrapOptions(resamples=cfg.learn.bootstrap, level=cfg.learn.bootstrap_level,
+                            seed=cfg.learn.seed)
+    return bootstrap_method(domain.mdp, data.log_emissions, method, fit_options(cfg), outcome,
+                            domain.discount, boot, data.truth)
+
+
+def intervals_record(domain: Domain, boot: BootstrapResult | None, asked: int) -> dict:
+    """``result.json``'s ``intervals``: per feature the bootstrap interval of the weight and
+    of the direction, the policy stability, the refits; ``{"computed": false, "why": ...}``
+    without them."""
+    if boot is None:
+        why = "learn.bootstrap is 0" if asked < 1 else "one window: nothing to resample"
+        return {"computed": False, "why": why}
+    names = domain.mdp.feature_names
+    return {
+        "computed": True, "level": boot.level, "resamples": int(boot.theta_draws.shape[0]),
+        "unconverged": boot.unconverged, "stability": boot.stability,
+        "seconds": round(boot.seconds, 3),
+        "theta": {n: [_json_float(lo), _json_float(hi)]
+                  for n, lo, hi in zip(names, boot.theta_low, boot.theta_high)},
+        "direction": {n: [_json_float(lo), _json_float(hi)]
+                      for n, lo, hi in zip(names, boot.direction_low, boot.direction_high)},
+    }
 
 
 def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
@@ -309,7 +345,7 @@ def _json_float(x):
 
 
 def _write(tmp: Path, domain: Domain, data: LearningData, outcome: MethodOutcome,
-           result: dict) -> None:
+           result: dict, boot: BootstrapResult | None = None) -> None:
     # allow_nan=False: a non-finite number is flagged (``non_finite``) and written as null
     (tmp / "result.json").write_text(json.dumps(result, indent=2, sort_keys=True,
                                                 allow_nan=False) + "\n")
@@ -321,4 +357,6 @@ def _write(tmp: Path, domain: Domain, data: LearningData, outcome: MethodOutcome
               "theta": np.asarray(outcome.theta, dtype=np.float64)}
     if outcome.initial is not None:
         arrays["initial"] = outcome.initial
+    if boot is not None:
+        arrays["bootstrap_theta"] = boot.theta_draws
     save_npz(tmp / "policy.npz", **arrays)

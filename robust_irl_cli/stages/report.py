@@ -24,6 +24,8 @@ from scipy import stats
 from ..errors import UserError
 from .attack import RUN_KIND
 from .learn import RESULT_KIND
+from .theta_table import theta_table
+from .theta_table import to_markdown as theta_markdown
 
 GROUP = ["domain", "observation", "estep", "method", "noise"]
 METRICS = {"ile": "ile", "evd": "evd", "agreement": "policy_agreement"}
@@ -150,6 +152,7 @@ def result_frame(results: list[dict]) -> pd.DataFrame:
             "policy_agreement": _num(r.get("policy_agreement")),
             "iterations": r.get("iterations"),
             "seconds": r.get("seconds"),
+            "ground_truth": r.get("theta_true") is not None,
         })
     frame = pd.DataFrame(rows)
     if frame.empty:
@@ -191,26 +194,33 @@ def aggregate(frame: pd.DataFrame, metric: str) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=cols)
 
 
-def to_markdown(table: pd.DataFrame) -> str:
-    """A GitHub-flavoured Markdown table (numbers to 4 significant digits, NaN as '-')."""
-    def cell(v) -> str:
+def to_markdown(table: pd.DataFrame, no_truth: pd.Series | None = None) -> str:
+    """A GitHub-flavoured Markdown table (numbers to 4 significant digits, NaN as '-'); rows
+    where ``no_truth`` (bool, by position) is True say "no ground truth" in their empty
+    cells."""
+    def cell(v, missing: str) -> str:
         if isinstance(v, float):
-            return "-" if not math.isfinite(v) else f"{v:.4g}"
+            return missing if not math.isfinite(v) else f"{v:.4g}"
         return str(v)
 
+    flags = [False] * len(table) if no_truth is None else list(no_truth)
     head = "| " + " | ".join(table.columns) + " |"
     rule = "|" + "|".join("---" for _ in table.columns) + "|"
-    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in table.itertuples(index=False)]
+    body = ["| " + " | ".join(cell(v, "no ground truth" if flag else "-") for v in row) + " |"
+            for row, flag in zip(table.itertuples(index=False), flags)]
     return "\n".join([head, rule, *body]) + "\n"
 
 
 def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
-    """``ile_table``, ``evd_table``, ``agreement_table`` as CSV and Markdown in ``out``."""
+    """``ile_table``, ``evd_table``, ``agreement_table`` as CSV and Markdown in ``out``
+    (in Markdown, a group of results from logs without ground truth says so)."""
     tables = {}
+    truth = frame.groupby(GROUP, sort=True, dropna=False)["ground_truth"].any()
     for name, metric in METRICS.items():
         t = aggregate(frame, metric)
         t.to_csv(out / f"{name}_table.csv", index=False, float_format="%.6g", lineterminator="\n")
-        (out / f"{name}_table.md").write_text(to_markdown(t))
+        no_truth = ~truth.reindex(pd.MultiIndex.from_frame(t[GROUP])).fillna(False).astype(bool)
+        (out / f"{name}_table.md").write_text(to_markdown(t, no_truth.to_numpy()))
         tables[name] = t
     return tables
 
@@ -240,6 +250,11 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
     if results:
         frame = result_frame(results)
         tables = write_tables(frame, out)
+        thetas = theta_table(results)
+        thetas.to_csv(out / "theta_table.csv", index=False, float_format="%.6g",
+                      lineterminator="\n")
+        (out / "theta_table.md").write_text(theta_markdown(thetas))
+        tables["theta"] = thetas
         ile = tables["ile"]
         counted, duplicates = len(frame), frame.attrs["duplicates"]
         for domain in sorted(frame["domain"].unique()):
@@ -250,6 +265,7 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
                 (f"observation_models_{slug}", rp.observation_models(ile, domain)),
                 (f"em_log_likelihood_{slug}", rp.em_traces(results, domain)),
                 (f"weights_{slug}", rp.weights(results, domain)),
+                (f"theta_{slug}", rp.theta_intervals(thetas, domain)),
                 (f"posterior_{slug}", _posterior_figure(results, domain)),
             ):
                 if fig is not None:
