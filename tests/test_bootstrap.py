@@ -145,3 +145,59 @@ def test_the_report_writes_the_theta_table_and_says_no_ground_truth(tmp_path):
     assert any(p.endswith("theta_d.png") for p in summary["plots"])
     ile = (out / "ile_table.md").read_text()
     assert "no ground truth" in ile and "| - |" not in ile.splitlines()[2]
+
+
+def test_a_log_without_ground_truth_gets_a_report_with_intervals(tmp_path):
+    """The own-robot case: no ground truth in the log. The report has the theta table with
+    intervals, the ILE table says so, and the learned route, the posterior over the whole
+    log and the visit frequencies are drawn."""
+    import subprocess
+
+    from paths import PATROL_YAML, RIRL
+
+    sim = tmp_path / "sim.mcap"
+    sets = ["--set", "topics.ground_truth=", "--set", "simulate.epochs=120",
+            "--set", "sound.noise_std=0.05"]
+    subprocess.run([*RIRL, "simulate", PATROL_YAML, "--out", str(sim), *sets, "-q"],
+                   check=True, capture_output=True)
+    log = _without_metadata(sim, tmp_path / "no_truth.mcap")  # no true reward either
+    cache = tmp_path / "cache"
+    learn = subprocess.run(
+        [*RIRL, "learn", str(log), "--config", PATROL_YAML, *sets, "--set", "learn.bootstrap=12",
+         "--method", "robust", "--method", "mlt", "--cache-dir", str(cache), "--json", "-q"],
+        check=True, capture_output=True, text=True)
+    results = json.loads(learn.stdout)
+    assert all(r["theta_true"] is None and r["intervals"]["computed"] for r in results)
+    assert all(r["intervals"]["resamples"] == 12 for r in results)
+    summary = write_report([cache / "learn"], tmp_path / "report")
+    out = tmp_path / "report"
+    theta = (out / "theta_table.md").read_text()
+    assert theta.count("no ground truth") == 4 and "not computed" not in theta
+    assert "no ground truth" in (out / "ile_table.md").read_text()
+    names = {p.rsplit("/", 1)[-1] for p in summary["plots"]}
+    assert {"route_hallway-patrol.png", "posterior_hallway-patrol.png",
+            "visits_hallway-patrol.png", "theta_hallway-patrol.png"} <= names
+
+
+def _without_metadata(src, dst):
+    """A copy of an MCAP log with its messages but no metadata records (a robot's log: the
+    simulator's true reward and seed are gone)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as f_in, open(dst, "wb") as f_out:
+        reader, writer = make_reader(f_in), Writer(f_out)
+        writer.start()
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                            schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id],
+                    channel.metadata)
+            writer.add_message(channels[channel.id], message.log_time, message.data,
+                               message.publish_time, message.sequence)
+        writer.finish()
+    return dst

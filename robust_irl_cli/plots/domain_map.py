@@ -15,14 +15,22 @@ from ..domains.occupancy import OccupancyGrid
 HALL_OVER_IMAGE = "#bfdcff"  # hallway cells drawn over an occupancy grid
 
 
+TRUE_ROUTE = "optimal patrol route (true reward)"
+
+
 def plot_domain(domain: Domain, route: list[tuple[int, int]],
-                occupancy: OccupancyGrid | None = None):
+                occupancy: OccupancyGrid | None = None, route_label: str = TRUE_ROUTE,
+                title: str | None = None):
     """Draw the map in metres (map frame) with the route (a list of (state, action)) as
-    arrows; a patrol map read from an occupancy grid (``occupancy``: a map_server map or a
-    log's ``/map``) is drawn underneath its cells."""
+    arrows labelled ``route_label``; a patrol map read from an occupancy grid
+    (``occupancy``: a map_server map or a log's ``/map``) is drawn underneath its cells."""
     if domain.kind == "patrol":
-        return _plot_patrol(domain, route, occupancy)
-    return _plot_corridor(domain, route)
+        fig = _plot_patrol(domain, route, occupancy, route_label)
+    else:
+        fig = _plot_corridor(domain, route, route_label)
+    if title is not None:
+        fig.axes[0].set_title(title)
+    return fig
 
 
 def _route_arrows(ax, domain: Domain, route, offsets: np.ndarray, label: str) -> None:
@@ -77,7 +85,8 @@ def _cell_colours(domain: Domain, over_image: bool) -> tuple[list, list]:
     return patches, faces
 
 
-def _plot_patrol(domain: Domain, route, occupancy: OccupancyGrid | None = None):
+def _plot_patrol(domain: Domain, route, occupancy: OccupancyGrid | None = None,
+                 route_label: str = TRUE_ROUTE):
     grid = domain.grid
     cell = domain.cell_size
     rows, cols = grid.shape
@@ -103,7 +112,7 @@ def _plot_patrol(domain: Domain, route, occupancy: OccupancyGrid | None = None):
     # headings offset the two directions of travel so back-and-forth routes stay readable
     offsets = 0.15 * cell * np.stack([np.cos(domain.geometry.headings - np.pi / 2),
                                       np.sin(domain.geometry.headings - np.pi / 2)], axis=1)
-    _route_arrows(ax, domain, route, offsets, "optimal patrol route (true reward)")
+    _route_arrows(ax, domain, route, offsets, route_label)
     _limits(ax, grid, cell, occupancy)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, map frame)")
@@ -128,7 +137,7 @@ def _limits(ax, grid, cell: float, occupancy: OccupancyGrid | None) -> None:
     ax.set_ylim(pts[:, 1].min(), pts[:, 1].max())
 
 
-def _plot_corridor(domain: Domain, route):
+def _plot_corridor(domain: Domain, route, route_label: str = TRUE_ROUTE):
     cell = domain.cell_size
     xs = domain.geometry.positions[:, 0]
     n = int(round(xs.max() / cell + 0.5))
@@ -139,7 +148,7 @@ def _plot_corridor(domain: Domain, route):
                                edgecolor="#888888"))
     ax.plot(lx, ly, "^", color="tab:green", ms=12, label="learner (listener)")
     offsets = np.stack([np.zeros_like(xs), 0.2 * cell * np.cos(domain.geometry.headings)], axis=1)
-    _route_arrows(ax, domain, route, offsets, "optimal patrol route (true reward)")
+    _route_arrows(ax, domain, route, offsets, route_label)
     ax.set_xlim(min(0, lx) - cell, n * cell + cell)
     ax.set_ylim(min(-cell, ly - cell), max(cell, ly + cell))
     ax.set_aspect("equal")

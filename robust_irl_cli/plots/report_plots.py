@@ -250,10 +250,34 @@ def position_posterior(post, noise=None):
     step = max(1, c // 12)
     ax.set_yticks(range(0, c, step), post.place_labels[::step], fontsize=7)
     ax.set_xlabel("decision epoch")
-    ax.set_ylabel("cell, in patrol-route order" if "x=" not in post.place_labels[0]
-                  else "corridor cell")
+    ax.set_ylabel("cell r<row>c<col> (row 0 at the top), in the learned route's order"
+                  if "x=" not in post.place_labels[0] else "corridor cell")
     where = f", sound noise {noise:g}" if noise is not None else ""
-    ax.set_title(f"{post.domain}: posterior over the expert's position "
+    part = ("the whole log" if post.epochs_shown == post.epochs_total
+            else f"epochs 0-{post.epochs_shown - 1} of {post.epochs_total}")
+    ax.set_title(f"{post.domain}: posterior over the expert's position, {part} "
                  f"({post.method} policy{where})")
     fig.colorbar(im, ax=ax, label="posterior probability")
+    return fig
+
+
+def visit_frequencies(post):
+    """Share of the log's epochs in each cell: by the posterior (what the observations say,
+    under the learned policy) against the learned soft policy's own prediction."""
+    c = len(post.place_labels)
+    fig, ax = plt.subplots(figsize=(min(16, 4 + c * 0.18), 3.8))
+    x = np.arange(c)
+    ax.bar(x - 0.2, post.visits_posterior, width=0.4, color="tab:blue",
+           label=f"posterior (the log's {post.epochs_total} epochs)")
+    ax.bar(x + 0.2, post.visits_policy, width=0.4, color="tab:orange",
+           label="learned policy's prediction")
+    step = max(1, c // 30)
+    ax.set_xticks(x[::step], post.place_labels[::step], rotation=90, fontsize=7)
+    ax.set_xlabel("cell r<row>c<col> (row 0 at the top), in the learned route's order"
+                  if "x=" not in post.place_labels[0] else "corridor cell")
+    ax.set_ylabel("share of epochs")
+    ax.set_title(f"{post.domain}: where the patroller spends its time ({post.method} policy)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
     return fig

@@ -246,6 +246,9 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
             boot = _bootstrap(domain, cfg, data, method, outcome)
             result = _result(domain, cfg, ing, data, outcome, input_path)
             result["intervals"] = intervals_record(domain, boot, cfg.learn.bootstrap)
+            if boot is not None:  # timings live in seconds and details.phase_seconds only
+                phases = result["details"].setdefault("phase_seconds", {})
+                phases["bootstrap"] = round(boot.seconds, 3)
             _write(tmp, domain, data, outcome, result, boot)
 
         entry = cache.get_or_build(STAGE, key, build, version=version, config=part,
@@ -278,7 +281,6 @@ def intervals_record(domain: Domain, boot: BootstrapResult | None, asked: int) -
     return {
         "computed": True, "level": boot.level, "resamples": int(boot.theta_draws.shape[0]),
         "unconverged": boot.unconverged, "stability": boot.stability,
-        "seconds": round(boot.seconds, 3),
         "theta": {n: [_json_float(lo), _json_float(hi)]
                   for n, lo, hi in zip(names, boot.theta_low, boot.theta_high)},
         "direction": {n: [_json_float(lo), _json_float(hi)]

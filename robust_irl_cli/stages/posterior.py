@@ -2,7 +2,9 @@
 
 A learn cache entry records (in its manifest) the config it used and the ingest entry it
 read; with the learned soft policy and start distribution (``policy.npz``) the exact
-smoother gives ``P(cell_i | o)`` for every epoch, to draw against the true path.
+smoother gives ``P(cell_i | o)`` for every epoch, to draw against the true path (where the
+log has one), and the share of the log spent in each cell, against the share the learned
+policy predicts.
 """
 
 from __future__ import annotations
@@ -12,8 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.planning import value_iteration
-from ..domains import build_domain, greedy_route
+from ..core.planning import occupancy
+from ..domains import Domain, build_domain, greedy_route
 from ..errors import UserError
 from ..inference.smoothing import smooth
 from .cache import Cache
@@ -21,11 +23,19 @@ from .cache import Cache
 
 class PositionPosterior(NamedTuple):
     """Attributes:
-        probs: ``(T, C)`` posterior probability of each place at each epoch.
+        probs: ``(T, C)`` posterior probability of each place at each epoch shown.
         true_place: ``(T,)`` the true place index per epoch (-1 if unknown).
-        place_labels: ``(C,)`` names of the places (cells), ordered along the patrol route.
+        place_labels: ``(C,)`` names of the places: ``r<row>c<col>`` is the map's cell in
+            that row (0 at the top) and column (0 at the left), ``x=<i>`` a corridor cell;
+            ordered along the learned policy's patrol route (cells off it last).
         domain: the domain's name.
         method: the learn method whose policy was used.
+        epochs_shown: T, the epochs in ``probs`` (the first windows of the log).
+        epochs_total: the epochs of all the log's complete windows.
+        visits_posterior: ``(C,)`` the share of the log's epochs spent in each place, by the
+            posterior (all windows).
+        visits_policy: ``(C,)`` the same share expected under the learned soft policy from
+            the learned start distribution.
     """
 
     probs: np.ndarray
@@ -33,10 +43,46 @@ class PositionPosterior(NamedTuple):
     place_labels: list[str]
     domain: str
     method: str
+    epochs_shown: int
+    epochs_total: int
+    visits_posterior: np.ndarray
+    visits_policy: np.ndarray
 
 
-def position_posterior(learn_entry: str | Path, max_windows: int = 3) -> PositionPosterior:
-    """Recompute the smoothed position posterior of the first windows of a learn entry."""
+class LearnedModel(NamedTuple):
+    """A learn entry's domain and learned policies (``policy.npz``)."""
+
+    domain: Domain
+    greedy: np.ndarray  # (S,) action per state
+    soft: np.ndarray  # (L, S, A)
+    initial: np.ndarray | None  # (S,)
+    method: str
+
+
+def learned_model(learn_entry: str | Path) -> LearnedModel:
+    """The domain a learn entry used (from its manifest) and its learned policies."""
+    from ..settings import config_from_mapping
+
+    entry = Path(learn_entry)
+    _, manifest = Cache.of_entry(entry)
+    domain = build_domain(config_from_mapping({"domain": manifest["config"]["domain"]}).domain)
+    with np.load(entry / "policy.npz", allow_pickle=False) as z:
+        initial = z["initial"] if "initial" in z.files else None
+        return LearnedModel(domain, z["greedy"], z["soft"], initial, manifest["config"]["method"])
+
+
+def learned_route(learn_entry: str | Path) -> tuple[Domain, list[tuple[int, int]]]:
+    """The learned greedy policy's patrol route (``greedy_route``'s cycle, its lead-in
+    first) and the domain."""
+    model = learned_model(learn_entry)
+    prefix, cycle = greedy_route(model.domain, model.greedy)
+    return model.domain, prefix + cycle
+
+
+def position_posterior(learn_entry: str | Path, max_epochs: int = 400) -> PositionPosterior:
+    """The smoothed position posterior of a learn entry's log under its learned policy:
+    every window for the visit frequencies, the first ``max_epochs`` epochs for the
+    picture (``epochs_shown``)."""
     from ..settings import config_from_mapping
     from .ingest import load_ingest
     from .learn import learning_data
@@ -51,24 +97,27 @@ def position_posterior(learn_entry: str | Path, max_windows: int = 3) -> Positio
     cfg = config_from_mapping({"domain": part["domain"], "sound": part["sound"],
                                "range": part["range"],
                                "learn": part["learn"] | {"methods": ["robust"]}})
-    domain = build_domain(cfg.domain)
-    ing = load_ingest(ingest_dir)
-    observation = part["learn"].get("observation", "fused")
-    data = learning_data(domain, ing, cfg, observation)
-    with np.load(entry / "policy.npz", allow_pickle=False) as z:
-        soft = z["soft"]
-        initial = z["initial"] if "initial" in z.files else None
-    w = min(max_windows, data.log_emissions.shape[0])
-    post = smooth(domain.mdp, soft, data.log_emissions[:w], initial)
+    model = learned_model(entry)
+    domain = model.domain
+    data = learning_data(domain, load_ingest(ingest_dir), cfg,
+                         part["learn"].get("observation", "fused"))
+    post = smooth(domain.mdp, model.soft, data.log_emissions, model.initial,
+                  transition_counts=False)
     state_probs = post.marginals.sum(axis=-1).reshape(-1, domain.mdp.num_states)  # (T, S)
-    order, labels = _places(domain)
+    order, labels = _places(domain, model.greedy)
     place_of_state = order[_cell_ids(domain)]
     probs = np.zeros((state_probs.shape[0], len(labels)))
     np.add.at(probs.T, place_of_state, state_probs.T)
     true_place = -np.ones(state_probs.shape[0], dtype=np.int64)
     if data.truth is not None:
-        true_place = place_of_state[data.truth[0][:w, :-1].ravel()]
-    return PositionPosterior(probs, true_place, labels, domain.name, manifest["config"]["method"])
+        true_place = place_of_state[data.truth[0][:, :-1].ravel()]
+    expected = occupancy(domain.mdp, model.soft, model.initial).sum(axis=-1).mean(axis=0)
+    visits_policy = np.zeros(len(labels))
+    np.add.at(visits_policy, place_of_state, expected)
+    shown = min(max_epochs, probs.shape[0])
+    return PositionPosterior(probs[:shown], true_place[:shown], labels, domain.name,
+                             model.method, shown, probs.shape[0], probs.mean(axis=0),
+                             visits_policy)
 
 
 def _cell_ids(domain) -> np.ndarray:
@@ -77,12 +126,11 @@ def _cell_ids(domain) -> np.ndarray:
     return ids.ravel()
 
 
-def _places(domain):
-    """Cells ordered along the true reward's patrol route (cells off the route last)."""
+def _places(domain, greedy: np.ndarray):
+    """Cells ordered along the route of the greedy policy ``(S,)`` (cells off it last)."""
     cell_keys, first = np.unique(domain.cells[:, 0] * 10_000 + domain.cells[:, 1],
                                  return_index=True)
-    sol = value_iteration(domain.mdp, domain.theta_true, domain.discount)
-    _, cycle = greedy_route(domain, sol.policy)
+    _, cycle = greedy_route(domain, greedy)
     ids = _cell_ids(domain)
     seq = []
     for s, _ in cycle:

@@ -233,7 +233,6 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
     Returns a summary: the number of results and attack runs counted, skipped files,
     tables and plot paths.
     """
-    from ..plots import report_plots as rp
     from ..plots import save_figure
     from .attack_report import collect_attacks, run_frame, success_table, success_vs_noise
 
@@ -249,27 +248,8 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
     plots, tables, counted, duplicates = [], {}, 0, 0
     if results:
         frame = result_frame(results)
-        tables = write_tables(frame, out)
-        thetas = theta_table(results)
-        thetas.to_csv(out / "theta_table.csv", index=False, float_format="%.6g",
-                      lineterminator="\n")
-        (out / "theta_table.md").write_text(theta_markdown(thetas))
-        tables["theta"] = thetas
-        ile = tables["ile"]
+        tables, plots = _learn_outputs(results, frame, out, fmt)
         counted, duplicates = len(frame), frame.attrs["duplicates"]
-        for domain in sorted(frame["domain"].unique()):
-            slug = _slug(domain)
-            for name, fig in (
-                (f"ile_vs_noise_{slug}", rp.ile_vs_noise(ile, domain)),
-                (f"ile_vs_threshold_{slug}", rp.ile_vs_threshold(ile, domain)),
-                (f"observation_models_{slug}", rp.observation_models(ile, domain)),
-                (f"em_log_likelihood_{slug}", rp.em_traces(results, domain)),
-                (f"weights_{slug}", rp.weights(results, domain)),
-                (f"theta_{slug}", rp.theta_intervals(thetas, domain)),
-                (f"posterior_{slug}", _posterior_figure(results, domain)),
-            ):
-                if fig is not None:
-                    plots.append(str(save_figure(fig, out / f"{name}.{fmt}")))
     attack_runs = 0
     if attacks:
         runs = run_frame(attacks)
@@ -288,26 +268,58 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
             "skipped": skipped, "tables": tables, "plots": plots, "out": str(out)}
 
 
+def _learn_outputs(results: list[dict], frame: pd.DataFrame, out: Path,
+                   fmt: str) -> tuple[dict, list[str]]:
+    """The learn results' tables (ILE, EVD, agreement, theta) and figures into ``out``."""
+    from ..plots import report_plots as rp
+    from ..plots import save_figure
+
+    tables = write_tables(frame, out)
+    thetas = theta_table(results)
+    thetas.to_csv(out / "theta_table.csv", index=False, float_format="%.6g", lineterminator="\n")
+    (out / "theta_table.md").write_text(theta_markdown(thetas))
+    tables["theta"] = thetas
+    ile, plots = tables["ile"], []
+    for domain in sorted(frame["domain"].unique()):
+        slug = _slug(domain)
+        figures = [("ile_vs_noise", rp.ile_vs_noise(ile, domain)),
+                   ("ile_vs_threshold", rp.ile_vs_threshold(ile, domain)),
+                   ("observation_models", rp.observation_models(ile, domain)),
+                   ("em_log_likelihood", rp.em_traces(results, domain)),
+                   ("weights", rp.weights(results, domain)),
+                   ("theta", rp.theta_intervals(thetas, domain)),
+                   *_learned_figures(results, domain)]
+        plots += [str(save_figure(fig, out / f"{name}_{slug}.{fmt}"))
+                  for name, fig in figures if fig is not None]
+    return tables, plots
+
+
 def _slug(name: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in name)
 
 
-def _posterior_figure(results: list[dict], domain: str):
-    """The position posterior of a robust-IRL result at the median noise, if its cache entry
-    (and that entry's ingest input) can be found."""
+def _learned_figures(results: list[dict], domain: str) -> list[tuple[str, object]]:
+    """From one robust-IRL result at the median noise whose cache entry (and that entry's
+    ingest input) can be found: the position posterior, the visit frequencies and the
+    learned patrol route on the map. None of them without such a result."""
     from ..plots import report_plots as rp
-    from .posterior import position_posterior
+    from ..plots.domain_map import plot_domain
+    from .posterior import learned_route, position_posterior
 
     runs = [r for r in results if r.get("domain") == domain and r["method"] == "robust"
             and r.get("entry") and (Path(r["entry"]) / "manifest.json").is_file()]
     if not runs:
-        return None
+        return []
     noises = sorted({r.get("noise_std_config") or 0.0 for r in runs})
     mid = noises[len(noises) // 2]
     pick = sorted((r for r in runs if (r.get("noise_std_config") or 0.0) == mid),
                   key=lambda r: (str(r.get("estep")), str(r.get("log_seeds")), str(r["entry"])))[0]
     try:
         post = position_posterior(pick["entry"])
+        dom, route = learned_route(pick["entry"])
     except UserError:
-        return None
-    return rp.position_posterior(post, mid)
+        return []
+    title = f"{dom.name}: the learned patrol route (robust-IRL's greedy policy, noise {mid:g})"
+    return [("posterior", rp.position_posterior(post, mid)),
+            ("visits", rp.visit_frequencies(post)),
+            ("route", plot_domain(dom, route, route_label="learned patrol route", title=title))]
