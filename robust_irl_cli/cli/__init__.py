@@ -12,6 +12,7 @@ import typer
 
 from .. import __version__
 from . import attack as attack_cmd
+from . import cache as cache_cmd
 from . import domain as domain_cmd
 from . import info as info_cmd
 from . import ingest as ingest_cmd
@@ -19,7 +20,7 @@ from . import learn as learn_cmd
 from . import report as report_cmd
 from . import run as run_cmd
 from . import simulate as simulate_cmd
-from .common import run_cli
+from .common import CONTEXT, Command, Group, run_cli
 
 app = typer.Typer(
     name="rirl",
@@ -27,6 +28,9 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=Group,
+    context_settings=CONTEXT,
+    rich_markup_mode="markdown",  # a docstring's lines are joined, then wrapped at words
 )
 
 
@@ -47,14 +51,12 @@ def _root(
     """Robust-IRL: learn a patroller's reward when its states and actions are hidden."""
 
 
-app.command("domain")(domain_cmd.domain)
-app.command("simulate")(simulate_cmd.simulate)
-app.command("info")(info_cmd.info)
-app.command("ingest")(ingest_cmd.ingest)
-app.command("learn")(learn_cmd.learn)
-app.command("report")(report_cmd.report)
-app.command("run")(run_cmd.run)
-app.command("attack")(attack_cmd.attack)
+for _name, _fn in (("domain", domain_cmd.domain), ("simulate", simulate_cmd.simulate),
+                  ("info", info_cmd.info), ("ingest", ingest_cmd.ingest),
+                  ("learn", learn_cmd.learn), ("report", report_cmd.report),
+                  ("run", run_cmd.run), ("attack", attack_cmd.attack)):
+    app.command(_name, cls=Command)(_fn)
+app.add_typer(cache_cmd.app, name="cache")
 
 
 def main() -> None:

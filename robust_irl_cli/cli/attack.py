@@ -1,4 +1,5 @@
-"""``rirl attack CONFIG --runs N --method M``: penetration runs against a simulated patroller."""
+"""``rirl attack --config CONFIG --runs N --method M``: penetration runs against a simulated
+patroller."""
 
 from __future__ import annotations
 
@@ -7,17 +8,22 @@ from typing import Annotated
 
 import typer
 
+from ..settings import AttackConfig
 from .common import (
     CacheDirOption,
-    ConfigArg,
+    ConfigAliasArg,
+    ConfigOption,
     ForceOption,
+    JobsOption,
     JsonOption,
     QuietOption,
     SetOption,
     load,
+    pick_config,
     print_json,
     report_warnings,
     user_errors,
+    warn_ignored,
 )
 
 
@@ -37,20 +43,23 @@ def table(summary: list[dict]) -> str:
 
 
 def attack(
-    config: ConfigArg,
-    runs: Annotated[int | None, typer.Option("--runs", "-n", min=1,
-                    help="Runs per method (default: attack.runs).")] = None,
+    config: ConfigAliasArg = None,
+    config_opt: ConfigOption = None,
+    runs: Annotated[int | None, typer.Option("--runs", "-n", min=1, metavar="N",
+                    show_default=f"attack.runs: {AttackConfig().runs}",
+                    help="Runs per method.")] = None,
     method: Annotated[
         list[str] | None,
-        typer.Option("--method", "-m", help="robust, mlt, viterbi, oracle or random (repeatable; "
-                     "default: attack.methods)."),
+        typer.Option("--method", "-m", metavar="METHOD", help="robust, mlt, viterbi, oracle or "
+                     "random (repeatable).",
+                     show_default=f"attack.methods: {', '.join(AttackConfig().methods)}"),
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the experiment: run r "
-                                      "simulates its patrol from (seed, r).")] = 0,
-    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1,
-                                      help="Worker processes (results do not depend on it).")] = 1,
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Write attack.json and runs.csv "
-                   "here (for rirl report).")] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, metavar="S", help="Seed of the "
+                                      "experiment: run r simulates its patrol from (seed, r).")
+                    ] = 0,
+    jobs: JobsOption = 1,
+    out: Annotated[Path | None, typer.Option("--out", "-o", metavar="DIR", show_default=False,
+                   help="Write attack.json and runs.csv here (for rirl report).")] = None,
     set_: SetOption = None,
     cache_dir: CacheDirOption = None,
     force: ForceOption = False,
@@ -68,23 +77,30 @@ def attack(
         overrides.append("attack.methods=[" + ",".join(method) + "]")
     if runs is not None:
         overrides.append(f"attack.runs={runs}")
-    cfg = load(config, overrides)
+    cfg = load(pick_config(config, config_opt), overrides)
     from ..stages.attack import run_attack, summarise, write_outputs
     from ..stages.cache import Cache
+    from ..stages.progress import Progress
+    from .overrides import ATTACK_REASONS, attack_keys
 
     def say(msg: str) -> None:
         if not quiet:
             typer.echo(f"attack: {msg}", err=True)
 
     methods = list(cfg.attack.methods)
-    with user_errors(), _progress(quiet, cfg.attack.runs) as progress, \
+    warn_ignored(set_, attack_keys(cfg, methods), "attack", say, ATTACK_REASONS)
+    with user_errors(), Progress("attack", "runs", cfg.attack.runs, quiet=quiet) as progress, \
             warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         records = run_attack(cfg, cfg.attack.runs, seed, methods, Cache(cache_dir), jobs=jobs,
-                             force=force, progress=progress)
+                             force=force, progress=lambda done, total: progress.update(done))
         summary = summarise(records, methods)
         path = write_outputs(out, cfg, records, summary, seed) if out is not None else None
     report_warnings(caught, say)
+    _print(records, summary, path, json_, say)
+
+
+def _print(records: list[dict], summary: list[dict], path, json_: bool, say) -> None:
     hits = sum(r["cache_hit"] for r in records)
     if hits:
         say(f"{hits} of {len(records)} run outcomes from the cache")
@@ -95,29 +111,3 @@ def attack(
     typer.echo(table(summary))
     if path is not None:
         typer.echo(f"attack: {path}")
-
-
-class _progress:
-    """A rich progress bar on stderr over the runs (nothing when quiet or not a terminal)."""
-
-    def __init__(self, quiet: bool, total: int):
-        self.quiet, self.total, self.bar = quiet, total, None
-
-    def __enter__(self):
-        import sys
-
-        if self.quiet or not sys.stderr.isatty():
-            return None
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
-        self.bar = Progress("runs", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                            console=Console(stderr=True), transient=True)
-        self.bar.start()
-        task = self.bar.add_task("runs", total=self.total)
-        return lambda done, total: self.bar.update(task, completed=done)
-
-    def __exit__(self, *exc):
-        if self.bar is not None:
-            self.bar.stop()
-        return False

@@ -3,26 +3,79 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from ..errors import UserError
 from ..settings import Config, load_config
 
-ConfigArg = Annotated[
+ConfigArg = Annotated[  # a required positional CONFIG (rirl domain, until it takes --config)
     Path,
     typer.Argument(help="The experiment config (YAML), e.g. configs/patrol.yaml.",
-                   show_default=False),
+                   metavar="CONFIG", show_default=False),
+]
+ConfigAliasArg = Annotated[  # the positional CONFIG beside --config: pick_config(arg, option)
+    Path | None,
+    typer.Argument(help="The experiment config (YAML): the same as --config PATH (an alias).",
+                   metavar="CONFIG", show_default=False),
+]
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option("--config", "-c", help="The experiment config (YAML), e.g. configs/patrol.yaml.",
+                 metavar="PATH", show_default=False),
 ]
 SetOption = Annotated[
     list[str] | None,
-    typer.Option("--set", help="Override a config key, e.g. --set domain.slip=0.2 (repeatable)."),
+    typer.Option("--set", metavar="KEY=VALUE", show_default=False,
+                 help="Override a config key, e.g. --set domain.slip=0.2 (repeatable). A string "
+                 "key takes the text verbatim; other values are read as YAML."),
 ]
-JsonOption = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout "
+                                          "(NaN and infinity as null).")]
+JobsOption = Annotated[
+    int, typer.Option("--jobs", "-j", min=1, metavar="N",
+                      help="Worker processes (the results do not depend on it).")
+]
+CONTEXT = {"help_option_names": ["-h", "--help"]}
+
+
+class _FlagsShownAsFlags:
+    """In ``--help``, an on/off option shows no value type (``--json``, not ``--json
+    <bool>``); typer 0.29 shows ``<bool>`` otherwise, though the option takes no value."""
+
+    def get_params(self, ctx):
+        params = super().get_params(ctx)
+        for p in params:
+            if getattr(p, "is_flag", False) and not getattr(p, "count", False) \
+                    and p.metavar is None:
+                p.metavar = ""
+        return params
+
+
+class Command(_FlagsShownAsFlags, TyperCommand):
+    """Every rirl command's class (see ``_FlagsShownAsFlags``)."""
+
+
+class Group(_FlagsShownAsFlags, TyperGroup):
+    """The class of rirl and its command groups."""
+
+
+def pick_config(positional: Path | None, option: Path | None, required: bool = True
+                ) -> Path | None:
+    """The config given either as ``--config/-c PATH`` or as the positional CONFIG (the older
+    form, kept as an alias); both given must name the same file."""
+    if positional is not None and option is not None and positional != option:
+        fail(f"two configs given ({positional} and --config {option}); give one")
+    config = option if option is not None else positional
+    if config is None and required:
+        fail("missing config: give --config PATH (or -c PATH)")
+    return config
 
 
 def fail(message: str) -> None:
@@ -44,18 +97,37 @@ def load(config: Path, overrides: list[str] | None) -> Config:
     """Read and validate a config, the domain's map included (built once to check it)."""
     from ..domains import build_domain
     from ..errors import ConfigError
+    from ..logs.mapfile import names_no_map, resolve_map_file
 
     with user_errors():
         cfg = load_config(config, overrides or ())
         try:
-            build_domain(cfg.domain)
+            cfg = resolve_map_file(cfg, Path(config).parent)  # a map_server map, read once
+            if not names_no_map(cfg):  # else the map comes from the log's /map (ingest)
+                build_domain(cfg.domain)
         except ConfigError as exc:
             raise ConfigError(f"{config}: {exc}") from None
         return cfg
 
 
+def json_ready(obj: Any) -> Any:
+    """``obj`` with every NaN or infinity (Python or numpy) replaced by None, numpy scalars
+    and arrays by plain numbers and lists: what strict JSON (``JSON.parse``) accepts."""
+    if isinstance(obj, dict):
+        return {k: json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):
+        return json_ready(obj.tolist())  # numpy scalars and arrays
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
 def print_json(obj: Any) -> None:
-    typer.echo(json.dumps(obj, indent=2, sort_keys=True))
+    """``obj`` as JSON on stdout: NaN and infinity are written as null (never bare ``NaN``)."""
+    typer.echo(json.dumps(json_ready(obj), indent=2, sort_keys=True, allow_nan=False,
+                          default=str))
 
 
 def run_cli(app: typer.Typer) -> None:
@@ -69,15 +141,13 @@ def run_cli(app: typer.Typer) -> None:
 
 CacheDirOption = Annotated[
     Path | None,
-    typer.Option("--cache-dir", help="Cache root (default: $RIRL_CACHE_DIR or ./.rirl-cache)."),
+    typer.Option("--cache-dir", metavar="DIR", help="Cache root.",
+                 show_default="$RIRL_CACHE_DIR, else ./.rirl-cache"),
 ]
 ForceOption = Annotated[
     bool, typer.Option("--force", help="Recompute even if the cache has the result.")
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Only errors on stderr.")]
-ConfigOption = Annotated[
-    Path, typer.Option("--config", help="The experiment config (YAML).", show_default=False)
-]
 
 
 def report_warnings(caught, say) -> None:
@@ -93,3 +163,22 @@ def report_warnings(caught, say) -> None:
         say(f"warning: the EM objective decreased at {len(drops)} iterations "
             f"(first: {drops[0].message}); the maxent M-step is approximate with stochastic "
             "transitions, learn.mstep=exact is not")
+
+
+def warn_ignored(overrides, used: set[str], command: str, say,
+                 reasons: dict[str, str] | None = None) -> None:
+    """Say (one line each) which ``--set`` keys ``command`` does not read, and why."""
+    from .overrides import ignored
+
+    for line in ignored(overrides or (), used, command, reasons):
+        say(line)
+
+
+FormatOption = Annotated[
+    str, typer.Option("--format", metavar="png|svg|pdf", help="Plot format.")
+]
+
+
+def check_format(fmt: str) -> None:
+    if fmt not in ("png", "svg", "pdf"):
+        raise UserError(f"--format: expected png, svg or pdf, got {fmt!r}")

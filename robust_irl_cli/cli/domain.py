@@ -12,7 +12,16 @@ import typer
 from ..core.planning import value_iteration
 from ..domains import Domain, build_domain, greedy_route
 from ..errors import ConfigError
-from .common import ConfigArg, JsonOption, SetOption, print_json, user_errors
+from .common import (
+    ConfigAliasArg,
+    ConfigOption,
+    JsonOption,
+    SetOption,
+    pick_config,
+    print_json,
+    user_errors,
+    warn_ignored,
+)
 
 
 def _load(config: Path, overrides: list[str] | None):
@@ -107,18 +116,26 @@ def _grid_lines(info: dict) -> list[str]:
 
 
 def domain(
-    config: ConfigArg,
+    config: ConfigAliasArg = None,
+    config_opt: ConfigOption = None,
     set_: SetOption = None,
     plot: Annotated[
         Path | None,
-        typer.Option("--plot", help="Draw the map and the optimal route to this file "
+        typer.Option("--plot", metavar="FILE", show_default=False,
+                     help="Draw the map and the optimal route to this file "
                      "(.png, .svg or .pdf)."),
     ] = None,
     json_: JsonOption = False,
 ) -> None:
     """Print a domain's sizes, its true reward's optimal policy and patrol route; optionally
     plot the map."""
+    from .overrides import SECTION_USE
+
+    config = pick_config(config, config_opt)
     _, occupancy, dom = _load(config, set_)
+    warn_ignored(set_, set(SECTION_USE["domain"]), "domain",
+                 lambda m: typer.echo(f"domain: {m}", err=True),
+                 {"*": "rirl domain reads only the domain section"})
     with user_errors():
         info = describe(dom)
         if occupancy is not None:

@@ -13,12 +13,15 @@ from .common import (
     CacheDirOption,
     ConfigOption,
     ForceOption,
+    JobsOption,
     JsonOption,
     QuietOption,
     SetOption,
     load,
+    pick_config,
     print_json,
     user_errors,
+    warn_ignored,
 )
 
 
@@ -52,19 +55,17 @@ def _check_out(out: Path | None, logs: list[Path]) -> None:
 
 def ingest(
     logs: Annotated[list[Path], typer.Argument(help="MCAP log files (each one run of the expert).",
-                                               show_default=False)],
-    config: ConfigOption,
+                                               metavar="LOG...", show_default=False)],
+    config: ConfigOption = None,
     set_: SetOption = None,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Also copy the artifacts into this directory."),
+        typer.Option("--out", "-o", metavar="DIR", show_default=False,
+                     help="Also copy the artifacts into this directory."),
     ] = None,
     cache_dir: CacheDirOption = None,
     force: ForceOption = False,
-    jobs: Annotated[
-        int, typer.Option("--jobs", "-j", min=1, help="Worker processes for the fits and scan "
-                          "extraction (results are identical whatever this is).")
-    ] = 1,
+    jobs: JobsOption = 1,
     json_: JsonOption = False,
     quiet: QuietOption = False,
     verbose: Annotated[
@@ -74,14 +75,16 @@ def ingest(
     """Decode the configured topics, cut the run into epochs and windows, fit the sound curve per
     epoch, summarise sightings, join ground truth. Writes epochs.csv, samples.npz, meta.json and
     manifest.json into the cache; prints the result's directory on stdout."""
-    cfg = load(config, set_)
+    cfg = load(pick_config(None, config), set_)
     from ..stages.cache import Cache
     from ..stages.ingest import ingest_entry, load_ingest
+    from .overrides import ingest_keys
 
     def say(msg: str) -> None:
         if not quiet:
             typer.echo(f"ingest: {msg}", err=True)
 
+    warn_ignored(set_, ingest_keys(cfg), "ingest", say)
     with user_errors():
         _check_out(out, logs)
     with user_errors(), _os_errors(cache_dir, out):

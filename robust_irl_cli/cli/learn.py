@@ -8,18 +8,24 @@ from typing import Annotated
 
 import typer
 
+from ..settings import LearnConfig
 from .common import (
     CacheDirOption,
     ConfigOption,
     ForceOption,
+    JobsOption,
     JsonOption,
     QuietOption,
     SetOption,
     load,
+    pick_config,
     print_json,
     report_warnings,
     user_errors,
+    warn_ignored,
 )
+
+_DEFAULTS = LearnConfig()
 
 
 def _fmt(x, spec=".4g") -> str:
@@ -44,22 +50,30 @@ def table(results: list[dict]) -> str:
 def learn(
     input_path: Annotated[
         Path, typer.Argument(help="An MCAP log (ingested on the way) or an ingest directory.",
-                             show_default=False)
+                             metavar="INPUT", show_default=False)
     ],
-    config: ConfigOption,
+    config: ConfigOption = None,
     method: Annotated[
         list[str] | None,
-        typer.Option("--method", "-m", help="robust, mlt, viterbi or oracle (repeatable; "
-                     "default: learn.methods from the config)."),
+        typer.Option("--method", "-m", metavar="METHOD", help="robust, mlt, viterbi or oracle "
+                     "(repeatable).",
+                     show_default=f"learn.methods: {', '.join(_DEFAULTS.methods)}"),
     ] = None,
     estep: Annotated[
-        str | None, typer.Option("--estep", help="Robust-IRL's E-step: exact, gibbs (the "
-                                   "paper's single-site sampler) or ffbs (blocked, exact draws).")
+        str | None, typer.Option("--estep", metavar="exact|gibbs|ffbs",
+                                 show_default=f"learn.estep: {_DEFAULTS.estep}",
+                                 help="Robust-IRL's E-step: exact, gibbs (the paper's "
+                                 "single-site sampler) or ffbs (blocked, exact draws).")
     ] = None,
     observation: Annotated[
-        str | None, typer.Option("--observation", help="sound, range or fused.")
+        str | None, typer.Option("--observation", metavar="sound|range|fused",
+                                 show_default=f"learn.observation: {_DEFAULTS.observation}",
+                                 help="Which sensors the learner hears.")
     ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Seed for restarts and Gibbs.")] = None,
+    seed: Annotated[int | None, typer.Option(
+        "--seed", metavar="S", show_default=f"learn.seed: {_DEFAULTS.seed}",
+        help="Seed for restarts and the samplers.")] = None,
+    jobs: JobsOption = 1,
     set_: SetOption = None,
     cache_dir: CacheDirOption = None,
     force: ForceOption = False,
@@ -67,22 +81,20 @@ def learn(
     quiet: QuietOption = False,
 ) -> None:
     """Learn the expert's reward with each method; print one row per method (ILE, normalised ILE,
-    EVD, policy agreement where the true reward is known) and cache result.json + policy.npz."""
-    cfg = load(config, _overrides(set_, estep, observation, seed, method))
-    from ..stages.cache import Cache
-    from ..stages.learn import learn as learn_stage
+    EVD, policy agreement where the true reward is known) and cache result.json + policy.npz.
+    With --jobs the methods run side by side."""
+    cfg = load(pick_config(None, config), _overrides(set_, estep, observation, seed, method))
 
     def say(msg: str) -> None:
         if not quiet:
             typer.echo(f"learn: {msg}", err=True)
 
-    import warnings
+    from .overrides import ingest_keys, learn_keys, learn_reasons
 
-    with user_errors(), _progress(quiet) as progress, \
-            warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        results = learn_stage(input_path, cfg, list(cfg.learn.methods), Cache(cache_dir),
-                              force=force, say=say, progress=progress)
+    from_dir = input_path.is_dir()
+    used = learn_keys(cfg, cfg.learn.methods) | (set() if from_dir else ingest_keys(cfg))
+    warn_ignored(set_, used, "learn", say, learn_reasons(from_dir))
+    results, caught = _learn(input_path, cfg, cache_dir, force, jobs, quiet, say)
     report_warnings(caught, say)
     for result, entry, hit in results:
         if hit:
@@ -95,6 +107,24 @@ def learn(
         typer.echo(table([r for r, _, _ in results]))
         for r, e, _ in results:
             typer.echo(f"{r['method']:<9} {e}")
+
+
+def _learn(input_path, cfg, cache_dir, force, jobs, quiet, say):
+    """The learn results, with a progress line on stderr, and the warnings raised."""
+    import warnings
+
+    from ..stages.cache import Cache
+    from ..stages.progress import Progress, em_reporter
+    from ..stages.run import learn_methods
+
+    methods = list(cfg.learn.methods)
+    with user_errors(), Progress("learn", "methods", len(methods), quiet=quiet) as progress, \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        results = learn_methods(input_path, cfg, methods, Cache(cache_dir), jobs=jobs,
+                                force=force, say=say, progress=em_reporter(progress),
+                                method_done=lambda done, total: progress.update(done, ""))
+    return results, caught
 
 
 def _overrides(set_: list[str] | None, estep: str | None, observation: str | None,
@@ -110,36 +140,3 @@ def _overrides(set_: list[str] | None, estep: str | None, observation: str | Non
     if method:
         overrides.append("learn.methods=[" + ",".join(method) + "]")
     return overrides
-
-
-class _progress:
-    """A rich progress line on stderr while EM runs (nothing when quiet or not a terminal)."""
-
-    def __init__(self, quiet: bool):
-        self.quiet = quiet
-        self.bar = None
-
-    def __enter__(self):
-        import sys
-
-        if self.quiet or not sys.stderr.isatty():
-            return None
-        from rich.console import Console
-        from rich.progress import Progress, SpinnerColumn, TextColumn
-
-        self.bar = Progress(SpinnerColumn(), TextColumn("{task.description}"),
-                            console=Console(stderr=True), transient=True)
-        self.bar.start()
-        self.task = self.bar.add_task("EM", total=None)
-
-        def update(method, p):
-            self.bar.update(self.task, description=(
-                f"{method}: restart {p.restart} iteration {p.iteration} "
-                f"log-likelihood {p.log_likelihood:.6g}"))
-
-        return update
-
-    def __exit__(self, *exc):
-        if self.bar is not None:
-            self.bar.stop()
-        return False

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import JsonOption, QuietOption, print_json, user_errors
+from .common import FormatOption, JsonOption, QuietOption, check_format, print_json, user_errors
 
 
 def report(
@@ -16,11 +16,11 @@ def report(
         typer.Argument(help="Learn results (cache entries, result.json files, `rirl learn "
                        "--json` outputs), attack.json files of `rirl attack --out`, "
                        "or directories holding any of them.",
-                       show_default=False),
+                       metavar="RESULT...", show_default=False),
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Directory for the tables and plots.",
-                                      show_default=False)],
-    fmt: Annotated[str, typer.Option("--format", help="Plot format: png, svg or pdf.")] = "png",
+                                      metavar="DIR", show_default=False)],
+    fmt: FormatOption = "png",
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -31,10 +31,7 @@ def report(
     from ..stages.report import to_markdown, write_report
 
     with user_errors():
-        if fmt not in ("png", "svg", "pdf"):
-            from ..errors import UserError
-
-            raise UserError(f"--format: expected png, svg or pdf, got {fmt!r}")
+        check_format(fmt)
         summary = write_report(results, out, fmt)
     if not quiet:
         for f in summary["skipped"]:

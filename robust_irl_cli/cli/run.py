@@ -1,4 +1,5 @@
-"""``rirl run CONFIG``: ingest the config's logs, learn with robust-IRL and the baseline, report."""
+"""``rirl run --config CONFIG``: ingest the config's logs, learn with robust-IRL and the
+baseline, report."""
 
 from __future__ import annotations
 
@@ -9,24 +10,33 @@ import typer
 
 from .common import (
     CacheDirOption,
-    ConfigArg,
+    ConfigAliasArg,
+    ConfigOption,
     ForceOption,
+    FormatOption,
+    JobsOption,
     JsonOption,
     QuietOption,
     SetOption,
+    check_format,
     load,
+    pick_config,
     print_json,
     report_warnings,
     user_errors,
+    warn_ignored,
 )
 
 
 def run(
-    config: ConfigArg,
+    config: ConfigAliasArg = None,
+    config_opt: ConfigOption = None,
     set_: SetOption = None,
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Report directory "
-                   "(default: run.out from the config, else runs/<domain>).")] = None,
-    fmt: Annotated[str, typer.Option("--format", help="Plot format: png, svg or pdf.")] = "png",
+    out: Annotated[Path | None, typer.Option("--out", "-o", metavar="DIR", help="Report "
+                   "directory.", show_default="run.out from the config, else runs/<domain>")
+                   ] = None,
+    fmt: FormatOption = "png",
+    jobs: JobsOption = 1,
     cache_dir: CacheDirOption = None,
     force: ForceOption = False,
     json_: JsonOption = False,
@@ -37,22 +47,27 @@ def run(
     the plots are."""
     import warnings
 
+    config = pick_config(config, config_opt)
     cfg = load(config, set_)
     from ..stages.cache import Cache
+    from ..stages.progress import Progress, em_reporter
     from ..stages.run import run as run_stage
     from .learn import table
+    from .overrides import ingest_keys, learn_keys
 
     def say(msg: str) -> None:
         if not quiet:
             typer.echo(f"run: {msg}", err=True)
 
-    with user_errors(), warnings.catch_warnings(record=True) as caught:
+    methods = list(cfg.learn.methods)
+    warn_ignored(set_, ingest_keys(cfg) | learn_keys(cfg, methods) | {"run"}, "run", say)
+    with user_errors(), warnings.catch_warnings(record=True) as caught, \
+            Progress("run", "methods", len(methods), quiet=quiet) as progress:
         warnings.simplefilter("always")
-        if fmt not in ("png", "svg", "pdf"):
-            from ..errors import UserError
-
-            raise UserError(f"--format: expected png, svg or pdf, got {fmt!r}")
-        summary = run_stage(config, cfg, Cache(cache_dir), out=out, force=force, fmt=fmt, say=say)
+        check_format(fmt)
+        summary = run_stage(config, cfg, Cache(cache_dir), out=out, force=force, fmt=fmt, say=say,
+                            jobs=jobs, progress=em_reporter(progress),
+                            method_done=lambda done, total: progress.update(done, ""))
     report_warnings(caught, say)
     for r, entry, hit in summary["learn"]:
         if hit:

@@ -1,4 +1,4 @@
-"""``rirl simulate CONFIG --seed N --epochs M --out LOG.mcap``: write a robot-like MCAP log
+"""``rirl simulate --config CONFIG --seed N --epochs M --out LOG.mcap``: write a robot-like MCAP log
 with ground truth."""
 
 from __future__ import annotations
@@ -9,30 +9,51 @@ from typing import Annotated
 import typer
 
 from ..errors import UserError
-from .common import ConfigArg, JsonOption, SetOption, load, print_json, user_errors
+from ..settings import SimulateConfig
+from .common import (
+    ConfigAliasArg,
+    ConfigOption,
+    JsonOption,
+    SetOption,
+    load,
+    pick_config,
+    print_json,
+    user_errors,
+    warn_ignored,
+)
 
 
 def simulate(
-    config: ConfigArg,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Where to write the log (.mcap).")],
+    config: ConfigAliasArg = None,
+    *,
+    out: Annotated[Path, typer.Option("--out", "-o", metavar="LOG.mcap", show_default=False,
+                                      help="Where to write the log.")],
+    config_opt: ConfigOption = None,
     seed: Annotated[
-        int | None, typer.Option("--seed", help="Random seed (default: simulate.seed).", min=0)
+        int | None, typer.Option("--seed", help="Random seed.", min=0, metavar="S",
+                                 show_default=f"simulate.seed: {SimulateConfig().seed}")
     ] = None,
     epochs: Annotated[
         int | None,
-        typer.Option("--epochs", help="Decision epochs (default: simulate.epochs).", min=1),
+        typer.Option("--epochs", help="Decision epochs.", min=1, metavar="N",
+                     show_default=f"simulate.epochs: {SimulateConfig().epochs}"),
     ] = None,
     set_: SetOption = None,
     json_: JsonOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No summary on stderr.")] = False,
 ) -> None:
     """Simulate the expert patrolling under its true reward and record its sensors as an MCAP log.
-
     Sound intensity (std_msgs/Float32, optionally raw audio), range sightings
     (geometry_msgs/PointStamped, or sensor_msgs/LaserScan) and a JSON ground-truth channel;
     the same seed writes the same bytes. Prints the log's path on stdout.
     """
+    config = pick_config(config, config_opt)
     cfg = load(config, set_)
+    from .overrides import SECTION_USE
+
+    warn_ignored(set_, set(SECTION_USE["simulate"]), "simulate",
+                 lambda m: quiet or typer.echo(f"simulate: {m}", err=True),
+                 {"*": "the simulation reads only domain, sound, range, simulate and topics"})
     with user_errors():
         from ..logs.simulate import write_log
 
@@ -43,6 +64,9 @@ def simulate(
             summary = write_log(cfg, cfg.simulate.seed if seed is None else seed, out, epochs)
         except OSError as exc:
             raise UserError(f"{out}: cannot write the log ({exc.strerror or exc})") from None
+        from ..stages.cache import publish_modes
+
+        publish_modes(out)  # a new log gets a normal file's mode (0644), not mkstemp's 0600
     if not quiet:
         msgs = ", ".join(f"{t} {n}" for t, n in summary["messages"].items())
         typer.echo(f"simulate: {summary['domain']}, {summary['epochs']} epochs "

@@ -1,16 +1,22 @@
 """Reading a configuration: YAML on disk, ``--set`` overrides, validation into ``Config``.
 
 ``load_config(path, overrides)`` reads YAML safely (no object construction), applies
-``--set key=value`` overrides (values parsed as YAML scalars or lists), and builds a
-``Config``; any problem raises ``ConfigError`` naming the dotted key. This is the only
-module of the package that imports yaml.
+``--set key=value`` overrides and builds a ``Config``; any problem raises ``ConfigError``
+naming the dotted key. An override's value is read by the key's type in the schema: for a
+string key (``str``, a choice among strings) it is the text after ``=`` verbatim, so
+``--set 'domain.patrol.map=##X##'`` gives the map text (for ``str | None`` keys, ``null``
+or ``~`` still mean None); for any other key it is parsed as YAML (numbers, booleans,
+lists such as ``[a, b]``). This is the only module of the package that imports yaml.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
+import types
+import typing
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, Union, get_args, get_origin
 
 import yaml
 
@@ -27,11 +33,57 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
         raise ConfigError(f"--set {escape_key(item)}: empty key")
+    keys = key.split(".")
+    tp = key_type(keys)
+    kind = _string_kind(tp)
+    if get_origin(_strip_optional(tp)) is Literal:
+        raw = raw.strip()  # a choice: surrounding blanks are no part of it
+    if kind == "str" or (kind == "optional str" and raw.strip() not in _NULLS):
+        return keys, raw
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError:
         value = raw
-    return key.split("."), value
+    return keys, value
+
+
+_MISSING = object()
+_NULLS = ("null", "Null", "NULL", "~")
+
+
+def key_type(keys: list[str], cls: type = Config) -> Any:
+    """The schema's type of the dotted key ``keys`` (``_MISSING`` if the schema has none)."""
+    tp: Any = cls
+    for k in keys:
+        tp = _strip_optional(tp)
+        if dataclasses.is_dataclass(tp):
+            hints = typing.get_type_hints(tp)
+            if k not in hints:
+                return _MISSING
+            tp = hints[k]
+        elif get_origin(tp) is dict:
+            tp = get_args(tp)[1]
+        else:
+            return _MISSING
+    return tp
+
+
+def _strip_optional(tp: Any) -> Any:
+    if get_origin(tp) in (Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        return args[0] if len(args) == 1 else tp
+    return tp
+
+
+def _string_kind(tp: Any) -> str | None:
+    """"str" for a string key, "optional str" for ``str | None``, else None."""
+    optional = get_origin(tp) in (Union, types.UnionType) and type(None) in get_args(tp)
+    base = _strip_optional(tp)
+    is_str = base is str or (get_origin(base) is Literal
+                             and all(isinstance(c, str) for c in get_args(base)))
+    if not is_str:
+        return None
+    return "optional str" if optional else "str"
 
 
 def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:

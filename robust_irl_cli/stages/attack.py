@@ -79,7 +79,8 @@ def timing(cfg: Config, domain: Domain) -> dict:
 
 def config_part(cfg: Config, method: str) -> dict:
     """What one (run, method) outcome depends on: everything that shapes the patrol, the
-    sensors, the learning and the attack (not the method list or the number of runs)."""
+    sensors, the learning and the attack (not the method list or the number of runs; of
+    ``learn`` only the observation model for the oracle, nothing for random)."""
     full = to_mapping(cfg)
     att = dict(full["attack"])
     att.pop("methods")
@@ -90,8 +91,14 @@ def config_part(cfg: Config, method: str) -> dict:
     part["simulate"].pop("seed", None)
     part["simulate"].pop("epochs", None)
     if method in LEARNED:
-        part["learn"] = {k: v for k, v in full["learn"].items() if k != "methods"}
+        part["learn"] = {k: v for k, v in full["learn"].items() if k not in NOT_READ}
+    elif method != "random":  # the oracle filters the live stream with this observation model
+        part["learn"] = {"observation": full["learn"]["observation"]}
     return part
+
+
+# the attack learns the patrol's policy, not how sure it is: no bootstrap in its learn step
+NOT_READ = ("methods", "bootstrap", "bootstrap_level")
 
 
 def _model_policy(method: str, cfg: Config, domain: Domain, entry: Path, cache: Cache,
@@ -102,7 +109,8 @@ def _model_policy(method: str, cfg: Config, domain: Domain, entry: Path, cache: 
         return expert_policy(domain, cfg), {}
     from .learn import learn
 
-    [(result, where, _)] = learn(entry, cfg, [method], cache, epochs=observe)
+    no_intervals = dataclasses.replace(cfg, learn=dataclasses.replace(cfg.learn, bootstrap=0))
+    [(result, where, _)] = learn(entry, no_intervals, [method], cache, epochs=observe)
     with np.load(where / "policy.npz", allow_pickle=False) as z:
         soft, theta = z["soft"], z["theta"]
     info = {"theta": result["theta"], "ile": result.get("ile"),
@@ -226,13 +234,19 @@ def run_attack(cfg: Config, runs: int, seed: int, methods: list[str], cache: Cac
             if progress:
                 progress(len(done), runs)
     else:
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for r, rec in pool.map(_one, tasks):
-                done[r] = rec
-                if progress:
-                    progress(len(done), runs)
+            futures = [pool.submit(_one, t) for t in tasks]
+            try:
+                for future in as_completed(futures):
+                    r, rec = future.result()  # in the order they finish: progress as it happens
+                    done[r] = rec
+                    if progress:
+                        progress(len(done), runs)
+            except BaseException:
+                pool.shutdown(cancel_futures=True)  # the first failure stops the experiment
+                raise
     return [rec for r in range(runs) for rec in done[r]]
 
 

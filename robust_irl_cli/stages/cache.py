@@ -9,9 +9,12 @@ entry's ``manifest.json``, not into the key.
 
 Writing: the stage writes its files into a fresh temporary directory beside the entry,
 then ``manifest.json`` (the key's parts and each file's SHA-256) is written last and
-the directory renamed into place. An entry without ``manifest.json`` does not exist;
-when two processes compute the same entry, the first rename wins and the other's copy
-is discarded, so an entry is never half written. A killed process leaves only its dot-named
+the directory renamed into place (with the modes of normally created files and folders,
+``0644`` and ``0755`` under the usual umask). The manifest also records when the entry
+was made (``created``, UTC; ``rirl cache ls`` takes an older entry's age from its
+manifest's mtime). An entry without ``manifest.json`` does not exist; when two processes
+compute the same entry, the first rename wins and the other's copy is discarded, so an
+entry is never half written. A killed process leaves only its dot-named
 temporary (``.<key12>.<host>.<pid>.*``), which the next computation of that key removes.
 
 Reading: :meth:`Cache.lookup` checks every file of an entry against the SHA-256 in its
@@ -107,6 +110,41 @@ def _alive(pid: int) -> bool:
     except OSError:
         return True  # exists, not ours
     return True
+
+
+def umask() -> int:
+    """The process's umask (read from /proc where it can be, without changing it)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: read it by setting it, then put it back
+    os.umask(mask)
+    return mask
+
+
+def publish_modes(path: str | Path) -> None:
+    """Give a finished output the modes of a normally created one: ``0666 & ~umask`` for a
+    file, ``0777 & ~umask`` for a directory and its subdirectories, the files in it too
+    (``tempfile.mkdtemp`` and ``mkstemp`` make them 0700 and 0600)."""
+    path = Path(path)
+    mask = umask()
+    if path.is_dir():
+        for p in path.rglob("*"):
+            os.chmod(p, (0o777 if p.is_dir() else 0o666) & ~mask)
+        os.chmod(path, 0o777 & ~mask)
+    else:
+        os.chmod(path, 0o666 & ~mask)
+
+
+def _now() -> str:
+    """The time now, UTC, ISO 8601 to the second (``2026-01-31T12:00:00Z``)."""
+    import datetime
+
+    now = datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0)
+    return now.isoformat().replace("+00:00", "Z")
 
 
 def _stderr_warning(message: str) -> None:
@@ -221,8 +259,10 @@ class Cache:
                 "stage": stage, "version": str(version), "key": key, "seed": seed,
                 "config": config, "inputs": list(inputs), "files": files,
                 "packages": _versions(), "git_commit": _git_commit(),
+                "created": _now(),
             }
             (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+            publish_modes(tmp)
             if force and final.exists():
                 trash = Path(tempfile.mkdtemp(prefix=f".old-{key[:12]}.", dir=final.parent))
                 os.replace(final, trash / "entry")
