@@ -94,8 +94,8 @@ def _count_seeking(log: str) -> int:
 def _ingest_once(kind: str, log: str, cache: str, jobs: int) -> tuple[int, dict]:
     """The whole ingest of ``log``: the messages it read, and the artifacts' sizes and the
     seconds spent in sound fits and LaserScan extraction (NaN with a process pool)."""
-    import robust_irl_cli.logs.collect as collect_mod
     import robust_irl_cli.logs.epochs as epochs_mod
+    import robust_irl_cli.logs.scans as scans_mod
     from robust_irl_cli.settings import load_config
     from robust_irl_cli.stages.cache import Cache
     from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
@@ -116,7 +116,7 @@ def _ingest_once(kind: str, log: str, cache: str, jobs: int) -> tuple[int, dict]
 
     if jobs == 1:  # in-process only: a pool cannot pickle the timing wrappers
         timed(epochs_mod, "fit_range", "fits")  # sound.fit_sound_curve over the epochs
-        timed(collect_mod, "extract_batch", "scan_extraction")  # rangefinder.extract_sightings
+        timed(scans_mod, "extract_batch", "scan_extraction")  # rangefinder.extract_sightings
     else:
         parts = {"fits": float("nan"), "scan_extraction": float("nan")}
     source = "audio" if kind == "ingest-audio" else "intensity"

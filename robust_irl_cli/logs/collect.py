@@ -15,13 +15,14 @@ import json
 import math
 import struct
 from array import array
-from collections import Counter, deque
+from collections import Counter
 
 import numpy as np
 
 from ..domains import Domain
 from ..settings import Config
-from . import ros2
+from . import bulk, ros2
+from .scans import ScanSightings, _extend
 
 SOUND_TYPES = {"std_msgs/Float32": "<f", "std_msgs/Float64": "<d"}
 RANGE_TYPES = {"geometry_msgs/PointStamped"}
@@ -85,6 +86,47 @@ def _find(obj, keys: tuple[str, ...]):
     return None
 
 
+class _Counted:
+    """A channel's handler: counts the message for its role, counts a time past int64 as
+    undecodable (MCAP times are uint64; past int64 they are damage, not a time) and one
+    earlier than its topic's previous message as out of order, then hands it on: to
+    ``fn(t, pt, payload)`` one at a time, or with ``in_bulk`` given, a chunk's messages at
+    once as a :class:`bulk.Batch` (:attr:`batch`, which :mod:`mcap_read` calls)."""
+
+    def __init__(self, col: LogCollector, rec: dict, topic: str, fn, in_bulk=None):
+        self.col, self.rec, self.topic, self.fn, self.in_bulk = col, rec, topic, fn, in_bulk
+        self.batch = self._batch if in_bulk is not None else None
+
+    def __call__(self, t, pt, data):
+        col = self.col
+        self.rec["messages"] += 1
+        if t > MAX_TIME_NS:
+            col.undecodable[self.topic] += 1
+            return
+        last = col._last.get(self.topic)
+        if last is not None and t < last:
+            col.out_of_order[self.topic] += 1
+        col._last[self.topic] = t
+        self.fn(t, pt, data)
+
+    def _batch(self, b: bulk.Batch) -> None:
+        col, topic = self.col, self.topic
+        self.rec["messages"] += b.size
+        late = b.log_time > MAX_TIME_NS
+        if late.any():
+            col.undecodable[topic] += int(np.count_nonzero(late))
+            b = b.take(~late)
+            if not b.size:
+                return
+        t = b.log_time.astype(np.int64)
+        last = col._last.get(topic)
+        later = int(np.count_nonzero(t[1:] < t[:-1])) + int(last is not None and t[0] < last)
+        if later:
+            col.out_of_order[topic] += later
+        col._last[topic] = int(t[-1])
+        self.in_bulk(b._replace(log_time=t))
+
+
 class LogCollector:
     """Collects the configured streams of one log (see the module docstring)."""
 
@@ -109,7 +151,7 @@ class LogCollector:
         self.out_of_order: Counter = Counter()
         self.audio_kind = ""  # "typed" (mgonzs13) or "raw" (ros-drivers)
         self._last: dict[str, int] = {}
-        self.scans = _ScanSightings(cfg, domain, self.scan_t, self.scan_xy, executor, jobs)
+        self.scans = ScanSightings(cfg, domain, self.scan_t, self.scan_xy, executor, jobs)
         self.notes: list[str] = []
 
     # -- channel selection ------------------------------------------------------------
@@ -146,23 +188,26 @@ class LogCollector:
         if mt.field_names() != ["data"]:
             return self._skip(ch, full, f"definition of {full} has fields {mt.field_names()}, "
                               "expected 'data'")
-        handler = self._sound_handler(mt, SOUND_TYPES[tname], ch.topic)
-        return self._counted("sound", ch.topic, full, handler)
+        code, topic = SOUND_TYPES[tname], ch.topic
+        return self._counted("sound", topic, full, self._sound_handler(mt, code, topic),
+                             lambda b: self._on_sound_batch(mt, code, topic, b))
 
     def _sensor_channel(self, role: str, ch, full: str, tname: str, mt):
         """Range, scan, audio and audio info channels: the fast decoders where the layout is
-        ours, the generic one otherwise."""
+        ours (in bulk, a chunk at a time), the generic one otherwise."""
         topic = ch.topic
         ruled_out = self._range_source_rules_out(role)
         if ruled_out:
             return self._skip(ch, full, ruled_out)
         if role == "scan" and ros2.same_layout(mt, ros2.LASER_SCAN):
             return self._counted(role, topic, full,
-                                 lambda t, pt, data: self._on_scan_fast(topic, t, data))
+                                 lambda t, pt, data: self._on_scan_fast(topic, t, data),
+                                 lambda b: self._on_scan_batch(topic, b))
         if (role == "audio" and tname == "audio_common_msgs/AudioStamped"
                 and ros2.same_layout(mt, ros2.AUDIO_STAMPED)):
             return self._counted(role, topic, full,
-                                 lambda t, pt, data: self._on_audio_fast(topic, t, data))
+                                 lambda t, pt, data: self._on_audio_fast(topic, t, data),
+                                 lambda b: self._on_audio_batch(topic, b))
         handler = {"range": self._on_point, "scan": self._on_scan, "audio": self._on_audio,
                    "audio_info": self._on_audio_info}[role]
         return self._counted(role, topic, full, lambda t, pt, data: handler(mt, topic, t, data))
@@ -178,21 +223,9 @@ class LogCollector:
             return f"ingest.range_source is {source}"
         return ""
 
-    def _counted(self, role, topic, type_name, fn):
+    def _counted(self, role, topic, type_name, fn, in_bulk=None) -> _Counted:
         rec = self.used.setdefault(role, {"topic": topic, "type": type_name, "messages": 0})
-
-        def h(t, pt, data):
-            rec["messages"] += 1
-            if t > MAX_TIME_NS:  # MCAP times are uint64; past int64 they are damage, not a time
-                self.undecodable[topic] += 1
-                return
-            last = self._last.get(topic)
-            if last is not None and t < last:
-                self.out_of_order[topic] += 1
-            self._last[topic] = t
-            fn(t, pt, data)
-
-        return h
+        return _Counted(self, rec, topic, fn, in_bulk)
 
     # -- handlers ---------------------------------------------------------------------
     def _sound_handler(self, mt, code, topic):
@@ -299,6 +332,61 @@ class LogCollector:
         self.audio_t.append(centre)
         self.audio_v.append(self.cfg.sound.audio_reference * float(np.dot(x, x) / x.size))
 
+    # -- the same handlers for a chunk's messages at once (bitwise the same results) ---------
+    def _count_undecodable(self, topic: str, ok: np.ndarray) -> None:
+        bad = int(ok.size - np.count_nonzero(ok))
+        if bad:
+            self.undecodable[topic] += bad
+
+    def _on_sound_batch(self, mt, code: str, topic: str, b: bulk.Batch) -> None:
+        ok, values = bulk.float_payloads(b, code)
+        if not ok.all():  # not little-endian or short: the generic decoder, one by one
+            for i in np.flatnonzero(~ok).tolist():
+                try:
+                    values[i] = float(mt.decode(bytes(b.payload(i)))["data"])
+                    ok[i] = True
+                except ros2.DecodeError:
+                    self.undecodable[topic] += 1
+        _extend(self.sound_t, b.log_time[ok])
+        _extend(self.sound_v, values[ok])
+
+    def _on_scan_batch(self, topic: str, b: bulk.Batch) -> None:
+        if self.scans.disabled:
+            return
+        d = bulk.laser_scans(b)
+        self._count_undecodable(topic, d.ok)
+        ok = d.ok
+        t = np.where(d.stamp > 0, d.stamp, b.log_time)
+        self.scans.add_batch(b.u8, t[ok], d.count[ok], d.at[ok], d.angle_min[ok],
+                             d.angle_increment[ok])
+
+    def _on_audio_batch(self, topic: str, b: bulk.Batch) -> None:
+        if not self._audio_wanted():
+            return
+        d = bulk.audio_stamped(b)
+        rate = np.where(d.rate != 0, d.rate, self.cfg.sound.audio_rate_hz)
+        if np.any(d.ok & (rate <= 0)):  # no sample rate: one by one, as ever
+            for i in range(b.size):
+                self._on_audio_fast(topic, int(b.log_time[i]), b.payload(i))
+            return
+        self._count_undecodable(topic, d.ok)
+        self.notes.extend(["empty audio chunk"] * int(np.count_nonzero(d.ok & (d.kind < 0))))
+        good = np.flatnonzero(d.ok & (d.kind >= 0))
+        if not good.size:
+            return
+        self.audio_kind = "typed"
+        kind, count, at = d.kind[good], d.count[good], d.at[good]
+        dur = np.rint(count / np.maximum(d.channels[good], 1) / rate[good] * 1e9).astype(np.int64)
+        stamp = d.stamp[good]
+        centre = np.where(stamp > 0, stamp + dur // 2, b.log_time[good] - dur // 2)
+        ms = np.empty(good.size)
+        key = kind * 2 ** 33 + count
+        for k in np.unique(key).tolist():
+            sel = np.flatnonzero(key == k)
+            ms[sel] = bulk.mean_squares(b.u8, k >> 33, k & (2 ** 33 - 1), at[sel])
+        _extend(self.audio_t, centre)
+        _extend(self.audio_v, self.cfg.sound.audio_reference * ms)
+
     def _on_audio(self, mt, topic, t, data):
         if not self._audio_wanted():
             return  # the Float32 topic is there and preferred
@@ -360,115 +448,3 @@ class LogCollector:
             times.append(t + dur // 2 if stamped else t - dur // 2)
             vals.append(self.cfg.sound.audio_reference * ms)
         return np.asarray(times, dtype=np.int64), np.asarray(vals, dtype=np.float64)
-
-
-BATCH = 256  # foreground scans per extraction task
-
-
-def extract_batch(batch, background, origin, yaw, params) -> list[tuple[int, float, float]]:
-    """Sightings ``(t, x, y)`` of a batch of ``(t, ranges, angle_min, angle_increment)`` scans
-    (a module-level function so that a process pool can run it)."""
-    from ..sensors.rangefinder import extract_sightings
-
-    out = []
-    for t, ranges, angle_min, angle_inc in batch:
-        found = extract_sightings(ranges, background, angle_min, angle_inc, origin, yaw, **params)
-        for x, y in found:
-            out.append((t, float(x), float(y)))
-    return out
-
-
-class _ScanSightings:
-    """LaserScan -> sightings, streaming: the background is the high quantile of the first
-    ``range.background_scans`` scans (buffered), then each scan is compared with it. The
-    scanner is taken to sit at the listener facing ``range.scan_yaw_deg``. Scans with fewer
-    foreground beams than a sighting needs are dropped at once; the others go in batches to
-    ``extract_sightings``, in a process pool when one is given (results kept in order, at
-    most a few batches in flight, so memory stays bounded)."""
-
-    def __init__(self, cfg: Config, domain: Domain, out_t: array, out_xy: array, executor=None,
-                 jobs=1):
-        self.r = cfg.range
-        self.origin = np.asarray(domain.geometry.listener, dtype=np.float64)
-        self.yaw = float(np.deg2rad(cfg.range.scan_yaw_deg))
-        self.buffer: list = []
-        self.background = None
-        self.out_t, self.out_xy = out_t, out_xy
-        self.scans = 0
-        self.mismatched = 0
-        self.disabled = False
-        self.batch: list = []
-        self.executor = executor
-        self.jobs = max(int(jobs), 1)
-        self.futures: deque = deque()
-        self.params = dict(min_gap=self.r.scan_min_gap, min_beams=self.r.scan_min_beams,
-                           max_cluster_gap=self.r.scan_cluster_gap, body_radius=self.r.body_radius)
-
-    def add(self, t: int, msg: dict) -> None:
-        self.add_raw(t, msg["ranges"], float(msg["angle_min"]), float(msg["angle_increment"]))
-
-    def add_raw(self, t: int, ranges, angle_min: float, angle_inc: float) -> None:
-        self.scans += 1
-        item = (t, np.asarray(ranges, dtype=np.float64), angle_min, angle_inc)
-        if self.background is None:
-            self.buffer.append(item)
-            if len(self.buffer) >= self.r.background_scans:
-                self._flush()
-            return
-        self._extract(*item)
-
-    def _flush(self) -> None:
-        from ..sensors.rangefinder import background_ranges
-
-        if not self.buffer:
-            return
-        n = self.buffer[0][1].size
-        same = [b for b in self.buffer if b[1].size == n]
-        self.background = background_ranges(np.stack([b[1] for b in same]))
-        self._threshold = self.background - self.r.scan_min_gap
-        items, self.buffer = self.buffer, []
-        for item in items:
-            self._extract(*item)
-
-    def _extract(self, t, ranges, angle_min, angle_inc) -> None:
-        bg = self.background
-        if ranges.size != bg.size:
-            self.mismatched += 1
-            return
-        with np.errstate(invalid="ignore"):
-            n_fg = int(np.count_nonzero(ranges < self._threshold))  # inf and NaN compare False
-        if n_fg < self.r.scan_min_beams:
-            return
-        n = ranges.size
-        if n and abs(abs(angle_inc) * n - 2 * math.pi) < 1e-4:
-            # A full circle whose increment was rounded to float32 in the message: restore it,
-            # or a body on the seam (last beam -> first) would be split in two sightings.
-            angle_inc = math.copysign(2 * math.pi / n, angle_inc)
-        self.batch.append((t, ranges, angle_min, angle_inc))
-        if len(self.batch) >= BATCH:
-            self._submit()
-
-    def _submit(self) -> None:
-        if not self.batch:
-            return
-        batch, self.batch = self.batch, []
-        if self.executor is None:
-            self._collect(extract_batch(batch, self.background, self.origin, self.yaw, self.params))
-            return
-        self.futures.append(self.executor.submit(
-            extract_batch, batch, self.background, self.origin, self.yaw, self.params))
-        while len(self.futures) > 2 * self.jobs:
-            self._collect(self.futures.popleft().result())
-
-    def _collect(self, found) -> None:
-        for t, x, y in found:
-            self.out_t.append(t)
-            self.out_xy.append(x)
-            self.out_xy.append(y)
-
-    def finish(self) -> None:
-        if self.background is None:
-            self._flush()
-        self._submit()
-        while self.futures:
-            self._collect(self.futures.popleft().result())

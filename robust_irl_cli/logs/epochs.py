@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..sensors.sound import SoundFit, fit_sound_curve
+from ..sensors.sound import SoundFit, fit_sound_curves
 
 
 class Stream(NamedTuple):
@@ -93,9 +93,25 @@ def offsets_of(epoch: np.ndarray, n_epochs: int) -> np.ndarray:
 
 def fit_range(tau: np.ndarray, y: np.ndarray, off: np.ndarray, k: float,
               min_samples: int) -> list[SoundFit]:
-    """Fits of consecutive epochs whose samples are ``tau[off[i]:off[i+1]]`` (rebased offsets)."""
-    return [fit_sound_curve(tau[lo:hi], y[lo:hi], k, min_samples=min_samples)
-            for lo, hi in zip(off[:-1], off[1:])]
+    """Fits of consecutive epochs whose samples are ``tau[off[i]:off[i+1]]`` (rebased offsets,
+    ``off[0] = 0``): :func:`fit_sound_curve` of each, computed for all at once
+    (:func:`fit_sound_curves`)."""
+    lo, hi = int(off[0]), int(off[-1])
+    return fit_sound_curves(tau[lo:hi], y[lo:hi], np.asarray(off) - lo, k,
+                            min_samples=min_samples).fits()
+
+
+def _epoch_blocks(off: np.ndarray, samples: int = 1 << 15) -> list[tuple[int, int]]:
+    """Consecutive epoch ranges ``[b, e)`` of about ``samples`` samples each (at least one
+    epoch each), from the offsets ``off`` ``(n_epochs+1,)``."""
+    n_epochs = off.size - 1
+    out, b = [], 0
+    while b < n_epochs:
+        e = int(np.searchsorted(off, off[b] + samples, side="right")) - 1
+        e = min(max(e, b + 1), n_epochs)
+        out.append((b, e))
+        b = e
+    return out
 
 
 def fit_epochs(stream: Stream, n_epochs: int, k: float, min_samples: int, executor=None,
@@ -107,7 +123,10 @@ def fit_epochs(stream: Stream, n_epochs: int, k: float, min_samples: int, execut
     off = offsets_of(stream.epoch, n_epochs)
     y = stream.values[:, 0]
     if executor is None or n_epochs < 64:
-        fits = fit_range(stream.tau, y, off, k, min_samples)
+        fits = []
+        for b, e in _epoch_blocks(off):  # bounded working memory, whatever the log's length
+            fits.extend(fit_range(stream.tau[off[b]:off[e]], y[off[b]:off[e]],
+                                  off[b:e + 1] - off[b], k, min_samples))
     else:
         step = max(16, -(-n_epochs // (4 * max(jobs, 1))))
         futures = []

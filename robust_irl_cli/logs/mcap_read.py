@@ -4,9 +4,17 @@
 ``StreamReader`` (record by record, chunks handed over whole) and breaks chunks up itself:
 it checks each chunk's CRC, skips a corrupted chunk (counting the messages its message
 index says were in it) and goes on, and stops at a truncation, keeping everything that
-was complete. ``on_channel(channel, schema)`` is called once per channel when it first
-appears and returns a handler ``(log_time_ns, publish_time_ns, payload) -> None`` for the
-channel's messages, or ``None`` to skip them (they are counted, not parsed).
+was complete. The message indexes of good chunks are skipped unparsed (their bytes still
+count towards the data section's CRC). ``on_channel(channel, schema)`` is called once per
+channel when it first appears and returns a handler ``(log_time_ns, publish_time_ns,
+payload) -> None`` for the channel's messages, or ``None`` to skip them (they are counted,
+not parsed).
+
+A handler with a ``batch`` attribute (not None) gets a chunk's messages of its channel at
+once instead, as one :class:`bulk.Batch`. Each topic's messages reach their handlers in
+file order, but the topics of a chunk are handed over one after the other: plain handlers
+first (message by message, in file order), then the bulk ones. When two channels of one
+topic meet in a chunk, their messages go one by one (``handler(...)``) to keep their order.
 
 Every problem a user can cause with a file (missing, a directory, empty, not MCAP) is a
 ``UserError`` with one line; damage inside a readable file is recorded in the
@@ -15,7 +23,6 @@ Every problem a user can cause with a file (missing, a directory, empty, not MCA
 
 from __future__ import annotations
 
-import io
 import struct
 import zlib
 from collections import Counter
@@ -23,8 +30,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
     Channel,
@@ -41,6 +48,7 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader
 
 from ..errors import UserError
+from .chunk_read import PIECE, ChunkRecords, decompress
 
 MAGIC = b"\x89MCAP0\r\n"
 Handler = Callable[[int, int, bytes], None]
@@ -53,10 +61,8 @@ try:  # pragma: no cover - optional
     import zstandard
 
     READ_ERRORS = READ_ERRORS + (zstandard.ZstdError,)
-    _ZSTD = zstandard.ZstdDecompressor()
 except ImportError:  # pragma: no cover
     zstandard = None
-    _ZSTD = None
 
 
 @dataclass
@@ -131,42 +137,6 @@ def check_file(path: str | Path) -> Path:
     return p
 
 
-PIECE = 1 << 20  # decompress in pieces: memory grows with the data there is, not with a size field
-
-
-def _decompress(chunk: Chunk) -> bytes:
-    """A chunk's records. The output is never allowed past the chunk's stated uncompressed
-    size, and is produced piece by piece, so a damaged size field cannot make the reader
-    allocate more than the data actually decompresses to."""
-    comp = chunk.compression
-    size = chunk.uncompressed_size
-    if comp == "":
-        return bytes(chunk.data)  # the CRC (when there is one) decides
-    if comp == "zstd":
-        if _ZSTD is None:
-            raise RuntimeError("zstd-compressed chunk but zstandard is not installed")
-        reader = _ZSTD.stream_reader(io.BytesIO(chunk.data), read_across_frames=False)
-        parts, got = [], 0
-        while got < size:
-            piece = reader.read(min(PIECE, size - got))
-            if not piece:
-                break
-            parts.append(piece)
-            got += len(piece)
-        if got == size and reader.read(1):
-            raise ValueError(f"chunk decompresses to more than the {size} bytes its header says")
-        return b"".join(parts)  # shorter than said: the CRC (when there is one) decides
-    if comp == "lz4":
-        import lz4.frame
-
-        dec = lz4.frame.LZ4FrameDecompressor()
-        out = dec.decompress(bytes(chunk.data), max_length=size)
-        if len(out) == size and not dec.eof and dec.decompress(b"", max_length=1):
-            raise ValueError(f"chunk decompresses to more than the {size} bytes its header says")
-        return out
-    raise ValueError(f"unknown chunk compression {comp!r}")
-
-
 def scan_log(path: str | Path, on_channel: OnChannel | None = None,
              keep_attachments: bool = False) -> ReadReport:
     """One pass over ``path`` (see the module docstring). Raises ``UserError`` only for files
@@ -176,8 +146,9 @@ def scan_log(path: str | Path, on_channel: OnChannel | None = None,
     report = scan.report
     with p.open("rb", buffering=1 << 20) as fh:
         # no record can be longer than the file: a damaged length field fails at once
-        reader = StreamReader(fh, emit_chunks=True, validate_crcs=True,
-                              record_size_limit=max(report.size, 64))
+        reader = _Reader(fh, lambda: scan.pending_bad is not None, report.size,
+                         emit_chunks=True, validate_crcs=True,
+                         record_size_limit=max(report.size, 64))
         try:
             scan.read_records(reader)
         except READ_ERRORS as exc:
@@ -186,6 +157,48 @@ def scan_log(path: str | Path, on_channel: OnChannel | None = None,
             _check_summary(fh, report, *scan.footer)
     report.time_range = scan.span
     return report
+
+
+class _Reader(StreamReader):
+    """The ``mcap`` package's ``StreamReader``, but a message index record is skipped (read
+    past, so that the data section's CRC still covers it) unless ``wanted()``: only a bad
+    chunk's indexes are of use, to count the messages it lost. The records generator asks
+    for the next record only after the previous one was handled, so ``wanted`` sees the
+    chunk before its indexes. The bytes skipped are those parsing would consume, so that a
+    damaged length field leads where it always has, and an index that runs past the file's
+    ``size`` is parsed, to fail as it always has. ``record_start``: where the last record
+    read starts.
+    (Overrides the private ``_read_record``; should a version of the package not call it,
+    every index is parsed as before.)"""
+
+    def __init__(self, fh, wanted: Callable[[], bool], size: int, **kwargs):
+        super().__init__(fh, **kwargs)
+        self._wanted = wanted
+        self._size = size
+        self.record_start: int | None = None
+
+    def _read_record(self, opcode: int, length: int):
+        self.record_start = self._stream.count - 9  # after the opcode and length
+        if opcode == Opcode.MESSAGE_INDEX and not self._wanted() and self._skip_index(length):
+            return None
+        return super()._read_record(opcode, length)
+
+    def _skip_index(self, length: int) -> bool:
+        """Read past a message index record exactly as far as parsing it would (its own
+        ``records_length`` decides, then the record's ``length`` if that is longer), in
+        pieces; False (nothing read) when that cannot be told or would run past the file."""
+        stream = self._stream
+        peek = getattr(stream._stream, "peek", None)
+        head = peek(6)[:6] if peek is not None else b""
+        if len(head) < 6:
+            return False
+        (records_length,) = struct.unpack_from("<I", head, 2)  # after the channel id
+        left = max(length, 6 + -(-records_length // 16) * 16)  # entries of 16 bytes
+        if stream.count + left > self._size:
+            return False
+        while left > 0:
+            left -= len(stream.read(min(left, PIECE)))
+        return True
 
 
 def _record_stop(report: ReadReport, exc: Exception) -> None:
@@ -203,11 +216,7 @@ def _record_stop(report: ReadReport, exc: Exception) -> None:
         )
 
 
-_UNPACK_RECORD = struct.Struct("<BQ").unpack_from  # opcode, length
-_UNPACK_MESSAGE = struct.Struct("<HIQQ").unpack_from  # channel id, sequence, log and publish time
-
-
-class _LogScan:
+class _LogScan(ChunkRecords):
     """The state of one pass: the report it fills, each channel's handler, the time range,
     the chunks seen. One method per record type (``on_<record>(record, offset)``, offset: where
     the record starts in the file); the records of a chunk are broken out by
@@ -237,9 +246,10 @@ class _LogScan:
         stream = getattr(reader, "_stream", None)
         offset = len(MAGIC)  # the first record follows the magic
         for rec in reader.records:
+            start = getattr(reader, "record_start", None)  # skipped records come in between
             handler = handlers.get(type(rec))
             if handler is not None:
-                handler(rec, offset)
+                handler(rec, offset if start is None else start)
             offset = stream.count if stream is not None else -1  # where the next record starts
 
     # -- what chunks and the data section share ---------------------------------------------
@@ -288,14 +298,14 @@ class _LogScan:
             return
         self.pending_bad = None
         before = self.report.messages
-        self._read_chunk_records(memoryview(data))
+        self._read_chunk_records(data)
         self.seen_chunks[ident] = self.report.messages - before
 
     def _checked_chunk_data(self, chunk: Chunk, offset: int) -> bytes | None:
         """The chunk's records, decompressed and CRC-checked; None (the chunk recorded as bad)
         when they cannot be had."""
         try:
-            data = _decompress(chunk)
+            data = decompress(chunk)
         except READ_ERRORS as exc:
             self._bad_chunk(offset, f"cannot decompress ({type(exc).__name__})")
             return None
@@ -309,26 +319,6 @@ class _LogScan:
     def _bad_chunk(self, offset: int, reason: str) -> None:
         self.pending_bad = {"offset": offset, "reason": reason, "messages_lost": None}
         self.report.bad_chunks.append(self.pending_bad)
-
-    def _read_chunk_records(self, mv: memoryview) -> None:
-        """The schema, channel and message records of one chunk's decompressed bytes."""
-        add_message, unpack_record, unpack_message = (
-            self.add_message, _UNPACK_RECORD, _UNPACK_MESSAGE)  # locals: the loop is hot
-        pos, end = 0, len(mv)
-        while pos + 9 <= end:
-            opcode, length = unpack_record(mv, pos)
-            body = pos + 9
-            nxt = body + length
-            if nxt > end:
-                raise ValueError("a record inside a chunk runs past the chunk's end")
-            if opcode == 0x05:  # message
-                cid, _seq, log_time, publish_time = unpack_message(mv, body)
-                add_message(cid, log_time, publish_time, mv[body + 22:nxt])
-            elif opcode == 0x03:  # schema
-                self.add_schema(Schema.read(ReadDataStream(io.BytesIO(bytes(mv[body:nxt])))))
-            elif opcode == 0x04:  # channel
-                self.add_channel(Channel.read(ReadDataStream(io.BytesIO(bytes(mv[body:nxt])))))
-            pos = nxt
 
     def on_message_index(self, rec: MessageIndex, offset: int) -> None:
         """A bad chunk's message indexes follow it: they say how many messages it lost."""

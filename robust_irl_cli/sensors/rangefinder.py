@@ -301,3 +301,175 @@ def _body_centre(points: np.ndarray, origin: np.ndarray, radius: float) -> np.nd
     if float(np.dot(c - centroid, u)) < 0.0:
         return start
     return c
+
+
+# ---------------------------------------------------------------------------------------
+# The same extraction for a batch of scans at once.
+
+
+def extract_sightings_batch(
+    ranges: np.ndarray,
+    background: np.ndarray,
+    angle_min: np.ndarray,
+    angle_increment: np.ndarray,
+    origin_xy: Sequence[float],
+    yaw: float,
+    *,
+    min_gap: float = 0.3,
+    min_beams: int = 2,
+    max_cluster_gap: float = 0.3,
+    body_radius: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`extract_sightings` of every scan of a batch: ``ranges`` ``(B, n)``, the scans'
+    ``angle_min`` and ``angle_increment`` ``(B,)``. Returns the scan index ``(m,)`` int64 and
+    the sighting ``(m, 2)`` of every sighting, in scan order and, within a scan, in the order
+    :func:`extract_sightings` gives them."""
+    r = np.atleast_2d(np.asarray(ranges, dtype=np.float64))
+    bg = np.asarray(background, dtype=np.float64).ravel()
+    if bg.size != r.shape[1]:
+        raise ValueError(f"background has {bg.size} beams, the scans {r.shape[1]}")
+    b, n = r.shape
+    o = np.asarray(origin_xy, dtype=np.float64).reshape(2)
+    if n == 0 or b == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 2))
+    amin = np.broadcast_to(np.asarray(angle_min, dtype=np.float64), (b,))
+    inc = np.broadcast_to(np.asarray(angle_increment, dtype=np.float64), (b,))
+    with np.errstate(invalid="ignore"):
+        fg = np.isfinite(r) & ~np.isnan(bg) & (r < bg - float(min_gap))
+    px, py = _batch_points(np.where(fg, r, 0.0), amin, inc, o, float(yaw))
+    full_circle = np.abs(inc) * n >= 2.0 * math.pi - 1e-9
+    dx, dy = np.roll(px, -1, axis=1) - px, np.roll(py, -1, axis=1) - py
+    link = fg & np.roll(fg, -1, axis=1) & (np.sqrt(dx * dx + dy * dy) <= float(max_cluster_gap))
+    link[:, -1] &= full_circle
+    scan, members, first = _batch_clusters(fg, link, int(min_beams))
+    if scan.size == 0:
+        return scan, np.zeros((0, 2))
+    pts = np.stack([px.ravel()[members], py.ravel()[members]], axis=1)
+    if body_radius > 0:
+        return scan, _body_centres(pts, first, o, float(body_radius))
+    return scan, _centroids(pts, first)
+
+
+def _batch_points(rr: np.ndarray, amin: np.ndarray, inc: np.ndarray, o: np.ndarray,
+                  yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """World ``x``, ``y`` ``(B, n)`` of the ranges ``rr`` ``(B, n)`` (0 where not foreground)."""
+    beams = np.arange(rr.shape[1])
+    if np.all(amin == amin[0]) and np.all(inc == inc[0]):  # one geometry for the batch
+        ang = yaw + float(amin[0]) + float(inc[0]) * beams
+    else:
+        ang = (yaw + amin)[:, None] + inc[:, None] * beams
+    return o[0] + rr * np.cos(ang), o[1] + rr * np.sin(ang)
+
+
+def _batch_clusters(fg: np.ndarray, link: np.ndarray, min_beams: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The clusters of at least ``min_beams`` beams of each scan (see :func:`_clusters`):
+    their scan indices ``(K,)``, the flat beam indices (into ``fg.ravel()``) of their
+    members ``(M,)``, cluster by cluster and each in :func:`_clusters`' order, and where each
+    cluster's members begin ``(K+1,)``."""
+    b, n = fg.shape
+    starts = fg & ~np.roll(link, 1, axis=1)
+    ring = fg.any(axis=1) & ~starts.any(axis=1)  # one cluster all round the circle
+    starts[ring, 0] = True  # every beam is foreground there: it starts at beam 0
+    cs = np.cumsum(starts, axis=1)
+    per_scan = cs[:, -1]
+    # Foreground beams before a scan's first start close its last cluster (round the seam).
+    wraps = fg & (cs == 0)
+    label = np.where(wraps, per_scan[:, None] - 1, cs - 1)
+    base = np.concatenate([[0], np.cumsum(per_scan)])[:-1]
+    cluster = (base[:, None] + label)[fg]
+    beam = np.flatnonzero(fg)
+    key = np.where(wraps[fg], beam % n + n, beam % n)  # seam beams after the cluster's start
+    order = np.lexsort((key, cluster))
+    cluster, beam = cluster[order], beam[order]
+    size = np.bincount(cluster, minlength=int(base[-1] + per_scan[-1]) if b else 0)
+    kept = size >= min_beams
+    in_kept = kept[cluster]
+    first = np.concatenate([[0], np.cumsum(size[kept])])
+    scan_of = np.repeat(np.arange(b), per_scan)
+    return scan_of[kept].astype(np.int64), beam[in_kept], first
+
+
+def _centroids(pts: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """Mean ``(K, 2)`` of each cluster's points (``pts`` ``(M, 2)``, clusters from
+    ``first`` ``(K+1,)``), summed in member order."""
+    counts = np.diff(first)
+    ids = np.repeat(np.arange(counts.size), counts)
+    sums = np.stack([np.bincount(ids, weights=pts[:, j], minlength=counts.size)
+                     for j in range(2)], axis=1)
+    return sums / counts[:, None]
+
+
+def _body_centres(pts: np.ndarray, first: np.ndarray, origin: np.ndarray,
+                  radius: float) -> np.ndarray:
+    """:func:`_body_centre` of every cluster (``pts`` ``(M, 2)``, clusters from ``first``
+    ``(K+1,)``): ``(K, 2)``."""
+    centroid = _centroids(pts, first)
+    u = centroid - origin
+    norm = np.hypot(u[:, 0], u[:, 1])
+    out = centroid.copy()
+    go = np.flatnonzero(norm != 0.0)
+    if go.size == 0:
+        return out
+    start = centroid[go] + (math.pi / 4.0) * radius * u[go] / norm[go, None]
+    counts = np.diff(first)[go]
+    c = start.copy()
+    width = 1 << np.ceil(np.log2(counts)).astype(np.int64)  # padded per cluster size
+    for w in np.unique(width):
+        sel = np.flatnonzero(width == w)
+        mask = np.arange(w) < counts[sel, None]
+        src = (first[go[sel]][:, None] + np.arange(w))[mask]
+        padded = np.zeros(mask.shape + (2,))
+        padded[mask] = pts[src]
+        c[sel] = _circle_gauss_newton(c[sel], padded, mask, radius)
+    with np.errstate(invalid="ignore"):
+        wander = np.hypot(c[:, 0] - start[:, 0], c[:, 1] - start[:, 1])
+        behind = ((c - centroid[go]) * u[go]).sum(axis=1) < 0.0
+        bad = ~np.all(np.isfinite(c), axis=1) | (wander > radius) | behind
+    out[go] = np.where(bad[:, None], start, c)
+    return out
+
+
+def _circle_gauss_newton(c: np.ndarray, pts: np.ndarray, mask: np.ndarray,
+                         radius: float) -> np.ndarray:
+    """Up to 20 Gauss-Newton steps of each circle centre ``c`` ``(K, 2)`` toward least squares
+    ``|p - c| - radius`` over its points ``pts`` ``(K, M, 2)`` (``mask`` ``(K, M)``), stopping
+    each as :func:`_body_centre` does."""
+    active = np.arange(c.shape[0])
+    tol = 1e-12 * max(radius, 1.0)
+    for _ in range(20):
+        diff = c[active, None, :] - pts[active]
+        dist = np.hypot(diff[..., 0], diff[..., 1])
+        m = mask[active]
+        touching = np.any(m & (dist == 0.0), axis=1)
+        active, diff, dist, m = active[~touching], diff[~touching], dist[~touching], m[~touching]
+        if active.size == 0:
+            break
+        with np.errstate(invalid="ignore", divide="ignore"):
+            res = np.where(m, dist - radius, 0.0)
+            jac = np.where(m[..., None], diff / dist[..., None], 0.0)
+        step = _lstsq2(jac, -res, m)
+        c[active] += step
+        active = active[~(np.hypot(step[:, 0], step[:, 1]) < tol)]
+        if active.size == 0:
+            break
+    return c
+
+
+def _lstsq2(jac: np.ndarray, rhs: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``np.linalg.lstsq(jac[k], rhs[k])`` of each ``k``: ``jac`` ``(K, M, 2)``, ``rhs``
+    ``(K, M)``, zero rows as padding. Through the normal equations where they are well
+    conditioned, else by ``lstsq`` itself: ``(K, 2)``."""
+    a = np.sum(jac[..., 0] * jac[..., 0], axis=1)
+    b = np.sum(jac[..., 0] * jac[..., 1], axis=1)
+    c = np.sum(jac[..., 1] * jac[..., 1], axis=1)
+    g0 = np.sum(jac[..., 0] * rhs, axis=1)
+    g1 = np.sum(jac[..., 1] * rhs, axis=1)
+    det = a * c - b * b
+    good = np.isfinite(det) & (det > 1e-8 * (a + c) ** 2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        step = np.stack([(c * g0 - b * g1) / det, (a * g1 - b * g0) / det], axis=1)
+    for k in np.flatnonzero(~good):
+        rows = mask[k]
+        step[k], *_ = np.linalg.lstsq(jac[k][rows], rhs[k][rows], rcond=None)
+    return step
