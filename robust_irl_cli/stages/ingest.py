@@ -423,6 +423,9 @@ def _true_reward(metas: list[dict]):
 
 
 def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int = 1) -> None:
+    from ..logs.occupancy import log_map_config
+
+    cfg = log_map_config(cfg, [s["path"] for s in sources])  # no map named: the logs' /map
     domain = build_domain(cfg.domain)
     frames, metas, all_fits = [], [], []
     s_tau, s_val, s_n, r_tau, r_xy, r_n = [], [], [], [], [], []

@@ -224,9 +224,12 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
     """Run each method on one input; returns ``[(result, entry dir, cache hit)]``.
 
     ``epochs`` limits learning to the log's first epochs (see ``learning_data``)."""
+    from ..logs.occupancy import domain_from_ingest
+
     cache = cache or Cache()
-    domain = build_domain(cfg.domain)
     ing, input_key = resolve_input(input_path, cfg, cache, force=False, say=say)
+    cfg = domain_from_ingest(cfg, ing.meta)  # no map named: the map ingest read from the log
+    domain = build_domain(cfg.domain)
     data = None
     out = []
     for method in methods:
