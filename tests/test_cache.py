@@ -227,7 +227,11 @@ def test_a_tampered_learn_result_is_recomputed_through_the_cache(tmp_path):
     [(r2, e2, hit2)] = learn(log, cfg, ["mlt"], cache)
     assert not hit1 and not hit2 and warned and "result.json" in warned[0]
     assert e2 == e1 and r2["ile"] == r1["ile"]
-    strip = lambda b: {k: v for k, v in json.loads(b).items() if k != "seconds"}  # noqa: E731
+    def strip(raw: bytes) -> dict:  # timings live in seconds and details.phase_seconds
+        d = {k: v for k, v in json.loads(raw).items() if k != "seconds"}
+        d["details"].pop("phase_seconds", None)
+        return d
+
     assert strip((e2 / "result.json").read_bytes()) == strip(original)
     [(_, _, hit3)] = learn(log, cfg, ["mlt"], cache)
     assert hit3 and len(warned) == 1

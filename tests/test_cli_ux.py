@@ -312,3 +312,20 @@ def test_a_hash_in_a_map_given_with_set_reaches_the_domain():
     assert res.exit_code == 2
     assert "got None" not in res.stderr and "domain.patrol.map" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------------------ 2. unconverged
+def test_an_unconverged_fit_is_flagged_in_the_table_the_json_and_a_warning(tmp_path):
+    log = tmp_path / "c.mcap"
+    assert _invoke("simulate", CORRIDOR_YAML, "--epochs", 40, "--out", log, "-q").exit_code == 0
+    args = ("learn", log, "-c", CORRIDOR_YAML, "-m", "robust", "--set", "learn.max_iter=2",
+            "--set", "learn.bootstrap=0", "--set", "ingest.window=10",
+            "--cache-dir", tmp_path / "cache")
+    res = _invoke(*args)
+    assert res.exit_code == 0, res.output
+    row = next(line for line in res.stdout.splitlines() if line.startswith("robust"))
+    assert row.split()[5] == "2*", row
+    assert "* stopped at learn.max_iter" in res.stdout
+    assert "robust stopped after 2 iterations without converging" in res.stderr
+    out = _invoke(*args, "--json", "-q")
+    assert json.loads(out.stdout)[0]["converged"] is False

@@ -33,18 +33,52 @@ def _fmt(x, spec=".4g") -> str:
 
 
 def table(results: list[dict]) -> str:
-    """One row per method: metrics, EM iterations, seconds, learned weights."""
+    """One row per method: metrics, iterations (``*``: stopped unconverged), seconds, the
+    learned weights with their bootstrap intervals and the policy stability; footnotes say
+    what is missing."""
+    with_iv = any((r.get("intervals") or {}).get("computed") for r in results)
     head = (f"{'method':<9} {'ILE':>9} {'nILE':>7} {'EVD':>8} {'agree':>6} {'iters':>5} "
-            f"{'sec':>7}  theta")
-    lines = [head]
+            f"{'sec':>7}  theta" + (" [95% bootstrap interval]" if with_iv else ""))
+    lines, notes = [head], []
     for r in results:
-        theta = ", ".join(f"{k}={v:.3g}" for k, v in r["theta"].items())
+        iters = f"{r['iterations']}" + ("" if r.get("converged", True) else "*")
         lines.append(
             f"{r['method']:<9} {_fmt(r.get('ile')):>9} {_fmt(r.get('normalized_ile'), '.3f'):>7} "
             f"{_fmt(r.get('evd')):>8} {_fmt(r.get('policy_agreement'), '.3f'):>6} "
-            f"{r['iterations']:>5} {r['seconds']:>7.2f}  {theta}"
+            f"{iters:>5} {r['seconds']:>7.2f}  {_weights(r)}"
         )
-    return "\n".join(lines)
+    if any(not r.get("converged", True) for r in results):
+        notes.append("* stopped at learn.max_iter before its convergence test passed")
+    if any(r.get("theta_true") is None for r in results):
+        notes.append("ILE, EVD, agree: no ground truth in this log (the true reward is needed)")
+    return "\n".join(lines + notes)
+
+
+def warn_unconverged(results: list[dict], max_iter: int, say) -> None:
+    """One warning per fit that stopped at its iteration limit, and per bootstrap whose
+    refits did (their intervals come out too narrow)."""
+    for r in results:
+        if not r.get("converged", True):
+            say(f"warning: {r['method']} stopped after {r['iterations']} iterations without "
+                f"converging (learn.max_iter={max_iter}); its weights are not the maximum: "
+                "raise learn.max_iter")
+        iv = r.get("intervals") or {}
+        if iv.get("unconverged"):
+            say(f"warning: {r['method']}: {iv['unconverged']} of {iv['resamples']} bootstrap "
+                "refits stopped unconverged; the intervals may be too narrow")
+
+
+def _weights(r: dict) -> str:
+    iv = r.get("intervals") or {}
+    if not iv.get("computed"):
+        return ", ".join(f"{k}={v:.3g}" for k, v in r["theta"].items())
+    parts = []
+    for k, v in r["theta"].items():
+        lo, hi = iv["theta"].get(k, (None, None))
+        band = f" [{lo:.3g}, {hi:.3g}]" if lo is not None and hi is not None else ""
+        parts.append(f"{k}={v:.3g}{band}")
+    return (", ".join(parts) + f"; policy stable in {iv['stability']:.0%} of "
+            f"{iv['resamples']} refits")
 
 
 def learn(
@@ -101,6 +135,7 @@ def learn(
             say(f"cache hit: {result['method']}: {entry}")
         if result["non_finite"]:
             say(f"warning: {result['method']}: non-finite {', '.join(result['non_finite'])}")
+    warn_unconverged([r for r, _, _ in results], cfg.learn.max_iter, say)
     if json_:
         print_json([{**r, "entry": str(e), "cache_hit": h} for r, e, h in results])
     else:

@@ -52,7 +52,7 @@ def run(
     from ..stages.cache import Cache
     from ..stages.progress import Progress, em_reporter
     from ..stages.run import run as run_stage
-    from .learn import table
+    from .learn import table, warn_unconverged
     from .overrides import ingest_keys, learn_keys
 
     def say(msg: str) -> None:
@@ -73,6 +73,7 @@ def run(
         if hit:
             say(f"cache hit: {r['method']}: {entry}")
     results = [r for r, _, _ in summary["learn"]]
+    warn_unconverged(results, cfg.learn.max_iter, say)
     if json_:
         print_json({"results": results, "plots": summary["plots"], "out": summary["out"]})
         return
