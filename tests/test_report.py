@@ -28,12 +28,27 @@ def _result(method, noise, seed, ile, estep="exact", obs="fused"):
             "gibbs_threshold": None, "epochs_used": 40}
 
 
-def test_confidence_interval_is_the_student_t_interval():
+def test_confidence_interval_is_a_percentile_bootstrap_over_seeds():
     x = np.array([1.0, 2.0, 4.0, 7.0])
     mean, lo, hi = confidence_interval(x)
-    half = stats.t.ppf(0.975, 3) * x.std(ddof=1) / 2
-    assert (mean, lo, hi) == pytest.approx((3.5, 3.5 - half, 3.5 + half))
-    assert np.isnan(confidence_interval(np.array([2.0]))[1])
+    rows = np.random.default_rng(0).integers(0, 4, size=(10_000, 4))
+    want = np.quantile(x[rows].mean(axis=1), [0.025, 0.975])
+    assert (mean, lo, hi) == pytest.approx((3.5, *want))
+    assert np.isnan(confidence_interval(np.array([2.0]))[1])  # one seed: no interval
+
+
+def test_intervals_stay_inside_the_metric_s_range():
+    """ILE is >= 0: a heavy-tailed sample (one seed far out) must not give a negative bound,
+    which the Student-t interval did (442.9 [-5184, 6070] in a sweep); all zeros give
+    [0, 0]."""
+    ile = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4429.0])
+    mean, lo, hi = confidence_interval(ile)
+    assert 0.0 <= lo <= mean <= hi <= ile.max()
+    half = stats.t.ppf(0.975, 9) * ile.std(ddof=1) / np.sqrt(10)
+    assert mean - half < 0  # what the old interval said
+    assert confidence_interval(np.zeros(5))[1:] == (0.0, 0.0)
+    agree = np.array([1.0, 1.0, 0.9, 1.0])
+    assert confidence_interval(agree)[2] <= 1.0
 
 
 def test_tables_group_over_seeds(tmp_path):
@@ -112,3 +127,12 @@ def test_report_skips_a_tampered_cache_entry(tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(tmp_path / "c" / "learn" / "k1", copy)  # a copied-out entry is still checked
     assert len(collect_results([copy])[0]) == 1
+
+
+def test_one_seed_says_so_where_its_interval_would_be(tmp_path):
+    from robust_irl_cli.stages.report import write_report
+
+    (tmp_path / "r.json").write_text(json.dumps(_result("robust", 0.1, 1, 3.0)))
+    write_report([tmp_path / "r.json"], tmp_path / "out")
+    row = (tmp_path / "out" / "ile_table.md").read_text().splitlines()[2]
+    assert row.endswith("| 1 | 3 | one seed | one seed |"), row

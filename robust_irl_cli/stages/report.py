@@ -3,7 +3,8 @@
 A result is a ``result.json`` of the learn stage (a cache entry, the file itself, a directory
 holding them at any depth, or the JSON list ``rirl learn --json`` prints). Results are grouped
 by ``domain, observation, estep, method, noise``; each group gives the number of seeds, the
-mean and a 95% Student-t confidence interval of ILE, EVD and policy agreement. Labels:
+mean and a 95% percentile bootstrap interval over seeds of ILE, EVD and policy agreement
+(inside the metric's range; none for one seed). Labels:
 ``observation`` names the sound likelihood when it is the paper's (``sound-params``,
 ``fused-params``); ``estep`` carries the sampler's threshold (``gibbs eps=0.001``,
 ``ffbs eps=0.01``); the oracle
@@ -19,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from ..errors import UserError
 from .attack import RUN_KIND
@@ -169,8 +169,15 @@ def _num(x) -> float:
     return math.nan if x is None else float(x)
 
 
+BOOTSTRAP_RESAMPLES = 10_000
+
+
 def confidence_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
-    """``(mean, low, high)`` with a Student-t interval; NaN bounds for fewer than 2 values."""
+    """``(mean, low, high)``: the mean over seeds and a percentile bootstrap interval for it
+    (``BOOTSTRAP_RESAMPLES`` resamples of the seeds from a fixed seed, so the same values
+    give the same interval). It lies within the values' range, hence within the metric's
+    (ILE and EVD >= 0, agreement in [0, 1]); it is [0, 0] when every seed scored 0. NaN
+    bounds for fewer than 2 values: one seed gives no interval."""
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     if v.size == 0:
@@ -178,8 +185,10 @@ def confidence_interval(values: np.ndarray, level: float = 0.95) -> tuple[float,
     mean = float(v.mean())
     if v.size < 2:
         return mean, math.nan, math.nan
-    half = float(stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
-    return mean, mean - half, mean + half
+    rows = np.random.default_rng(0).integers(0, v.size, size=(BOOTSTRAP_RESAMPLES, v.size))
+    tail = (1.0 - level) / 2
+    low, high = np.quantile(v[rows].mean(axis=1), [tail, 1.0 - tail])
+    return mean, float(low), float(high)
 
 
 def aggregate(frame: pd.DataFrame, metric: str) -> pd.DataFrame:
@@ -195,19 +204,22 @@ def aggregate(frame: pd.DataFrame, metric: str) -> pd.DataFrame:
 
 
 def to_markdown(table: pd.DataFrame, no_truth: pd.Series | None = None) -> str:
-    """A GitHub-flavoured Markdown table (numbers to 4 significant digits, NaN as '-'); rows
+    """A GitHub-flavoured Markdown table (numbers to 4 significant digits, NaN as '-'). Rows
     where ``no_truth`` (bool, by position) is True say "no ground truth" in their empty
-    cells."""
+    cells; a row of one seed says "one seed" where its interval would be."""
     def cell(v, missing: str) -> str:
         if isinstance(v, float):
             return missing if not math.isfinite(v) else f"{v:.4g}"
         return str(v)
 
     flags = [False] * len(table) if no_truth is None else list(no_truth)
+    one_seed = (table["n_seeds"] == 1).tolist() if "n_seeds" in table else [False] * len(table)
     head = "| " + " | ".join(table.columns) + " |"
     rule = "|" + "|".join("---" for _ in table.columns) + "|"
-    body = ["| " + " | ".join(cell(v, "no ground truth" if flag else "-") for v in row) + " |"
-            for row, flag in zip(table.itertuples(index=False), flags)]
+    body = []
+    for row, flag, single in zip(table.itertuples(index=False), flags, one_seed):
+        missing = "no ground truth" if flag else ("one seed" if single else "-")
+        body.append("| " + " | ".join(cell(v, missing) for v in row) + " |")
     return "\n".join([head, rule, *body]) + "\n"
 
 
