@@ -193,14 +193,15 @@ def theta_intervals(table: pd.DataFrame, domain: str, limit: int = 8):
     """Each learned weight with its bootstrap interval (error bar), per method, and the true
     weight where known (``stages.theta_table``'s table). Left: the weights; right: the
     direction ``theta / |theta|`` (what the data identify for a near-deterministic expert).
-    At most ``limit`` results per method (the first by noise and seed)."""
+    At most ``limit`` results (the first by method, noise and seed; the title says so)."""
     t = table[table["domain"] == domain]
     if t.empty:
         return None
     features = list(dict.fromkeys(t["feature"]))
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), squeeze=False)
-    runs = t.groupby(["method", "noise", "seed"], sort=True, dropna=False)
-    keys = [k for k in runs.groups][: limit * max(1, t["method"].nunique())]
+    runs = t.groupby(["method", "noise", "seed", "result"], sort=True, dropna=False)
+    every = list(runs.groups)
+    keys = every[:limit]
     width = 0.8 / max(1, len(keys))
     for panel, (est, lo, hi, what) in enumerate((
             ("estimate", "ci_low", "ci_high", "weight"),
@@ -231,7 +232,8 @@ def theta_intervals(table: pd.DataFrame, domain: str, limit: int = 8):
         ax.legend(fontsize=7)
     level = "bootstrap intervals over windows" if np.isfinite(t["ci_low"]).any() \
         else "no intervals computed (learn.bootstrap 0)"
-    fig.suptitle(f"{domain}: learned reward weights, {level}")
+    shown = "" if len(keys) == len(every) else f" (the first {len(keys)} of {len(every)} results)"
+    fig.suptitle(f"{domain}: learned reward weights, {level}{shown}")
     fig.tight_layout()
     return fig
 

@@ -227,12 +227,13 @@ def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
     """``ile_table``, ``evd_table``, ``agreement_table`` as CSV and Markdown in ``out``
     (in Markdown, a group of results from logs without ground truth says so)."""
     tables = {}
-    truth = frame.groupby(GROUP, sort=True, dropna=False)["ground_truth"].any()
+    # aggregate's rows are these groups, in this order
+    no_truth = [not g["ground_truth"].any()
+                for _, g in frame.groupby(GROUP, sort=True, dropna=False)]
     for name, metric in METRICS.items():
         t = aggregate(frame, metric)
         t.to_csv(out / f"{name}_table.csv", index=False, float_format="%.6g", lineterminator="\n")
-        no_truth = ~truth.reindex(pd.MultiIndex.from_frame(t[GROUP])).fillna(False).astype(bool)
-        (out / f"{name}_table.md").write_text(to_markdown(t, no_truth.to_numpy()))
+        (out / f"{name}_table.md").write_text(to_markdown(t, no_truth))
         tables[name] = t
     return tables
 

@@ -14,16 +14,17 @@ import math
 import numpy as np
 import pandas as pd
 
-COLUMNS = ["domain", "method", "noise", "seed", "feature", "estimate", "ci_low", "ci_high",
-           "direction", "direction_low", "direction_high", "stability", "resamples",
+COLUMNS = ["domain", "method", "noise", "seed", "result", "feature", "estimate", "ci_low",
+           "ci_high", "direction", "direction_low", "direction_high", "stability", "resamples",
            "unconverged", "true", "note"]
 
 
 def theta_table(results: list[dict]) -> pd.DataFrame:
     """The table (``COLUMNS``) for learn results (``result.json`` records), sorted by domain,
-    method, noise, seed and the domain's feature order."""
+    method, noise, seed, the result's position in ``results`` (``result``) and the domain's
+    feature order."""
     rows = []
-    for r in results:
+    for index, r in enumerate(results):
         theta = {k: _num(v) for k, v in (r.get("theta") or {}).items()}
         unit = _unit(theta)
         iv = r.get("intervals") or {}
@@ -34,7 +35,7 @@ def theta_table(results: list[dict]) -> pd.DataFrame:
             dlo, dhi = (iv.get("direction") or {}).get(name, [None, None])
             rows.append({
                 "domain": r.get("domain", ""), "method": r["method"],
-                "noise": _num(r.get("noise_std_config")), "seed": _seed(r),
+                "noise": _num(r.get("noise_std_config")), "seed": _seed(r), "result": index,
                 "feature": name, "estimate": est, "ci_low": _num(lo), "ci_high": _num(hi),
                 "direction": unit.get(name, math.nan), "direction_low": _num(dlo),
                 "direction_high": _num(dhi), "stability": _num(iv.get("stability")),
@@ -43,7 +44,8 @@ def theta_table(results: list[dict]) -> pd.DataFrame:
                 "true": _num(truth.get(name)), "note": note, "_order": order,
             })
     frame = pd.DataFrame(rows, columns=COLUMNS + ["_order"])
-    frame = frame.sort_values(["domain", "method", "noise", "seed", "_order"], kind="stable")
+    frame = frame.sort_values(["domain", "method", "noise", "seed", "result", "_order"],
+                              kind="stable")
     return frame.drop(columns="_order").reset_index(drop=True)
 
 
