@@ -122,7 +122,7 @@ def test_the_api_and_rirl_learn_run_the_same_fit(tmp_path):
     from robust_irl_cli.stages.ingest import load_ingest
     from robust_irl_cli.stages.learn import learn, learning_data
 
-    cfg = load_config(ROOT / "configs/corridor.yaml")
+    cfg = load_config(ROOT / "configs/corridor.yaml", ["learn.bootstrap=0"])  # the fit only
     [(result, entry, _)] = learn(ROOT / "data/corridor.mcap", cfg, ["robust"], Cache(tmp_path))
     ingest = Cache(tmp_path).entry_dir("ingest", Cache(tmp_path).manifest(entry)["inputs"][0])
     domain = build_domain(cfg.domain)
@@ -183,7 +183,8 @@ def test_learn_after_editing_build_domain_is_recomputed(tmp_path):
     env = {"PYTHONPATH": str(copy), "RIRL_CACHE_DIR": str(tmp_path / "cache"), "COLUMNS": "200",
            "PATH": "/usr/bin:/bin"}
     cmd = [sys.executable, "-m", PKG, "learn", str(ROOT / "data/patrol.mcap"), "--config",
-           str(ROOT / "configs/patrol.yaml"), "-m", "mlt", "--json", "-q"]
+           str(ROOT / "configs/patrol.yaml"), "-m", "mlt", "--set", "learn.bootstrap=0", "--json",
+           "-q"]
 
     def run():
         out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path)

@@ -214,7 +214,7 @@ def test_a_tampered_learn_result_is_recomputed_through_the_cache(tmp_path):
     from robust_irl_cli.settings import load_config
     from robust_irl_cli.stages.learn import learn
 
-    cfg = load_config(CORRIDOR_YAML, ["ingest.window=10", "learn.max_iter=3"])
+    cfg = load_config(CORRIDOR_YAML, ["ingest.window=10", "learn.max_iter=3", "learn.bootstrap=0"])
     log = tmp_path / "c.mcap"
     write_log(cfg, 1, log, epochs=20)
     warned = []

@@ -22,7 +22,8 @@ QUIET = ["--set", "sound.noise_std=0.0001", "--set", "ingest.window=20"]
 @pytest.fixture(scope="module")
 def patrol_log(tmp_path_factory):
     d = tmp_path_factory.mktemp("learn")
-    cfg = load_config(PATROL_YAML, ["sound.noise_std=0.0001", "ingest.window=20"])
+    cfg = load_config(PATROL_YAML, ["sound.noise_std=0.0001", "ingest.window=20",
+                                    "learn.bootstrap=0"])  # intervals: test_bootstrap.py
     write_log(cfg, 3, d / "patrol.mcap", epochs=100)
     return d, cfg
 

@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 SWEEP = ROOT / "pipelines" / "noise_sweep.sh"
 CONFIG = ROOT / "configs" / "corridor.yaml"
-SETS = ["--set", "ingest.window=20"]
+SETS = ["--set", "ingest.window=20", "--set", "learn.bootstrap=0"]  # intervals: not tested here
 RIRL = [sys.executable, "-m", "robust_irl_cli"]  # never the `rirl` on PATH
 ENV = {**os.environ, "RIRL": shlex.join(RIRL)}  # what pipelines/common.sh runs
 

@@ -16,7 +16,7 @@ from robust_irl_cli.cli import app
 
 runner = CliRunner()
 ENV = {"COLUMNS": "200", "TERM": "dumb"}
-FAST = ["--set", "learn.max_iter=5"]
+FAST = ["--set", "learn.max_iter=5", "--set", "learn.bootstrap=0"]  # no intervals: not tested here
 
 
 def _invoke(*args):
