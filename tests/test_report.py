@@ -55,7 +55,8 @@ def test_tables_group_over_seeds(tmp_path):
     results = [_result(m, n, s, ile) for m, base in (("robust", 0.0), ("mlt", 10.0))
                for n in (0.1, 1.0) for s, ile in enumerate([base * n + k for k in (0, 1, 2)])]
     t = aggregate(result_frame(results), "ile")
-    assert list(t.columns) == ["domain", "observation", "estep", "method", "noise", "n_seeds",
+    assert list(t.columns) == ["domain", "observation", "estep", "method", "noise", "settings",
+                               "n_seeds",
                                "ile_mean", "ile_ci_low", "ile_ci_high"]
     row = t[(t.method == "mlt") & (t.noise == 1.0)].iloc[0]
     assert row.n_seeds == 3 and row.ile_mean == pytest.approx(11.0)
@@ -136,3 +137,21 @@ def test_one_seed_says_so_where_its_interval_would_be(tmp_path):
     write_report([tmp_path / "r.json"], tmp_path / "out")
     row = (tmp_path / "out" / "ile_table.md").read_text().splitlines()[2]
     assert row.endswith("| 1 | 3 | one seed | one seed |"), row
+
+
+def test_results_of_different_settings_are_kept_apart_and_said(tmp_path):
+    """The quickstart's log and rirl run's (different lengths) are not one curve."""
+    from robust_irl_cli.stages.report import write_report
+
+    a = [{**_result("robust", n, s, 1.0 * s), "windows": 10, "window_length": 40, "l2": 0.01}
+         for n in (0.1, 0.3) for s in (1, 2)]
+    b = [{**_result("robust", 0.3, 3, 50.0), "windows": 5, "window_length": 40, "l2": 0.01}]
+    for k, r in enumerate(a + b):
+        (tmp_path / f"r{k}.json").write_text(json.dumps(r))
+    summary = write_report([tmp_path], tmp_path / "out")
+    ile = summary["tables"]["ile"]
+    at = ile[ile["noise"] == 0.3]
+    assert sorted(at["settings"]) == ["10x40 epochs, l2 0.01", "5x40 epochs, l2 0.01"]
+    assert sorted(at["n_seeds"]) == [1, 2]  # not one group of 3 seeds
+    [warning] = summary["warnings"]
+    assert "method=robust" in warning and "5x40 epochs" in warning

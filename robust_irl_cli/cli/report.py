@@ -36,6 +36,8 @@ def report(
     if not quiet:
         for f in summary["skipped"]:
             typer.echo(f"report: skipped {f}", err=True)
+        for w in summary["warnings"]:
+            typer.echo(f"report: warning: {w}", err=True)
         if summary["duplicates"]:
             typer.echo(f"report: {summary['duplicates']} results repeat a point already counted "
                        "(same domain, observation, E-step, method, noise and log seed); "

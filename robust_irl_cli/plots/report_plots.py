@@ -55,18 +55,22 @@ def ile_vs_noise(table: pd.DataFrame, domain: str):
     if t.empty or t["noise"].nunique() < 2:
         return None
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for label, g in sorted(t.groupby(t.apply(_label, axis=1))):
+    mixed = t["settings"].nunique() > 1 if "settings" in t else False
+    keys = [t.apply(_label, axis=1)] + ([t["settings"]] if mixed else [])
+    for key, g in sorted(t.groupby(keys), key=lambda kg: str(kg[0])):
+        label = " | ".join(key) if isinstance(key, tuple) else key
         g = g.sort_values("noise")
         method = g["method"].iloc[0]
         gibbs = method == "robust" and "gibbs" in label
         _band(ax, g["noise"], g["ile_mean"], g["ile_ci_low"], g["ile_ci_high"], label,
               "tab:cyan" if gibbs else STYLE.get(method), marker="s" if gibbs else "o")
     _log_x(ax, t["noise"])
-    n = int(t["n_seeds"].min())
+    lo, hi = int(t["n_seeds"].min()), int(t["n_seeds"].max())
+    seeds = f"{lo} seeds" if lo == hi else f"{lo} to {hi} seeds"
     ax.set_xlabel(NOISE_LABEL)
     ax.set_ylabel("ILE  (sum over states of V* - V^learned)")
     ax.set_title(f"{domain}: inverse learning error against sound noise\n"
-                 f"(observation: {main}; mean and 95% CI over >= {n} seeds)")
+                 f"(observation: {main}; mean and 95% interval over {seeds})")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return fig

@@ -256,8 +256,11 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
 
         entry = cache.get_or_build(STAGE, key, build, version=version, config=part,
                                    seed=cfg.learn.seed, inputs=[input_key], force=force)
-        # another process may have published the entry first: report what the cache holds
-        out.append((json.loads((entry.path / "result.json").read_text()), entry.path, entry.hit))
+        # another process may have published the entry first: report what the cache holds,
+        # but under this call's input (an entry reached from another path must not carry it)
+        stored = json.loads((entry.path / "result.json").read_text())
+        stored["input"] = _input_label(input_path)
+        out.append((stored, entry.path, entry.hit))
     return out
 
 
@@ -306,8 +309,7 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "domain": domain.name,
         "kind": RESULT_KIND,
         "domain_kind": domain.kind,
-        "input": [str(p) for p in input_path] if isinstance(input_path, (list, tuple))
-        else str(input_path),
+        "input": _input_label(input_path),
         "observation": cfg.learn.observation if outcome.method != "oracle" else "truth",
         "estep": cfg.learn.estep if outcome.method == "robust" else None,
         "mstep": cfg.learn.mstep if outcome.method == "robust" else None,
@@ -333,6 +335,12 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "pooled_noise_std": _json_float(data.info["pooled_noise_std"]),
         "details": outcome.details,
     }
+
+
+def _input_label(input_path) -> str | list[str]:
+    if isinstance(input_path, (list, tuple)):
+        return [str(p) for p in input_path]
+    return str(input_path)
 
 
 def _log_seeds(meta: dict) -> list:

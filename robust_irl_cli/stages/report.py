@@ -27,7 +27,7 @@ from .learn import RESULT_KIND
 from .theta_table import theta_table
 from .theta_table import to_markdown as theta_markdown
 
-GROUP = ["domain", "observation", "estep", "method", "noise"]
+GROUP = ["domain", "observation", "estep", "method", "noise", "settings"]
 METRICS = {"ile": "ile", "evd": "evd", "agreement": "policy_agreement"}
 
 
@@ -145,6 +145,7 @@ def result_frame(results: list[dict]) -> pd.DataFrame:
             "method": r["method"],
             "noise": float(r.get("noise_std_config") if r.get("noise_std_config") is not None
                            else r.get("noise_std_estimated") or math.nan),
+            "settings": settings_label(r),
             "gibbs_threshold": r.get("gibbs_threshold") if r.get("estep") == "gibbs" else math.nan,
             "seed": ",".join(str(s) for s in r.get("log_seeds") or []) or str(r.get("seed")),
             "ile": _num(r.get("ile")),
@@ -163,6 +164,30 @@ def result_frame(results: list[dict]) -> pd.DataFrame:
     frame = frame[~dup].reset_index(drop=True)
     frame.attrs["duplicates"] = int(dup.sum())
     return frame
+
+
+def settings_label(r: dict) -> str:
+    """What else a result's point depends on, beside the grouping labels, the noise and the
+    seed: how much it learned from and the ridge. Results with different labels are never
+    averaged together nor joined into one curve."""
+    windows, length = r.get("windows"), r.get("window_length")
+    data = f"{windows}x{length} epochs" if windows and length else "epochs ?"
+    l2 = r.get("l2")
+    return f"{data}, l2 {l2:g}" if l2 is not None else data
+
+
+def mixed_settings(frame: pd.DataFrame) -> list[str]:
+    """One warning per curve label (domain, observation, E-step, method) whose results have
+    more than one ``settings`` label: they are drawn and tabled apart, said here."""
+    out = []
+    keys = ["domain", "observation", "estep", "method"]
+    for key, g in frame.groupby(keys, sort=True, dropna=False):
+        labels = sorted(g["settings"].unique())
+        if len(labels) > 1:
+            what = ", ".join(f"{k}={v}" for k, v in zip(keys, key))
+            out.append(f"{what}: results with different settings ({'; '.join(labels)}) are "
+                       "kept apart in the tables and drawn as separate curves")
+    return out
 
 
 def _num(x) -> float:
@@ -277,8 +302,10 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
             if fig is not None:
                 name = f"success_vs_noise_{_slug(domain)}_{_slug(obs)}.{fmt}"
                 plots.append(str(save_figure(fig, out / name)))
+    warnings = mixed_settings(result_frame(results)) if results else []
     return {"results": counted, "attack_runs": attack_runs, "duplicates": duplicates,
-            "skipped": skipped, "tables": tables, "plots": plots, "out": str(out)}
+            "skipped": skipped, "warnings": warnings, "tables": tables, "plots": plots,
+            "out": str(out)}
 
 
 def _learn_outputs(results: list[dict], frame: pd.DataFrame, out: Path,
