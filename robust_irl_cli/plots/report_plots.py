@@ -187,8 +187,10 @@ def weights(results: list[dict], domain: str):
         ax.set_ylabel(f"{name} weight / |theta|")
         ax.set_title(name)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{domain}: learned reward weights (unit norm) against the true weights, all runs")
+    for ax in axes[0]:
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{domain}: learned reward weights (unit norm) against the true weights; "
+                 "one dot per run, spread sideways so that equal values stay visible")
     fig.tight_layout()
     return fig
 
