@@ -250,11 +250,12 @@ def test_a_flag_given_a_value_is_explained(tmp_path):
 
 def test_learn_jobs_gives_the_same_results(tmp_path):
     args = ["learn", DATA / "corridor.mcap", "-c", CORRIDOR_YAML, "-m", "mlt", "-m", "viterbi",
-            "--json", "-q", "--set", "learn.max_iter=5"]
+            "--json", "-q", "--set", "learn.max_iter=5", "--set", "learn.bootstrap=10"]
     one = json.loads(_invoke(*args, "--cache-dir", tmp_path / "a").stdout)
     two = json.loads(_invoke(*args, "--cache-dir", tmp_path / "b", "-j", 2).stdout)
     assert [r["method"] for r in two] == ["mlt", "viterbi"]
     assert [r["theta"] for r in one] == [r["theta"] for r in two]
+    assert [r["intervals"] for r in one] == [r["intervals"] for r in two]  # refits too
     assert not any(r["cache_hit"] for r in two)
 
 

@@ -400,7 +400,7 @@ def test_zone_features_mark_the_room(ring_dir):
 
 ZONE_REWARD = {"moved_forward": 0.2, "turned": -0.1, "in_zone:room": 1.0}
 LOW_NOISE = ["sound.noise_std=0.0001", "ingest.window=20", "simulate.policy=soft",
-             "learn.observation=fused"]
+             "learn.observation=fused", "learn.bootstrap=0"]  # intervals: test_bootstrap.py
 
 
 def test_a_reward_that_prefers_the_room_is_learned_from_noisy_logs(ring_dir):

@@ -36,7 +36,8 @@ def test_fast_noise_sweep_reports_every_point(two_jobs):
     points = (out / "noise_sweep.points").read_text().splitlines()
     assert len(points) == len(set(_done(res.stderr))) == len(list((out / "results").glob("*.json")))
     table = (out / "report" / "ile_table.csv").read_text()
-    assert table.startswith("domain,observation,estep,method,noise,n_seeds,ile_mean")
+    assert table.startswith("domain,observation,estep,method,noise,settings,n_seeds,ile_mean")
+    assert "3x20 epochs, l2 0.01" in table  # every point of the sweep: 60 epochs, windows of 20
     assert "hallway-patrol" in table and "drone-corridor" in table
 
 
