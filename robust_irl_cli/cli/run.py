@@ -27,6 +27,9 @@ from .common import (
     warn_ignored,
 )
 
+MEANING = ("ILE: how much worse the patroller would do following the learned reward's optimal "
+           "policy than its own (0: the same patrol; summed over states)")
+
 
 def run(
     config: ConfigAliasArg = None,
@@ -78,6 +81,7 @@ def run(
         print_json({"results": results, "plots": summary["plots"], "out": summary["out"]})
         return
     typer.echo(table(results))
+    typer.echo(MEANING)
     typer.echo(f"report: {summary['out']}")
     for p in summary["plots"]:
         typer.echo(f"plot: {p}")
