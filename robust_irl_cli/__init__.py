@@ -13,6 +13,9 @@ The Python API, math first (pure functions over numpy arrays):
   likelihood, or EM).
 * ``metrics``: ``ile``, ``normalized_ile``, ``evd``, ``policy_agreement``, ``score``.
 * domains: ``load_config`` then ``build_domain(config.domain)``.
+* from a log: ``learning_inputs(log, config)`` (the MDP, the ``(W, L, nnz)``
+  log-emissions, the true reward and trajectories where known; ingested through the cache)
+  and ``fit_options(config)`` (the config's ``FitOptions``).
 * the attack (``attack``): ``plan_route``, ``exposure``, ``forward_filter``,
   ``unseen_probability`` (the exact probability of reaching the goal unseen).
 
@@ -38,6 +41,8 @@ _EXPORTS = {
     "ffbs_feature_expectations": "inference.ffbs",
     "robust_irl": "irl.fit", "FitOptions": "irl.options",
     "prepare_emissions": "inference.smoothing",
+    "learning_inputs": "stages.inputs", "LearningInputs": "stages.inputs",
+    "fit_options": "stages.learn",
     "plan_route": "domains.penetration", "exposure": "domains.penetration",
     "forward_filter": "domains.penetration", "unseen_probability": "domains.penetration",
 }
