@@ -9,7 +9,8 @@ uniformly random state: ``e(s, a, s') = q [s' = o] + (1 - q) / S``, the exact li
 Robust-IRL (the default fit, ridge ``--l2`` per window) learns theta; the bootstrap over
 windows (``--resamples`` refits) gives the 95% percentile intervals; the script counts, per
 weight, how many of the datasets' intervals cover the truth (a calibrated interval: 90-99
-of 100), with the intervals' mean width and the bootstrap's cost.
+of 100), with the intervals' mean width and the bootstrap's cost; and how many the basic
+interval ``2 theta_hat - (high, low)`` from the same refits covers.
 
     python benchmarks/bootstrap_calibration.py [--datasets 100] [--resamples 100] [--jobs 2]
 """
@@ -62,7 +63,12 @@ def one(args) -> dict:
     fit_s = time.perf_counter() - t0
     boot = bootstrap_method(dom.mdp, le, "robust", opts, out, dom.discount,
                             BootstrapOptions(resamples=resamples, seed=seed))
+    # the basic interval from the same refits, 2 theta_hat - (high, low): it reflects the
+    # refits' bias about the estimate (the ridge's pull toward 0) back onto the estimate
+    basic_lo, basic_hi = 2 * out.theta - boot.theta_high, 2 * out.theta - boot.theta_low
+    basic = (basic_lo <= dom.theta_true) & (dom.theta_true <= basic_hi)
     return {"covers": covers(boot, dom.theta_true), "width": boot.theta_high - boot.theta_low,
+            "basic": basic,
             "fit_seconds": fit_s, "boot_seconds": boot.seconds, "unconverged": boot.unconverged,
             "stability": boot.stability, "converged": out.converged}
 
@@ -94,10 +100,12 @@ def main() -> None:
         rows = [one(j) for j in jobs]
     wall = time.perf_counter() - t0
     cov = np.stack([r["covers"] for r in rows]).sum(axis=0)
+    basic = np.stack([r["basic"] for r in rows]).sum(axis=0)
     width = np.stack([r["width"] for r in rows]).mean(axis=0)
     for k, name in enumerate(("moved_forward", "turned")):
         print(f"  {name}: the 95% interval covers the truth in {cov[k]} of {len(rows)} "
-              f"datasets; mean width {width[k]:.3f}")
+              f"datasets (the basic interval from the same refits: {basic[k]}); mean width "
+              f"{width[k]:.3f}")
     boot = np.array([r["boot_seconds"] for r in rows])
     fit = np.array([r["fit_seconds"] for r in rows])
     print(f"  cost: fit {fit.mean():.3f} s, bootstrap {boot.mean():.2f} s per dataset "

@@ -212,7 +212,12 @@ def smooth_best_start(
     went shows there); any other window is redone in log space, and ``p0`` solved again.
     """
     allowed = mdp.initial > 0 if allowed is None else np.asarray(allowed, dtype=bool)
-    prep = _prepare(mdp, policy, log_emissions, None)
+    return _best_start_prepared(mdp, _prepare(mdp, policy, log_emissions, None), allowed,
+                                guess, threads)
+
+
+def _best_start_prepared(mdp, prep, allowed: np.ndarray, guess, threads: int) -> StartProfile:
+    """``smooth_best_start`` on inputs checked by ``smoothing._prepare``."""
     w_count, length, _ = prep.log_e.shape
     in_log_space = np.zeros(w_count, dtype=bool)
     log_b_log = np.zeros((w_count, mdp.num_states))  # rows of windows in log space
@@ -314,8 +319,8 @@ def best_start_summary(
     prep = _prepare(mdp, policy, log_emissions, None)
     w_count, length, _ = prep.log_e.shape
     window_bytes = length * mdp.num_states * mdp.num_actions * 8
-    if w_count * window_bytes <= block_bytes:
-        profile = smooth_best_start(mdp, policy, log_emissions, allowed, guess, threads)
+    if w_count * window_bytes <= block_bytes:  # the inputs are checked once, here
+        profile = _best_start_prepared(mdp, prep, allowed, guess, threads)
         return StartSummary(summarise(profile.posterior), profile.initial,
                             np.atleast_2d(profile.log_start_likelihood))
     log_b, in_log_space = _blocked_start_likelihood(mdp, prep, window_bytes, block_bytes)

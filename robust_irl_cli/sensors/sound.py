@@ -265,7 +265,7 @@ def _start_candidates(tau: np.ndarray, z: np.ndarray, x: np.ndarray) -> list[np.
     ``tau``) where they have enough distinct times."""
     pos = z > 0.0
     zp = z[pos]
-    mean_pos = float(np.mean(zp))
+    mean_pos = float(np.mean(zp)) if zp.size else math.nan  # no positive sample: no start
     candidates = [np.array([0.0, 0.0, 1.0 / mean_pos])]
     for cols in ([0, 1, 2], [1, 2]):
         if np.unique(tau[pos]).size >= len(cols):

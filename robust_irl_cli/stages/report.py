@@ -269,7 +269,7 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
     Learn results give the ILE / EVD / agreement tables and their plots; ``attack.json``
     files (``rirl attack --out``) give ``success_table`` and the success-rate plot.
     Returns a summary: the number of results and attack runs counted, skipped files,
-    tables and plot paths.
+    warnings (results of one method with different settings), tables and plot paths.
     """
     from ..plots import save_figure
     from .attack_report import collect_attacks, run_frame, success_table, success_vs_noise
@@ -283,11 +283,12 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    plots, tables, counted, duplicates = [], {}, 0, 0
+    plots, tables, counted, duplicates, warnings = [], {}, 0, 0, []
     if results:
         frame = result_frame(results)
         tables, plots = _learn_outputs(results, frame, out, fmt)
         counted, duplicates = len(frame), frame.attrs["duplicates"]
+        warnings = mixed_settings(frame)
     attack_runs = 0
     if attacks:
         runs = run_frame(attacks)
@@ -302,7 +303,6 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
             if fig is not None:
                 name = f"success_vs_noise_{_slug(domain)}_{_slug(obs)}.{fmt}"
                 plots.append(str(save_figure(fig, out / name)))
-    warnings = mixed_settings(result_frame(results)) if results else []
     return {"results": counted, "attack_runs": attack_runs, "duplicates": duplicates,
             "skipped": skipped, "warnings": warnings, "tables": tables, "plots": plots,
             "out": str(out)}
