@@ -77,15 +77,25 @@ def sound_samples_emissions(
     Returns:
         ``(L, nnz)``; epochs without samples are rows of zeros.
     """
+    return motions.scatter(sound_samples_motion_emissions(motions, listener, loudness, taus,
+                                                          intensities, sigma))
+
+
+def sound_samples_motion_emissions(motions: Motions, listener: np.ndarray,
+                                   loudness: Sequence[float], taus: Sequence[np.ndarray],
+                                   intensities: Sequence[np.ndarray],
+                                   sigma: float) -> np.ndarray:
+    """``sound_samples_emissions`` per distinct motion, ``(L, M)``, before the scatter to the
+    support (``motions.scatter``), in ``M / nnz`` of the memory."""
     from .sound import motion_curve
 
     params = motion_curve(motions.start, motions.end, listener)
     k = np.asarray(loudness, dtype=np.float64)[motions.kind]
-    out = np.zeros((len(taus), len(motions.index)))
+    out = np.zeros((len(taus), len(motions.kind)))
     for i, (tau, y) in enumerate(zip(taus, intensities)):
         if len(tau) == 0:
             continue
-        out[i] = motions.scatter(log_likelihood_samples(tau, y, params, k, sigma))
+        out[i] = log_likelihood_samples(tau, y, params, k, sigma)
     return out
 
 
@@ -110,11 +120,20 @@ def sound_params_emissions(
     Returns:
         ``(L, nnz)``; epochs without a fit are rows of zeros.
     """
+    return motions.scatter(sound_params_motion_emissions(motions, listener, loudness, k_ref,
+                                                         fit_params, fit_cov, model_cov))
+
+
+def sound_params_motion_emissions(motions: Motions, listener: np.ndarray,
+                                  loudness: Sequence[float], k_ref: float,
+                                  fit_params: np.ndarray, fit_cov: np.ndarray,
+                                  model_cov: np.ndarray) -> np.ndarray:
+    """``sound_params_emissions`` per distinct motion, ``(L, M)``."""
     k = np.asarray(loudness, dtype=np.float64)[motions.kind]
     mu = expected_fit_params(motions.start, motions.end, listener, k, k_ref)
-    out = np.zeros((len(fit_params), len(motions.index)))
+    out = np.zeros((len(fit_params), len(motions.kind)))
     for i in range(len(fit_params)):
-        out[i] = motions.scatter(log_likelihood_params(fit_params[i], fit_cov[i], mu, model_cov))
+        out[i] = log_likelihood_params(fit_params[i], fit_cov[i], mu, model_cov)
     return out
 
 
@@ -156,8 +175,21 @@ def range_emissions(
     ``log P(no detection | m) = frames_in_view_m * log(1 - p_detect)``, with
     ``frames_in_view_m = frames_per_epoch * view_fraction_m``.
 
-    Returns ``(L, nnz)``.
+    Returns ``(L, nnz)``; ``range_motion_emissions`` (same arguments) gives it per distinct
+    motion, ``(L, M)``.
     """
+    return motions.scatter(range_motion_emissions(
+        motions, view_fraction, n_sightings, sighting_xy, sighting_tau, noise_std=noise_std,
+        detect_prob=detect_prob, frames_per_epoch=frames_per_epoch, unseen=unseen,
+        false_alarm_logpdf=false_alarm_logpdf))
+
+
+def range_motion_emissions(motions: Motions, view_fraction: np.ndarray,
+                           n_sightings: np.ndarray, sighting_xy: np.ndarray,
+                           sighting_tau: np.ndarray, *, noise_std: float, detect_prob: float,
+                           frames_per_epoch: float, unseen: str = "none",
+                           false_alarm_logpdf: float = -20.0) -> np.ndarray:
+    """``range_emissions`` per distinct motion, ``(L, M)``."""
     if unseen not in ("none", "negative"):
         raise ValueError(f"unseen: expected 'none' or 'negative', got {unseen!r}")
     n = np.asarray(n_sightings)
@@ -174,4 +206,4 @@ def range_emissions(
     if unseen == "negative" and np.any(~seen):
         log_miss = frames_per_epoch * view_fraction * math.log1p(-min(detect_prob, 1 - 1e-12))
         out_m[~seen] = log_miss[None]
-    return out_m[:, motions.index]
+    return out_m

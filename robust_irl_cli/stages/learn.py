@@ -30,9 +30,9 @@ from ..irl.methods import MethodOutcome, bootstrap_method, run_method, scores
 from ..irl.options import FitOptions
 from ..sensors.observation import (
     in_view_fraction,
-    range_emissions,
-    sound_params_emissions,
-    sound_samples_emissions,
+    range_motion_emissions,
+    sound_params_motion_emissions,
+    sound_samples_motion_emissions,
     support_motions,
 )
 from ..settings import Config
@@ -136,7 +136,9 @@ def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observat
     df = ing.epochs
     rows = np.asarray(rows, dtype=np.int64)
     motions = support_motions(domain)
-    log_e = np.zeros((len(rows), domain.mdp.nnz))
+    # summed per distinct motion (M <= nnz) and spread onto the support once at the end:
+    # one (L, nnz) array in all, not one per sensor (the same sums, entry by entry)
+    log_m = np.zeros((len(rows), len(motions.kind)))
     sigma = float(ing.meta.get("pooled_noise_std", math.nan))
     if observation in ("sound", "fused"):
         loud = tuple(getattr(cfg.sound, m.gain_key) for m in Motion)
@@ -146,7 +148,7 @@ def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observat
                 raise UserError(f"{ing.path}: no sound noise estimate (no epoch could be fitted); "
                                 "cannot use the samples likelihood")
             samples = [ing.sound(int(r)) for r in rows]
-            log_e += sound_samples_emissions(
+            log_m += sound_samples_motion_emissions(
                 motions, listener, loud, [s[0] for s in samples], [s[1] for s in samples], sigma
             )
         else:
@@ -154,16 +156,17 @@ def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observat
             cov = _covariances(df)[rows]
             k_ref = float(ing.meta.get("fit_loudness", cfg.sound.k_move))
             model_cov = np.eye(3) * cfg.sound.model_noise**2
-            log_e += sound_params_emissions(motions, listener, loud, k_ref, params, cov, model_cov)
+            log_m += sound_params_motion_emissions(motions, listener, loud, k_ref, params, cov,
+                                                   model_cov)
     if observation in ("range", "fused"):
         n, xy, tau = _sighting_summary(ing, rows)
         frames = cfg.range.rate_hz * float(ing.meta.get("epoch_seconds", 1.0))
-        log_e += range_emissions(
+        log_m += range_motion_emissions(
             motions, in_view_fraction(motions, domain), n, xy, tau,
             noise_std=max(cfg.range.noise_std, 1e-3), detect_prob=cfg.range.detect_prob,
             frames_per_epoch=frames, unseen=cfg.range.unseen,
         )
-    return log_e
+    return motions.scatter(log_m)
 
 
 def _covariances(df) -> np.ndarray:
