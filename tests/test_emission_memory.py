@@ -46,3 +46,29 @@ def test_fused_emissions_are_the_per_support_sum_in_one_array(tmp_path):
     np.testing.assert_array_equal(got, want)
     assert math.isfinite(got.sum())
     assert peak < 1.6 * got.nbytes, (peak, got.nbytes)  # one support array, not three
+
+
+def test_the_baseline_scores_window_by_window_to_the_same_bits():
+    """most_likely_trajectory computes log P(o_i | s, a) one window at a time (a building
+    floor's batch made 4-5 copies of the whole (W, L, nnz) log-emissions): the same numbers
+    as the batched computation, so the same baseline."""
+    from brute_force import random_mdp
+
+    import robust_irl_cli.irl.baselines as baselines
+    from robust_irl_cli.inference.smoothing import last_epoch_log_factor
+    from robust_irl_cli.irl.baselines import most_likely_trajectory
+
+    rng = np.random.default_rng(0)
+    mdp = random_mdp(rng, 30, 3)
+    le = rng.normal(size=(9, 50, mdp.nnz))
+    batched = last_epoch_log_factor(mdp, le)
+    chunk = 2 * 50 * mdp.nnz  # two windows a chunk, each above kernels.SMALL
+    assert chunk > 16_384
+    baselines.CHUNK_ENTRIES, saved = chunk, baselines.CHUNK_ENTRIES
+    try:
+        np.testing.assert_array_equal(baselines._epoch_log_factors(mdp, le), batched)
+        res = most_likely_trajectory(mdp, le)
+    finally:
+        baselines.CHUNK_ENTRIES = saved
+    best = np.argmax(batched, axis=2)
+    np.testing.assert_array_equal(res.states, best // mdp.num_actions)

@@ -94,6 +94,22 @@ def oracle(
     return BaselineResult(fit.theta, states, actions, target, p0, fit, 1)
 
 
+CHUNK_ENTRIES = 2**22  # log-emission entries per chunk of windows (32 MiB of float64)
+
+
+def _epoch_log_factors(mdp: TabularMDP, le: np.ndarray) -> np.ndarray:
+    """``last_epoch_log_factor`` of ``le (W, L, nnz)`` in chunks of whole windows of at
+    least ``CHUNK_ENTRIES`` entries, so that its temporaries (several copies of the input)
+    stay a chunk's. Each chunk is large enough to take the same summation path as the
+    whole, so the numbers are the same bit for bit."""
+    w_count, length, nnz = le.shape
+    per = max(1, CHUNK_ENTRIES // max(1, length * nnz))
+    if w_count <= per:
+        return last_epoch_log_factor(mdp, le)
+    return np.concatenate([last_epoch_log_factor(mdp, le[w:w + per])
+                           for w in range(0, w_count, per)])
+
+
 def most_likely_trajectory(
     mdp: TabularMDP,
     log_emissions: np.ndarray,
@@ -118,7 +134,7 @@ def most_likely_trajectory(
     observed = np.any(le != 0.0, axis=2)  # (W, L)
     if not observed.any():
         raise ValueError("most_likely_trajectory: no epoch has an observation")
-    score = last_epoch_log_factor(mdp, le)  # (W, L, S*A): log P(o_i | s, a)
+    score = _epoch_log_factors(mdp, le)  # (W, L, S*A): log P(o_i | s, a)
     best = np.argmax(score, axis=2)  # (W, L), first maximiser
     states = np.where(observed, best // mdp.num_actions, -1)
     actions = np.where(observed, best % mdp.num_actions, -1)
