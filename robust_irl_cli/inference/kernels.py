@@ -206,9 +206,10 @@ def prob_backward(b: Blocks, le: np.ndarray, shift: np.ndarray, pi: np.ndarray,
 
     Overwrites ``marg (W, L, S*A)`` (holding ``alpha``) with ``gamma``, adds the pairwise
     posteriors ``alpha_i(z_j) D_i[j] u_{i+1}(s'_j) / d_i`` on the support to
-    ``counts (W, nnz)`` if given, and clears ``ok`` for windows that must be redone in log
-    space. Per epoch: ``u_{i+1}(s') = sum_a' pi_{i+1}(a'|s') beta_{i+1}(s',a')`` (1 for
-    ``i = L-1``: ``s_L`` is summed out), ``v_i = D_i u_{i+1}``, ``d_i = alpha_i . v_i``,
+    ``counts (W, nnz)`` if given (``(W, L, nnz)``: per epoch, see ``add_pairs``), and clears
+    ``ok`` for windows that must be redone in log space. Per epoch:
+    ``u_{i+1}(s') = sum_a' pi_{i+1}(a'|s') beta_{i+1}(s',a')`` (1 for ``i = L-1``: ``s_L``
+    is summed out), ``v_i = D_i u_{i+1}``, ``d_i = alpha_i . v_i``,
     ``beta_i = v_i / d_i`` (capped at ``CAP``), ``gamma_i = alpha_i beta_i``.
     """
     w_count, length, _ = le.shape
@@ -234,7 +235,7 @@ def backward_steps(b: Blocks, le, shift, pi, marg: np.ndarray, ok: np.ndarray, u
             xi = np.repeat(alpha * r[:, None], b.row_len, axis=1)
             xi *= data
             xi *= np.take(u, b.s_next, axis=1)  # (with out=, take buffers: 3x slower)
-            counts += xi
+            add_pairs(counts, i, xi)
         if i > 0:
             with np.errstate(over="ignore"):
                 big = np.flatnonzero(v.max(axis=1) * r > CAP)
@@ -374,14 +375,17 @@ def log_forward(sup: Support, le, log_pi, log_p0, windows, store: bool = True):
     return stored, loglik
 
 
-def log_smooth(sup: Support, le, log_pi, log_p0, windows, transition_counts: bool):
+def log_smooth(sup: Support, le, log_pi, log_p0, windows, transition_counts: bool,
+               per_epoch: bool = False):
     """Forward-backward in log space:
-    ``(gamma (W, L, S*A), log P(o) (W,), counts (W, nnz) or None)``."""
+    ``(gamma (W, L, S*A), log P(o) (W,), counts (W, nnz) or None)``; with ``per_epoch`` the
+    counts are ``(W, L, nnz)``, one row of pairwise posteriors per epoch."""
     log_alpha, loglik = log_forward(sup, le, log_pi, log_p0, windows)
     w_count, length, nnz = le.shape
     s_count, a_count = log_pi.shape[1:]
     marg = log_alpha  # overwritten epoch by epoch, after log alpha_i's last use
-    counts = np.zeros((w_count, nnz)) if transition_counts else None
+    shape = (w_count, length, nnz) if per_epoch else (w_count, nnz)
+    counts = np.zeros(shape) if transition_counts else None
     # last epoch: the pairs (z_{L-1}, s_L) have weight alpha T e_{L-1}
     last = sup.log_t + le[:, -1]
     log_beta = row_logsumexp(sup, last)
@@ -415,7 +419,16 @@ def _pair_posterior(pair: np.ndarray, sup: Support, marg: np.ndarray, counts: np
     z = node.sum(axis=1, keepdims=True)
     marg[:, i] = node / z
     pair /= z
-    counts += pair
+    add_pairs(counts, i, pair)
+
+
+def add_pairs(counts: np.ndarray, i: int, xi: np.ndarray) -> None:
+    """Add epoch ``i``'s pairwise posteriors ``xi (W, nnz)`` to ``counts``: summed over
+    epochs when it is ``(W, nnz)``, into ``counts[:, i]`` when it is ``(W, L, nnz)``."""
+    if counts.ndim == 3:
+        counts[:, i] += xi
+    else:
+        counts += xi
 
 
 def _normalise_log(x: np.ndarray) -> np.ndarray:

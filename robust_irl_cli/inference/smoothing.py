@@ -45,7 +45,7 @@ from . import kernels
 
 __all__ = ["Emissions", "Posterior", "prepare_emissions", "check_initial",
            "expected_feature_counts", "forward_messages", "last_epoch_log_factor",
-           "log_likelihood", "policy_per_epoch", "smooth", "start_marginal",
+           "log_likelihood", "pair_marginals", "policy_per_epoch", "smooth", "start_marginal",
            "support_log_emissions"]
 
 Implementation = Literal["scaled", "log"]
@@ -308,13 +308,34 @@ def _smooth_prepared(mdp: TabularMDP, prep: _Prepared, marg: np.ndarray,
     def in_log_space(redo):
         log_pi, log_p0 = _log_inputs(prep)
         m, ll, c = kernels.log_smooth(kernels.support(mdp), le[redo], log_pi, log_p0, redo,
-                                      counts is not None)
+                                      counts is not None,
+                                      per_epoch=counts is not None and counts.ndim == 3)
         marg[redo] = m
         if counts is not None:
             counts[redo] = c
         return ll
 
     return _scaled_then_log(le.shape[0], implementation, scaled, in_log_space)
+
+
+def pair_marginals(mdp: TabularMDP, policy: np.ndarray, log_emissions: np.ndarray,
+                   initial: np.ndarray | None = None, *,
+                   implementation: Implementation = "scaled") -> tuple[np.ndarray, np.ndarray]:
+    """The pairwise posterior of every epoch on the transition support, with ``log P(o)``.
+
+    ``xi_i(j) = P(s_i = s[j], a_i = a[j], s_{i+1} = s'[j] | o)`` for the support entries
+    ``j`` (``mdp.support()`` order), the quantity whose sum over epochs is
+    ``Posterior.transition_counts``. Arguments as ``smooth``. Returns
+    ``(xi (W, L, nnz), log P(o^w) (W,))`` (batched even for one window); each ``xi[w, i]``
+    sums to 1. Memory: ``(W, L, nnz)`` float64 beside ``smooth``'s marginals, so this is
+    for statistics that vary by epoch (the sensor gains' M-step), not for a fit's E-step.
+    """
+    prep = _prepare(mdp, policy, log_emissions, initial)
+    w_count, length, nnz = prep.log_e.shape
+    marg = np.empty((w_count, length, mdp.num_states * mdp.num_actions))
+    xi = np.zeros((w_count, length, nnz))
+    loglik = _smooth_prepared(mdp, prep, marg, xi, implementation)
+    return xi, loglik
 
 
 def log_likelihood(

@@ -27,7 +27,7 @@ from . import baselines
 from .bootstrap import BootstrapOptions, BootstrapResult, Refit, bootstrap
 from .fit import robust_irl
 from .options import FitOptions
-from .records import FitProgress
+from .records import FitProgress, FitResult
 
 Method = Literal["robust", "mlt", "viterbi", "oracle"]
 METHODS: tuple[str, ...] = ("robust", "mlt", "viterbi", "oracle")
@@ -73,14 +73,7 @@ def run_method(
     start = time.perf_counter()
     if method == "robust":
         res = robust_irl(mdp, log_emissions, options, callback=progress)
-        return MethodOutcome(
-            method, res.theta, np.asarray(res.log_likelihood), int(res.iterations),
-            bool(res.converged), time.perf_counter() - start,
-            {"phase_seconds": {k: float(v) for k, v in res.seconds.items()},
-             "best_restart": int(res.best_restart), "optimizer": res.optimizer,
-             "estep_evaluations": int(res.evaluations)},
-            np.asarray(res.initial, dtype=np.float64),
-        )
+        return robust_outcome(res, time.perf_counter() - start)
     l2 = options.l2
     if method == "mlt":
         res = baselines.most_likely_trajectory(mdp, log_emissions, l2=l2)
@@ -99,6 +92,18 @@ def run_method(
         bool(fit.converged), time.perf_counter() - start,
         {"mstep_iterations": int(fit.iterations),
          "feature_gap": [float(x) for x in fit.feature_gap]},
+    )
+
+
+def robust_outcome(res: FitResult, seconds: float) -> MethodOutcome:
+    """``robust_irl``'s result as the ``robust`` method's outcome (``seconds``: its wall time)."""
+    return MethodOutcome(
+        "robust", res.theta, np.asarray(res.log_likelihood), int(res.iterations),
+        bool(res.converged), seconds,
+        {"phase_seconds": {k: float(v) for k, v in res.seconds.items()},
+         "best_restart": int(res.best_restart), "optimizer": res.optimizer,
+         "estep_evaluations": int(res.evaluations)},
+        np.asarray(res.initial, dtype=np.float64),
     )
 
 

@@ -26,3 +26,15 @@ class Config:
     learn: LearnConfig = spec(help="rirl learn: methods, E-step, M-step, observation model")
     run: RunConfig = spec(help="rirl run: the logs to learn from and the report directory")
     attack: AttackConfig = spec(help="rirl attack: the penetration experiment (patrol domain)")
+
+    def check(self, path: str) -> None:
+        """What one section's settings need of another's."""
+        from ..errors import ConfigError
+
+        if self.sound.calibrate:
+            if self.sound.likelihood != "samples":
+                raise ConfigError("sound.calibrate: needs sound.likelihood samples (the params "
+                                  "likelihood fits each epoch at a fixed loudness)")
+            if self.learn.estep != "exact":
+                raise ConfigError(f"sound.calibrate: needs learn.estep exact (the gain step "
+                                  f"takes the exact pairwise posterior), not {self.learn.estep}")

@@ -45,6 +45,7 @@ CHECKS = {
     "attack.methods": "each one of " + ", ".join(f"`{m}`" for m in ATTACK_METHODS)
     + "; none twice",
     "attack.observe_seconds": "< `attack.budget_seconds`",
+    "sound.calibrate": "only with `sound.likelihood: samples` and `learn.estep: exact`",
 }
 
 INTRO = f"""\

@@ -60,6 +60,17 @@ class SoundConfig:
         1e-3, help="params likelihood: std of the model noise Sigma_0 = model_noise^2 I (m^2)",
         min=0,
     )
+    calibrate: bool = spec(
+        False, help="learn: estimate k_move, k_turn, k_stop and the noise std with the reward "
+        "(closed-form EM steps alternating with the reward's fit; needs the samples likelihood "
+        "and the exact E-step); the configured gains are then only the start, and the "
+        "baselines use the calibrated ones",
+    )
+    calibrate_tol: float = spec(
+        1e-4, help="calibration stops when no gain nor the noise std changes by more than "
+        "this (relative) in a step", min_exclusive=0,
+    )
+    calibrate_max_rounds: int = spec(50, help="calibration: gain steps at most", min=1)
 
 
 @dataclass(frozen=True)

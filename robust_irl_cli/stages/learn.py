@@ -23,10 +23,16 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.planning import soft_backup, value_iteration
-from ..domains import Domain, Motion, build_domain
+from ..domains import Domain, build_domain
 from ..errors import UserError
 from ..irl.bootstrap import BootstrapOptions, BootstrapResult
-from ..irl.methods import MethodOutcome, bootstrap_method, run_method, scores
+from ..irl.methods import (
+    MethodOutcome,
+    bootstrap_method,
+    robust_outcome,
+    run_method,
+    scores,
+)
 from ..irl.options import FitOptions
 from ..sensors.observation import (
     in_view_fraction,
@@ -38,6 +44,13 @@ from ..sensors.observation import (
 from ..settings import Config
 from ..settings.schema import to_mapping
 from .cache import Cache, stage_key
+from .calibration import (
+    Calibration,
+    calibrate,
+    configured_gains,
+    emission_model,
+    gains_record,
+)
 from .ingest import IngestResult, ingest_logs, load_ingest
 from .source import code_version
 
@@ -90,28 +103,19 @@ def resolve_input(path, cfg: Config, cache: Cache, force: bool = False,
 
 
 def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
-                  epochs: int | None = None) -> LearningData:
+                  epochs: int | None = None, *, gains: np.ndarray | None = None,
+                  noise_std: float | None = None) -> LearningData:
     """Emissions per full window, truth and true reward from an ingest entry.
 
     ``epochs``: learn from the log's first this many epochs only (the windows lying wholly
-    inside them); ``None`` uses the whole log.
+    inside them); ``None`` uses the whole log. ``gains (3,)`` and ``noise_std``: the sound's
+    loudness per motion kind and noise (default: the config's and the ingest's estimate).
     """
     df = ing.epochs
-    length = int(ing.meta.get("window", cfg.ingest.window))
-    windows = ing.windows()
-    if epochs is not None:
-        windows = [w for w in windows if len(w[2]) and int(np.max(w[2])) < epochs]
-    full = [rows for _, _, rows in windows if len(rows) == length]
-    skipped = int(sum(len(rows) for _, _, rows in windows if len(rows) != length))
-    if not full:
-        limit = f" within its first {epochs}" if epochs is not None else ""
-        raise UserError(
-            f"{ing.path}: no complete window of {length} epochs{limit} ({len(df)} epochs in all); "
-            "ingest with a smaller ingest.window"
-        )
+    full, skipped, length = _full_windows(ing, cfg, epochs)
     rows = np.concatenate(full)
     sigma = float(ing.meta.get("pooled_noise_std", math.nan))
-    log_e = epoch_log_emissions(domain, ing, cfg, observation, rows)
+    log_e = epoch_log_emissions(domain, ing, cfg, observation, rows, gains, noise_std)
     w = len(full)
     truth = None
     if ing.has_ground_truth and df["true_state"].notna().all():
@@ -129,19 +133,56 @@ def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: s
     return LearningData(log_e.reshape(w, length, domain.mdp.nnz), truth, theta_true, info)
 
 
+def _full_windows(ing: IngestResult, cfg: Config, epochs: int | None
+                  ) -> tuple[list[np.ndarray], int, int]:
+    """The epochs-table rows of each window of exactly ``ingest.window`` epochs (within the
+    first ``epochs`` if given), the count of epochs in shorter ones, and the length."""
+    length = int(ing.meta.get("window", cfg.ingest.window))
+    windows = ing.windows()
+    if epochs is not None:
+        windows = [w for w in windows if len(w[2]) and int(np.max(w[2])) < epochs]
+    full = [rows for _, _, rows in windows if len(rows) == length]
+    skipped = int(sum(len(rows) for _, _, rows in windows if len(rows) != length))
+    if not full:
+        limit = f" within its first {epochs}" if epochs is not None else ""
+        raise UserError(
+            f"{ing.path}: no complete window of {length} epochs{limit} "
+            f"({len(ing.epochs)} epochs in all); ingest with a smaller ingest.window"
+        )
+    return full, skipped, length
+
+
+def calibrated_learning_data(domain: Domain, ing: IngestResult, cfg: Config,
+                             epochs: int | None = None) -> tuple[LearningData, Calibration]:
+    """``learning_data`` at the gains and noise learned with the reward
+    (``sound.calibrate``; ``stages.calibration``), and the calibration run."""
+    full, _, _ = _full_windows(ing, cfg, epochs)
+    rows = np.concatenate(full)
+    observation = cfg.learn.observation
+    model = emission_model(domain, ing, cfg, observation, rows, len(full),
+                           lambda motions: _range_motion_part(domain, ing, cfg, rows, motions))
+    run = calibrate(domain, ing, cfg, model, fit_options(cfg))
+    data = learning_data(domain, ing, cfg, observation, epochs, gains=run.result.gains,
+                         noise_std=run.result.sigma)
+    return data, run
+
+
 def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
-                        rows: np.ndarray) -> np.ndarray:
+                        rows: np.ndarray, gains: np.ndarray | None = None,
+                        noise_std: float | None = None) -> np.ndarray:
     """``log e_i`` ``(len(rows), nnz)`` for the epochs table's ``rows`` (support form), from
-    the sound (``samples`` or ``params`` likelihood), the range finder, or both (``fused``)."""
+    the sound (``samples`` or ``params`` likelihood), the range finder, or both (``fused``);
+    ``gains (3,)`` and ``noise_std`` replace the config's loudness and the ingest's noise."""
     df = ing.epochs
     rows = np.asarray(rows, dtype=np.int64)
     motions = support_motions(domain)
     # summed per distinct motion (M <= nnz) and spread onto the support once at the end:
     # one (L, nnz) array in all, not one per sensor (the same sums, entry by entry)
     log_m = np.zeros((len(rows), len(motions.kind)))
-    sigma = float(ing.meta.get("pooled_noise_std", math.nan))
+    sigma = float(ing.meta.get("pooled_noise_std", math.nan)) if noise_std is None \
+        else float(noise_std)
     if observation in ("sound", "fused"):
-        loud = tuple(getattr(cfg.sound, m.gain_key) for m in Motion)
+        loud = tuple(configured_gains(cfg) if gains is None else map(float, gains))
         listener = np.asarray(ing.meta.get("listener", domain.geometry.listener), dtype=float)
         if cfg.sound.likelihood == "samples":
             if not math.isfinite(sigma) or sigma <= 0:
@@ -159,14 +200,20 @@ def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observat
             log_m += sound_params_motion_emissions(motions, listener, loud, k_ref, params, cov,
                                                    model_cov)
     if observation in ("range", "fused"):
-        n, xy, tau = _sighting_summary(ing, rows)
-        frames = cfg.range.rate_hz * float(ing.meta.get("epoch_seconds", 1.0))
-        log_m += range_motion_emissions(
-            motions, in_view_fraction(motions, domain), n, xy, tau,
-            noise_std=max(cfg.range.noise_std, 1e-3), detect_prob=cfg.range.detect_prob,
-            frames_per_epoch=frames, unseen=cfg.range.unseen,
-        )
+        log_m += _range_motion_part(domain, ing, cfg, rows, motions)
     return motions.scatter(log_m)
+
+
+def _range_motion_part(domain: Domain, ing: IngestResult, cfg: Config, rows: np.ndarray,
+                       motions) -> np.ndarray:
+    """The range finder's log-emissions per distinct motion, ``(len(rows), M)``."""
+    n, xy, tau = _sighting_summary(ing, rows)
+    frames = cfg.range.rate_hz * float(ing.meta.get("epoch_seconds", 1.0))
+    return range_motion_emissions(
+        motions, in_view_fraction(motions, domain), n, xy, tau,
+        noise_std=max(cfg.range.noise_std, 1e-3), detect_prob=cfg.range.detect_prob,
+        frames_per_epoch=frames, unseen=cfg.range.unseen,
+    )
 
 
 def _covariances(df) -> np.ndarray:
@@ -233,7 +280,7 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
     ing, input_key = resolve_input(input_path, cfg, cache, force=False, say=say)
     cfg = domain_from_ingest(cfg, ing.meta)  # no map named: the map ingest read from the log
     domain = build_domain(cfg.domain)
-    data = None
+    inputs = _Inputs(domain, ing, cfg, epochs, say)
     out = []
     for method in methods:
         part = config_part(cfg, method)
@@ -243,14 +290,16 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
         key = stage_key(STAGE, version, part, cfg.learn.seed, [input_key])
 
         def build(tmp: Path, method: str = method) -> None:
-            nonlocal data
-            if data is None:
-                data = learning_data(domain, ing, cfg, cfg.learn.observation, epochs)
-            outcome = run_method(domain.mdp, data.log_emissions, method, fit_options(cfg),
-                                 data.truth,
-                                 progress=(lambda p: progress(method, p)) if progress else None)
+            data, calibration = inputs.get(method)
+            if calibration is not None and method == "robust":  # its last fit is the method's
+                outcome = robust_outcome(calibration.result.fit, calibration.seconds)
+            else:
+                outcome = run_method(
+                    domain.mdp, data.log_emissions, method, fit_options(cfg), data.truth,
+                    progress=(lambda p: progress(method, p)) if progress else None)
             boot = _bootstrap(domain, cfg, data, method, outcome)
             result = _result(domain, cfg, ing, data, outcome, input_path)
+            result.update(gains_record(cfg, calibration))
             result["intervals"] = intervals_record(domain, boot, cfg.learn.bootstrap)
             if boot is not None:  # timings live in seconds and details.phase_seconds only
                 phases = result["details"].setdefault("phase_seconds", {})
@@ -265,6 +314,34 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
         stored["input"] = _input_label(input_path)
         out.append((stored, entry.path, entry.hit))
     return out
+
+
+class _Inputs:
+    """The learning data of one input, built on first use: at the config's gains for the
+    oracle (which reads no observations) and when not calibrating, else at the gains
+    calibrated with the reward (``sound.calibrate``), shared by the methods."""
+
+    def __init__(self, domain: Domain, ing: IngestResult, cfg: Config, epochs: int | None,
+                 say: Callable[[str], None]):
+        self.domain, self.ing, self.cfg, self.epochs = domain, ing, cfg, epochs
+        self.calibrating = cfg.sound.calibrate and cfg.learn.observation in ("sound", "fused")
+        if cfg.sound.calibrate and not self.calibrating:
+            say(f"learn: warning: sound.calibrate is ignored: learn.observation is "
+                f"{cfg.learn.observation}, which reads no sound")
+        self._plain: tuple[LearningData, None] | None = None
+        self._calibrated: tuple[LearningData, Calibration] | None = None
+
+    def get(self, method: str) -> tuple[LearningData, Calibration | None]:
+        """``(data, calibration or None)`` for ``method``."""
+        if self.calibrating and method != "oracle":
+            if self._calibrated is None:
+                self._calibrated = calibrated_learning_data(self.domain, self.ing, self.cfg,
+                                                            self.epochs)
+            return self._calibrated
+        if self._plain is None:
+            self._plain = (learning_data(self.domain, self.ing, self.cfg,
+                                         self.cfg.learn.observation, self.epochs), None)
+        return self._plain
 
 
 def _bootstrap(domain: Domain, cfg: Config, data: LearningData, method: str,
