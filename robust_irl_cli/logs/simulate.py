@@ -283,7 +283,8 @@ def _write_map(ch: _Channels, run: _Run) -> None:
 
 
 def _run_metadata(run: _Run, seed: int, n_epochs: int) -> dict[str, str]:
-    """The log's ``rirl`` metadata record: domain, true reward, seed, timing, listener."""
+    """The log's ``rirl`` metadata record: domain, true reward, seed, timing, listener, the
+    sound's noise std (what reports label the log with)."""
     domain, mdp = run.domain, run.domain.mdp
     return {
         "domain": domain.name, "kind": domain.kind, "seed": str(int(seed)),
@@ -292,6 +293,7 @@ def _run_metadata(run: _Run, seed: int, n_epochs: int) -> dict[str, str]:
         "epochs": str(n_epochs), "epoch_seconds": repr(float(run.cfg.simulate.epoch_seconds)),
         "start_time_ns": str(run.t0),
         "listener": json.dumps([float(v) for v in domain.geometry.listener]),
+        "sound_noise_std": repr(float(run.cfg.sound.noise_std)),
         "rirl_version": __version__,
     }
 

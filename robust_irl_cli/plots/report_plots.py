@@ -9,6 +9,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from .labels import result_noise
+
 NOISE_LABEL = "sound noise std (intensity units; a source of loudness 1 gives 1 at 1 m)"
 STYLE = {"robust": "tab:blue", "mlt": "tab:red", "viterbi": "tab:purple", "oracle": "tab:green"}
 
@@ -134,6 +136,11 @@ def observation_models(table: pd.DataFrame, domain: str):
     return fig
 
 
+def _noise(r: dict) -> float:
+    value = result_noise(r).value
+    return value if math.isfinite(value) else 0.0
+
+
 def em_traces(results: list[dict], domain: str, limit: int = 12):
     """EM's objective per iteration for robust-IRL runs with the exact E-step (whose EM must
     not decrease it), relative to each run's final value."""
@@ -141,14 +148,14 @@ def em_traces(results: list[dict], domain: str, limit: int = 12):
             and r.get("estep") == "exact" and len(r.get("log_likelihood") or []) >= 2]
     if not runs:
         return None
-    runs = sorted(runs, key=lambda r: (r.get("noise_std_config") or 0, str(r.get("log_seeds"))))
+    runs = sorted(runs, key=lambda r: (_noise(r), str(r.get("log_seeds"))))
     picks = runs[:: max(1, math.ceil(len(runs) / limit))][:limit]
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for r in picks:
         ll = np.asarray(r["log_likelihood"], dtype=float)
         per_epoch = (ll - ll[-1]) / max(1, r.get("epochs_used") or 1)
         ax.plot(np.arange(len(ll)), per_epoch, lw=1,
-                label=f"noise {r.get('noise_std_config')}, log seed {r.get('log_seeds')}")
+                label=f"noise {result_noise(r).text()}, log seed {r.get('log_seeds')}")
     ax.set_yscale("symlog", linthresh=1e-4)
     ax.set_xlabel("EM iteration")
     ax.set_ylabel("(objective - final objective) / epochs  (nats per epoch)")
@@ -244,7 +251,7 @@ def theta_intervals(table: pd.DataFrame, domain: str, limit: int = 8):
     return fig
 
 
-def position_posterior(post, noise=None):
+def position_posterior(post, noise: str | None = None):
     """Heatmap of P(place | observations) over epochs with the true path drawn over it."""
     t, c = post.probs.shape
     fig, ax = plt.subplots(figsize=(min(14, 4 + t * 0.08), max(3.5, c * 0.12 + 1.5)))
@@ -260,7 +267,7 @@ def position_posterior(post, noise=None):
     ax.set_xlabel("decision epoch")
     ax.set_ylabel("cell r<row>c<col> (row 0 at the top), in the learned route's order"
                   if "x=" not in post.place_labels[0] else "corridor cell")
-    where = f", sound noise {noise:g}" if noise is not None else ""
+    where = f", sound noise {noise}" if noise is not None else ""
     part = ("the whole log" if post.epochs_shown == post.epochs_total
             else f"epochs 0-{post.epochs_shown - 1} of {post.epochs_total}")
     ax.set_title(f"{post.domain}: posterior over the expert's position, {part} "

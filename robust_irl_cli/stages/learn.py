@@ -397,6 +397,7 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "sound_likelihood": cfg.sound.likelihood,
         "noise_std_config": cfg.sound.noise_std,
         "noise_std_estimated": _json_float(data.info["pooled_noise_std"]),
+        **log_noise(ing.meta, data.info["pooled_noise_std"]),
         "gibbs_threshold": cfg.learn.gibbs_threshold
         if outcome.method == "robust" and cfg.learn.estep in ("gibbs", "ffbs") else None,
         "l2": cfg.learn.l2,
@@ -415,6 +416,20 @@ def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
         "pooled_noise_std": _json_float(data.info["pooled_noise_std"]),
         "details": outcome.details,
     }
+
+
+def log_noise(meta: dict, estimate: float) -> dict:
+    """The sound noise a result is labelled with: ``noise_std_log``, the simulator's as its
+    logs record it (``noise_std_source: "log metadata"``; every source log must record the
+    same), else the ingest's pooled estimate (``"estimated"``), never the config's."""
+    recorded = {(src.get("log_metadata") or {}).get("rirl", {}).get("sound_noise_std")
+                for src in meta.get("sources", [])}
+    if len(recorded) == 1 and None not in recorded:
+        try:
+            return {"noise_std_log": float(recorded.pop()), "noise_std_source": "log metadata"}
+        except ValueError:
+            pass
+    return {"noise_std_log": _json_float(estimate), "noise_std_source": "estimated"}
 
 
 def _input_label(input_path) -> str | list[str]:

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..plots.labels import NoiseLabel, result_noise
 from .attack import RUN_KIND
 from .learn import RESULT_KIND
 from .theta_table import theta_table
@@ -143,8 +144,8 @@ def result_frame(results: list[dict]) -> pd.DataFrame:
             "observation": obs,
             "estep": estep,
             "method": r["method"],
-            "noise": float(r.get("noise_std_config") if r.get("noise_std_config") is not None
-                           else r.get("noise_std_estimated") or math.nan),
+            "noise": result_noise(r).value,
+            "noise_estimated": result_noise(r).estimated,
             "settings": settings_label(r),
             "gibbs_threshold": r.get("gibbs_threshold") if r.get("estep") == "gibbs" else math.nan,
             "seed": ",".join(str(s) for s in r.get("log_seeds") or []) or str(r.get("seed")),
@@ -194,6 +195,11 @@ def _num(x) -> float:
     return math.nan if x is None else float(x)
 
 
+def _noise_value(r: dict) -> float:
+    value = result_noise(r).value
+    return value if math.isfinite(value) else 0.0
+
+
 BOOTSTRAP_RESAMPLES = 10_000
 
 
@@ -228,23 +234,31 @@ def aggregate(frame: pd.DataFrame, metric: str) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=cols)
 
 
-def to_markdown(table: pd.DataFrame, no_truth: pd.Series | None = None) -> str:
+def to_markdown(table: pd.DataFrame, no_truth: pd.Series | None = None,
+                estimated_noise: list[bool] | None = None) -> str:
     """A GitHub-flavoured Markdown table (numbers to 4 significant digits, NaN as '-'). Rows
     where ``no_truth`` (bool, by position) is True say "no ground truth" in their empty
-    cells; a row of one seed says "one seed" where its interval would be."""
+    cells; a row of one seed says "one seed" where its interval would be; a row whose
+    ``estimated_noise`` is True shows its noise as an estimate (``NoiseLabel.text``)."""
     def cell(v, missing: str) -> str:
         if isinstance(v, float):
             return missing if not math.isfinite(v) else f"{v:.4g}"
         return str(v)
 
-    flags = [False] * len(table) if no_truth is None else list(no_truth)
-    one_seed = (table["n_seeds"] == 1).tolist() if "n_seeds" in table else [False] * len(table)
+    n = len(table)
+    flags = [False] * n if no_truth is None else list(no_truth)
+    one_seed = (table["n_seeds"] == 1).tolist() if "n_seeds" in table else [False] * n
+    approx = [False] * n if estimated_noise is None else list(estimated_noise)
+    noise_at = list(table.columns).index("noise") if "noise" in table else -1
     head = "| " + " | ".join(table.columns) + " |"
     rule = "|" + "|".join("---" for _ in table.columns) + "|"
     body = []
-    for row, flag, single in zip(table.itertuples(index=False), flags, one_seed):
+    for row, flag, single, est in zip(table.itertuples(index=False), flags, one_seed, approx):
         missing = "no ground truth" if flag else ("one seed" if single else "-")
-        body.append("| " + " | ".join(cell(v, missing) for v in row) + " |")
+        cells = [cell(v, missing) for v in row]
+        if est and noise_at >= 0:
+            cells[noise_at] = NoiseLabel(float(row[noise_at]), True).text()
+        body.append("| " + " | ".join(cells) + " |")
     return "\n".join([head, rule, *body]) + "\n"
 
 
@@ -253,12 +267,13 @@ def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
     (in Markdown, a group of results from logs without ground truth says so)."""
     tables = {}
     # aggregate's rows are these groups, in this order
-    no_truth = [not g["ground_truth"].any()
-                for _, g in frame.groupby(GROUP, sort=True, dropna=False)]
+    groups = [g for _, g in frame.groupby(GROUP, sort=True, dropna=False)]
+    no_truth = [not g["ground_truth"].any() for g in groups]
+    estimated = [bool(g["noise_estimated"].any()) for g in groups]
     for name, metric in METRICS.items():
         t = aggregate(frame, metric)
         t.to_csv(out / f"{name}_table.csv", index=False, float_format="%.6g", lineterminator="\n")
-        (out / f"{name}_table.md").write_text(to_markdown(t, no_truth))
+        (out / f"{name}_table.md").write_text(to_markdown(t, no_truth, estimated))
         tables[name] = t
     return tables
 
@@ -350,16 +365,17 @@ def _learned_figures(results: list[dict], domain: str) -> list[tuple[str, object
             and r.get("entry") and (Path(r["entry"]) / "manifest.json").is_file()]
     if not runs:
         return []
-    noises = sorted({r.get("noise_std_config") or 0.0 for r in runs})
+    noises = sorted({_noise_value(r) for r in runs})
     mid = noises[len(noises) // 2]
-    pick = sorted((r for r in runs if (r.get("noise_std_config") or 0.0) == mid),
+    pick = sorted((r for r in runs if _noise_value(r) == mid),
                   key=lambda r: (str(r.get("estep")), str(r.get("log_seeds")), str(r["entry"])))[0]
     try:
         post = position_posterior(pick["entry"])
         dom, route = learned_route(pick["entry"])
     except UserError:
         return []
-    title = f"{dom.name}: the learned patrol route (robust-IRL's greedy policy, noise {mid:g})"
-    return [("posterior", rp.position_posterior(post, mid)),
+    label = result_noise(pick).text()
+    title = f"{dom.name}: the learned patrol route (robust-IRL's greedy policy, noise {label})"
+    return [("posterior", rp.position_posterior(post, label)),
             ("visits", rp.visit_frequencies(post)),
             ("route", plot_domain(dom, route, route_label="learned patrol route", title=title))]

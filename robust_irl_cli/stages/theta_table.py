@@ -14,9 +14,11 @@ import math
 import numpy as np
 import pandas as pd
 
-COLUMNS = ["domain", "method", "noise", "seed", "result", "feature", "estimate", "ci_low",
-           "ci_high", "direction", "direction_low", "direction_high", "stability", "resamples",
-           "unconverged", "true", "note"]
+from ..plots.labels import NoiseLabel, result_noise
+
+COLUMNS = ["domain", "method", "noise", "noise_estimated", "seed", "result", "feature",
+           "estimate", "ci_low", "ci_high", "direction", "direction_low", "direction_high",
+           "stability", "resamples", "unconverged", "true", "note"]
 
 
 def theta_table(results: list[dict]) -> pd.DataFrame:
@@ -35,7 +37,8 @@ def theta_table(results: list[dict]) -> pd.DataFrame:
             dlo, dhi = (iv.get("direction") or {}).get(name, [None, None])
             rows.append({
                 "domain": r.get("domain", ""), "method": r["method"],
-                "noise": _num(r.get("noise_std_config")), "seed": _seed(r), "result": index,
+                "noise": result_noise(r).value, "noise_estimated": result_noise(r).estimated,
+                "seed": _seed(r), "result": index,
                 "feature": name, "estimate": est, "ci_low": _num(lo), "ci_high": _num(hi),
                 "direction": unit.get(name, math.nan), "direction_low": _num(dlo),
                 "direction_high": _num(dhi), "stability": _num(iv.get("stability")),
@@ -64,7 +67,8 @@ def to_markdown(table: pd.DataFrame) -> str:
         refits = "" if missing else (f"{row.resamples}" + (
             f" ({row.unconverged} unconverged)" if row.unconverged else ""))
         true = f"{row.true:.4g}" if math.isfinite(row.true) else "no ground truth"
-        body.append(f"| {row.domain} | {row.method} | {_cell(row.noise)} | {row.seed} | "
+        noise = NoiseLabel(row.noise, bool(row.noise_estimated)).text()
+        body.append(f"| {row.domain} | {row.method} | {noise} | {row.seed} | "
                     f"{row.feature} | {row.estimate:.4g} | {interval} | {_cell(row.direction)} "
                     f"| {direction} | {stability} | {refits} | {true} |")
     return "\n".join([head, rule, *body]) + "\n"
