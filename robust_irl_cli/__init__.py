@@ -15,7 +15,9 @@ The Python API, math first (pure functions over numpy arrays):
 * domains: ``load_config`` then ``build_domain(config.domain)``.
 * from a log: ``learning_inputs(log, config)`` (the MDP, the ``(W, L, nnz)``
   log-emissions, the true reward and trajectories where known; ingested through the cache)
-  and ``fit_options(config)`` (the config's ``FitOptions``).
+  and ``fit_options(config)`` (the config's ``FitOptions``); the bundled examples from any
+  directory: ``example_log(name)`` and ``example_config(name)``.
+* ``calibrate_gains``: the microphone's loudness per motion kind learned with the reward.
 * the attack (``attack``): ``plan_route``, ``exposure``, ``forward_filter``,
   ``unseen_probability`` (the exact probability of reaching the goal unseen).
 
@@ -43,6 +45,8 @@ _EXPORTS = {
     "prepare_emissions": "inference.smoothing",
     "learning_inputs": "stages.inputs", "LearningInputs": "stages.inputs",
     "fit_options": "stages.learn",
+    "example_config": "stages.examples", "example_log": "stages.examples",
+    "calibrate_gains": "irl.calibrate",
     "plan_route": "domains.penetration", "exposure": "domains.penetration",
     "forward_filter": "domains.penetration", "unseen_probability": "domains.penetration",
 }

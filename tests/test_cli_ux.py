@@ -20,7 +20,7 @@ from robust_irl_cli.settings import load_config, parse_override
 from robust_irl_cli.stages.progress import Progress, duration, em_reporter
 
 runner = CliRunner()
-COMMANDS = ["domain", "simulate", "info", "ingest", "learn", "report", "run", "attack", "cache",
+COMMANDS = ["init", "domain", "simulate", "info", "ingest", "learn", "report", "run", "attack", "cache",
             "cache ls", "cache show", "cache clear"]
 
 

@@ -15,6 +15,7 @@ from . import attack as attack_cmd
 from . import cache as cache_cmd
 from . import domain as domain_cmd
 from . import info as info_cmd
+from . import init as init_cmd
 from . import ingest as ingest_cmd
 from . import learn as learn_cmd
 from . import report as report_cmd
@@ -51,10 +52,11 @@ def _root(
     """Robust-IRL: learn a patroller's reward when its states and actions are hidden."""
 
 
-for _name, _fn in (("domain", domain_cmd.domain), ("simulate", simulate_cmd.simulate),
-                  ("info", info_cmd.info), ("ingest", ingest_cmd.ingest),
-                  ("learn", learn_cmd.learn), ("report", report_cmd.report),
-                  ("run", run_cmd.run), ("attack", attack_cmd.attack)):
+for _name, _fn in (("init", init_cmd.init), ("domain", domain_cmd.domain),
+                   ("simulate", simulate_cmd.simulate), ("info", info_cmd.info),
+                   ("ingest", ingest_cmd.ingest), ("learn", learn_cmd.learn),
+                   ("report", report_cmd.report), ("run", run_cmd.run),
+                   ("attack", attack_cmd.attack)):
     app.command(_name, cls=Command)(_fn)
 app.add_typer(cache_cmd.app, name="cache")
 

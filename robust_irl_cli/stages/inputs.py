@@ -18,7 +18,8 @@ from ..core.mdp import TabularMDP
 from ..domains import Domain, build_domain
 from ..settings import Config, load_config
 from .cache import Cache
-from .learn import learning_data, resolve_input
+from .calibration import gains_record
+from .learn import calibrated_learning_data, learning_data, resolve_input
 
 
 class LearningInputs(NamedTuple):
@@ -33,7 +34,9 @@ class LearningInputs(NamedTuple):
         trajectories: the true ``(states (W, L+1), actions (W, L))`` if the log carries
             ground truth, else None.
         domain: the domain (map, geometry, discount) the MDP belongs to.
-        info: counts (windows, epochs used and skipped, the pooled sound noise estimate).
+        info: counts (windows, epochs used and skipped, the pooled sound noise estimate);
+            with ``sound.calibrate``, the calibrated ``sound_gains`` and ``sound_calibration``
+            (the emissions are then at those gains, as ``rirl learn``'s are).
     """
 
     mdp: TabularMDP
@@ -58,17 +61,28 @@ def learning_inputs(path: str | Path | list, config: str | Path | Config, *,
     """
     from ..logs.occupancy import domain_from_ingest
 
-    cfg = config if isinstance(config, Config) else _load(config)
+    cfg = config if isinstance(config, Config) else load_with_map(config)
     cache = Cache(cache_dir) if cache_dir is not None else Cache()
     ing, _ = resolve_input(path, cfg, cache)
     cfg = domain_from_ingest(cfg, ing.meta)
     domain = build_domain(cfg.domain)
-    data = learning_data(domain, ing, cfg, observation or cfg.learn.observation)
+    observation = observation or cfg.learn.observation
+    if cfg.sound.calibrate and observation in ("sound", "fused"):  # as rirl learn does
+        data, run = calibrated_learning_data(domain, ing, _observing(cfg, observation))
+        data = data._replace(info={**data.info, **gains_record(cfg, run)})
+    else:
+        data = learning_data(domain, ing, cfg, observation)
     return LearningInputs(domain.mdp, data.log_emissions, data.theta_true, data.truth, domain,
                           data.info)
 
 
-def _load(config: str | Path) -> Config:
+def _observing(cfg: Config, observation: str) -> Config:
+    from dataclasses import replace
+
+    return replace(cfg, learn=replace(cfg.learn, observation=observation))
+
+
+def load_with_map(config: str | Path) -> Config:
     """A config file with its ``map_file`` (if any) read, as the CLI loads it."""
     from ..logs.mapfile import resolve_map_file
 
