@@ -21,6 +21,8 @@ def _section(tp):
     """The dataclass a field holds (``X`` or ``X | None``), else None."""
     if dataclasses.is_dataclass(tp):
         return tp
+    if typing.get_origin(tp) is dict:  # a mapping (of records too, frames.static) is one key
+        return None
     found = [a for a in typing.get_args(tp) if dataclasses.is_dataclass(a)]
     return found[0] if found else None
 

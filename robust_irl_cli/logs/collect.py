@@ -22,7 +22,9 @@ import numpy as np
 from ..domains import Domain
 from ..settings import Config
 from . import bulk, ros2
+from .frames import SensorFrames
 from .scans import ScanSightings, _extend
+from .tf import batch_frame_ids, frame_id_of
 
 SOUND_TYPES = {"std_msgs/Float32": "<f", "std_msgs/Float64": "<d"}
 RANGE_TYPES = {"geometry_msgs/PointStamped"}
@@ -30,8 +32,10 @@ SCAN_TYPES = {"sensor_msgs/LaserScan"}
 AUDIO_TYPES = {"audio_common_msgs/AudioStamped", "audio_common_msgs/AudioData",
                "audio_common_msgs/AudioDataStamped"}
 AUDIO_INFO_TYPES = {"audio_common_msgs/AudioInfo"}
+TF_TYPES = {"tf2_msgs/TFMessage"}
 EXPECTED_TYPES = {"sound": SOUND_TYPES, "range": RANGE_TYPES, "scan": SCAN_TYPES,
-                  "audio": AUDIO_TYPES, "audio_info": AUDIO_INFO_TYPES}  # by role
+                  "audio": AUDIO_TYPES, "audio_info": AUDIO_INFO_TYPES,
+                  "tf_static": TF_TYPES}  # by role
 TYPED_AUDIO = (("float32_data", 1.0), ("int32_data", 2.0 ** 31), ("int24_data", 2.0 ** 23),
                ("int16_data", 2.0 ** 15), ("int8_data", 2.0 ** 7))
 RAW_CODINGS = {"", "wave", "wav", "raw", "pcm"}
@@ -135,7 +139,8 @@ class LogCollector:
         self.domain = domain
         t = cfg.topics
         self.roles = {t.sound: "sound", t.audio: "audio", t.audio_info: "audio_info",
-                      t.range: "range", t.scan: "scan", t.ground_truth: "ground_truth"}
+                      t.range: "range", t.scan: "scan", t.ground_truth: "ground_truth",
+                      t.tf_static: "tf_static"}
         self.roles.pop("", None)
         self.sound_t, self.sound_v = array("q"), array("d")
         self.audio_t, self.audio_v = array("q"), array("d")
@@ -151,7 +156,10 @@ class LogCollector:
         self.out_of_order: Counter = Counter()
         self.audio_kind = ""  # "typed" (mgonzs13) or "raw" (ros-drivers)
         self._last: dict[str, int] = {}
-        self.scans = ScanSightings(cfg, domain, self.scan_t, self.scan_xy, executor, jobs)
+        self.scan_frame = array("q")  # the frame (a frames.FrameIds index) of each scan sighting
+        self.scans = ScanSightings(cfg, domain, self.scan_t, self.scan_xy, executor, jobs,
+                                   self.scan_frame)
+        self.frames = SensorFrames(cfg)  # the range topics' frames and stamps, and /tf_static
         self.notes: list[str] = []
 
     # -- channel selection ------------------------------------------------------------
@@ -178,6 +186,10 @@ class LogCollector:
             return self._skip(ch, full, why_not)
         if role == "sound":
             return self._sound_channel(ch, full, tname, mt)
+        if role == "tf_static":
+            topic = ch.topic
+            return self._counted(role, topic, full, self.frames.tf_static_handler(
+                mt, lambda: self.undecodable.update([topic])))
         return self._sensor_channel(role, ch, full, tname, mt)
 
     def _skip(self, ch, type_name: str, reason: str) -> None:
@@ -275,9 +287,12 @@ class LogCollector:
         if msg is None:
             return
         stamp = ros2.stamp_ns(msg)
+        header = msg.get("header") if isinstance(msg.get("header"), dict) else {}
         self.range_t.append(stamp if stamp is not None else t)
         self.range_xy.append(float(msg["point"]["x"]))
         self.range_xy.append(float(msg["point"]["y"]))
+        self.frames.point(str(header.get("frame_id", "")), float(msg["point"].get("z", 0.0)),
+                          stamp, t)
 
     def _on_scan(self, mt, topic, t, data):
         if self.scans.disabled:
@@ -286,17 +301,21 @@ class LogCollector:
         if msg is None:
             return
         stamp = ros2.stamp_ns(msg)
-        self.scans.add(stamp if stamp is not None else t, msg)
+        header = msg.get("header") if isinstance(msg.get("header"), dict) else {}
+        frame = self.frames.scan(str(header.get("frame_id", "")), stamp, t)
+        self.scans.add(stamp if stamp is not None else t, msg, frame)
 
     def _on_scan_fast(self, topic, t, data):
         if self.scans.disabled:
             return
         try:
             stamp, angle_min, angle_inc, ranges = ros2.decode_laser_scan_fast(data)
+            name = frame_id_of(data)
         except ros2.DecodeError:
             self.undecodable[topic] += 1
             return
-        self.scans.add_raw(stamp if stamp > 0 else t, ranges, angle_min, angle_inc)
+        frame = self.frames.scan(name, stamp if stamp > 0 else None, t)
+        self.scans.add_raw(stamp if stamp > 0 else t, ranges, angle_min, angle_inc, frame)
 
     def _on_audio_info(self, mt, topic, t, data):
         msg = self._decode(mt, topic, data)
@@ -357,8 +376,10 @@ class LogCollector:
         self._count_undecodable(topic, d.ok)
         ok = d.ok
         t = np.where(d.stamp > 0, d.stamp, b.log_time)
+        names, index = batch_frame_ids(b, ok)
+        frame = self.frames.scans(names, index[ok], d.stamp[ok], b.log_time[ok])
         self.scans.add_batch(b.u8, t[ok], d.count[ok], d.at[ok], d.angle_min[ok],
-                             d.angle_increment[ok])
+                             d.angle_increment[ok], frame)
 
     def _on_audio_batch(self, topic: str, b: bulk.Batch) -> None:
         if not self._audio_wanted():

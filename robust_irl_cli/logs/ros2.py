@@ -266,6 +266,7 @@ AUDIO_STAMPED = "audio_common_msgs/msg/AudioStamped"  # mgonzs13/audio_common
 AUDIO_DATA = "audio_common_msgs/msg/AudioData"  # ros-drivers/audio_common (uint8[] data)
 AUDIO_DATA_STAMPED = "audio_common_msgs/msg/AudioDataStamped"
 AUDIO_INFO = "audio_common_msgs/msg/AudioInfo"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"  # /tf_static and /tf
 
 DEFINITIONS = {
     FLOAT32: "float32 data\n",
@@ -317,6 +318,29 @@ uint8[] data
 """,
     AUDIO_INFO: "uint8 channels\nuint32 sample_rate\nstring sample_format\nuint32 bitrate\n"
     "string coding_format\n",
+    TF_MESSAGE: "geometry_msgs/TransformStamped[] transforms\n" + """\
+================================================================================
+MSG: geometry_msgs/TransformStamped
+std_msgs/Header header
+string child_frame_id
+Transform transform
+""" + _HEADER + """
+================================================================================
+MSG: geometry_msgs/Transform
+Vector3 translation
+Quaternion rotation
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x 0
+float64 y 0
+float64 z 0
+float64 w 1
+""",
 }
 
 PA_INT16 = 8  # PortAudio's paInt16, the format code mgonzs13's nodes use

@@ -21,7 +21,9 @@ class ScanSetup:
         self.cast = cast_scan
         r = cfg.range
         self.cfg = r
-        self.frame = cfg.simulate.frame_id
+        # the scanner sits at the listener facing scan_yaw_deg, in either frame (logs.simulate)
+        sim = cfg.simulate
+        self.frame = sim.sensor_frame if sim.sensor_frames else sim.frame_id
         self.opaque = domain.grid.opaque()
         self.cell = domain.cell_size
         self.origin = np.asarray(domain.geometry.listener, dtype=np.float64)

@@ -3,7 +3,11 @@
 :class:`ScanSightings` takes scans one at a time (:meth:`~ScanSightings.add_raw`) or a
 chunk's at once (:meth:`~ScanSightings.add_batch`, the ranges still in the chunk's bytes);
 either way the scans are compared with the background in the same batches of ``BATCH``
-accepted scans, so the sightings do not depend on how the scans arrived.
+accepted scans, so the sightings do not depend on how the scans arrived. Each scan comes with
+its frame (an index of :class:`frames.FrameIds`): a scan in the map frame (or an empty one) is
+taken from a scanner at the listener facing ``range.scan_yaw_deg``; a scan in another frame
+gives sightings in that frame (scanner at its origin facing x), which :mod:`frames` carries
+into the map frame afterwards; every sighting's frame is recorded beside it.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import numpy as np
 from ..domains import Domain
 from ..settings import Config
 from .bulk import rows
+from .frames import EMPTY, MAP
 
 BATCH = 256  # scans compared with the background at once (and per extraction task)
 
@@ -42,23 +47,26 @@ def _extend(out: array, values: np.ndarray) -> None:
 class ScanSightings:
     """LaserScan -> sightings, streaming: the background is the high quantile of the first
     ``range.background_scans`` scans (buffered), then scans are compared with it in batches
-    of ``BATCH``. The scanner is taken to sit at the listener facing ``range.scan_yaw_deg``.
+    of ``BATCH``. A scan in the map frame is taken from a scanner at the listener facing
+    ``range.scan_yaw_deg``, one in another frame from a scanner at that frame's origin.
     Scans with fewer foreground beams than a sighting needs are dropped; the others go to
     ``extract_sightings_batch``, in a process pool when one is given (results kept in order,
     at most a few batches in flight, so memory stays bounded)."""
 
     def __init__(self, cfg: Config, domain: Domain, out_t: array, out_xy: array, executor=None,
-                 jobs=1):
+                 jobs=1, out_frame: array | None = None):
         self.r = cfg.range
         self.origin = np.asarray(domain.geometry.listener, dtype=np.float64)
         self.yaw = float(np.deg2rad(cfg.range.scan_yaw_deg))
         self.buffer: list = []
         self.background = None
         self.out_t, self.out_xy = out_t, out_xy
+        self.out_frame = out_frame if out_frame is not None else array("q")  # per sighting
         self.scans = 0
         self.mismatched = 0
         self.disabled = False
-        # blocks (t (m,), ranges (m, n), angle_min (m,), angle_increment (m,)) not yet compared
+        # blocks (t (m,), ranges (m, n), angle_min (m,), angle_increment (m,), frame (m,)) not
+        # yet compared
         self.pending: list = []
         self.pending_n = 0
         self.executor = executor
@@ -67,13 +75,16 @@ class ScanSightings:
         self.params = dict(min_gap=self.r.scan_min_gap, min_beams=self.r.scan_min_beams,
                            max_cluster_gap=self.r.scan_cluster_gap, body_radius=self.r.body_radius)
 
-    def add(self, t: int, msg: dict) -> None:
-        self.add_raw(t, msg["ranges"], float(msg["angle_min"]), float(msg["angle_increment"]))
+    def add(self, t: int, msg: dict, frame: int = MAP) -> None:
+        self.add_raw(t, msg["ranges"], float(msg["angle_min"]), float(msg["angle_increment"]),
+                     frame)
 
-    def add_raw(self, t: int, ranges, angle_min: float, angle_inc: float) -> None:
+    def add_raw(self, t: int, ranges, angle_min: float, angle_inc: float,
+                frame: int = MAP) -> None:
         self.scans += 1
         if self.background is None:
-            self.buffer.append((t, np.asarray(ranges, dtype=np.float64), angle_min, angle_inc))
+            self.buffer.append((t, np.asarray(ranges, dtype=np.float64), angle_min, angle_inc,
+                                frame))
             if len(self.buffer) >= self.r.background_scans:
                 self._flush()
             return
@@ -81,16 +92,20 @@ class ScanSightings:
             self.mismatched += 1
             return
         self._add_block(np.array([t], dtype=np.int64), np.array(ranges)[None, :],
-                        np.array([angle_min]), np.array([angle_inc]))
+                        np.array([angle_min]), np.array([angle_inc]),
+                        np.array([frame], dtype=np.int64))
 
     def add_batch(self, u8: np.ndarray, t: np.ndarray, count: np.ndarray, at: np.ndarray,
-                  angle_min: np.ndarray, angle_inc: np.ndarray) -> None:
+                  angle_min: np.ndarray, angle_inc: np.ndarray,
+                  frame: np.ndarray | None = None) -> None:
         """Scans ``(k,)`` whose ``count[i]`` float32 ranges lie at byte ``at[i]`` of ``u8``,
-        taken at ``t`` (ns); the same as :meth:`add_raw` of each in turn."""
+        taken at ``t`` (ns) in frames ``frame`` ``(k,)`` (None: the map frame); the same as
+        :meth:`add_raw` of each in turn."""
         i, k = 0, t.size
+        frame = np.zeros(k, np.int64) if frame is None else np.asarray(frame, dtype=np.int64)
         while i < k and self.background is None:  # the background's scans: one by one
             self.add_raw(int(t[i]), rows(u8, at[i:i + 1], 4 * int(count[i]), "<f4")[0],
-                         float(angle_min[i]), float(angle_inc[i]))
+                         float(angle_min[i]), float(angle_inc[i]), int(frame[i]))
             i += 1
         if i == k:
             return
@@ -100,11 +115,12 @@ class ScanSightings:
         self.mismatched += (k - i) - same.size
         if same.size:
             self._add_block(t[same].astype(np.int64), rows(u8, at[same], 4 * n, "<f4"),
-                            angle_min[same].astype(np.float64), angle_inc[same].astype(np.float64))
+                            angle_min[same].astype(np.float64), angle_inc[same].astype(np.float64),
+                            frame[same])
 
-    def _add_block(self, t, ranges, angle_min, angle_inc) -> None:
+    def _add_block(self, t, ranges, angle_min, angle_inc, frame) -> None:
         """Queue scans for comparison; every ``BATCH`` of them are compared at once."""
-        self.pending.append((t, ranges, angle_min, angle_inc))
+        self.pending.append((t, ranges, angle_min, angle_inc, frame))
         self.pending_n += t.size
         while self.pending_n >= BATCH:
             self._compare(BATCH)
@@ -112,7 +128,7 @@ class ScanSightings:
     def _take(self, m: int | None) -> tuple[np.ndarray, ...]:
         """The first ``m`` (None: all) pending scans, removed from the queue, as one block."""
         blocks, self.pending = self.pending, []
-        parts = [np.concatenate([b[j] for b in blocks]) for j in range(4)]
+        parts = [np.concatenate([b[j] for b in blocks]) for j in range(5)]
         if m is not None and m < parts[0].size:
             self.pending = [tuple(p[m:] for p in parts)]
             parts = [p[:m] for p in parts]
@@ -134,7 +150,8 @@ class ScanSightings:
             self.pending.append((np.array([b[0] for b in same], dtype=np.int64),
                                  np.stack([b[1] for b in same]),
                                  np.array([b[2] for b in same], dtype=np.float64),
-                                 np.array([b[3] for b in same], dtype=np.float64)))
+                                 np.array([b[3] for b in same], dtype=np.float64),
+                                 np.array([b[4] for b in same], dtype=np.int64)))
             self.pending_n += len(same)
         self._compare(None)
 
@@ -143,7 +160,7 @@ class ScanSightings:
         sighting go to extraction."""
         if not self.pending_n:
             return
-        t, ranges, amin, inc = self._take(m)
+        t, ranges, amin, inc, frame = self._take(m)
         ranges = ranges.astype(np.float64, copy=False)
         with np.errstate(invalid="ignore"):
             n_fg = np.count_nonzero(ranges < self._threshold, axis=1)  # inf, NaN compare False
@@ -157,25 +174,41 @@ class ScanSightings:
         if n:
             seam = np.abs(np.abs(inc) * n - 2 * math.pi) < 1e-4
             inc = np.where(seam, np.copysign(2 * math.pi / n, inc), inc)
-        self._submit((t[sel], ranges[sel], amin[sel], inc))
+        self._submit((t[sel], ranges[sel], amin[sel], inc), frame[sel])
 
-    def _submit(self, batch) -> None:
-        if self.executor is None:
-            self._collect(extract_batch(batch, self.background, self.origin, self.yaw, self.params))
-            return
-        self.futures.append(self.executor.submit(
-            extract_batch, batch, self.background, self.origin, self.yaw, self.params))
-        while len(self.futures) > 2 * self.jobs:
-            self._collect(self.futures.popleft().result())
+    def _pose(self, frame: int) -> tuple[np.ndarray, float]:
+        """The scanner's origin ``(2,)`` and yaw in the frame its sightings are given in."""
+        if frame in (MAP, EMPTY):
+            return self.origin, self.yaw
+        return np.zeros(2), 0.0
 
-    def _collect(self, found) -> None:
+    def _submit(self, batch, frame: np.ndarray) -> None:
+        """Extract the batch's sightings, each frame's scans with its scanner pose."""
+        if np.all(frame == frame[0]):
+            groups = [(int(frame[0]), batch)]
+        else:
+            groups = [(int(f), tuple(a[frame == f] for a in batch)) for f in np.unique(frame)]
+        for f, part in groups:
+            origin, yaw = self._pose(f)
+            if self.executor is None:
+                self._collect(extract_batch(part, self.background, origin, yaw, self.params), f)
+                continue
+            self.futures.append((self.executor.submit(
+                extract_batch, part, self.background, origin, yaw, self.params), f))
+            while len(self.futures) > 2 * self.jobs:
+                future, g = self.futures.popleft()
+                self._collect(future.result(), g)
+
+    def _collect(self, found, frame: int) -> None:
         t, xy = found
         _extend(self.out_t, t)
         _extend(self.out_xy, xy.ravel())
+        _extend(self.out_frame, np.full(t.size, frame, dtype=np.int64))
 
     def finish(self) -> None:
         if self.background is None:
             self._flush()
         self._compare(None)
         while self.futures:
-            self._collect(self.futures.popleft().result())
+            future, frame = self.futures.popleft()
+            self._collect(future.result(), frame)

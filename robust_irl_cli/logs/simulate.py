@@ -12,6 +12,11 @@ log carries its map on ``/map`` (``nav_msgs/msg/OccupancyGrid``, one cell per pi
 ``simulate.frame_id``), published once at the start as a latched map_server's is; a
 ``map_file`` is read and resolved into the ASCII map it stands for first.
 
+Frames: the LaserScan and the sightings are in ``simulate.frame_id``, or, with
+``simulate.sensor_frames``, in the range finder's own frame ``simulate.sensor_frame``, placed
+by two static transforms on ``topics.tf_static`` (frame_id -> base_link -> sensor_frame, see
+:func:`tf.sensor_chain`) published once at the start, as a robot_state_publisher would.
+
 Timing: epoch ``i`` starts at ``t_i = start_time + i D`` (integer nanoseconds, a fixed
 origin, never the wall clock). Within it the expert moves at constant velocity from
 ``positions[s_i]`` to ``positions[s_{i+1}]``. Randomness comes from independent streams
@@ -33,14 +38,20 @@ from .. import __version__
 from ..core.planning import value_iteration
 from ..domains import Domain, Motion, build_domain, motion_kinds
 from ..errors import ConfigError, UserError
+from ..sensors.frames import Rigid
 from ..sensors.sound import motion_curve
 from ..settings import Config
 from ..settings.schema import to_mapping
 from . import ros2
 from .scan_sim import ScanSetup
+from .tf import sensor_chain
 
 NS = 1_000_000_000
 SIMULATION_SECTIONS = ("domain", "sound", "range", "simulate", "topics")
+# Keys of the sensor-frame option: a log in the map frame leaves them out of its config.yaml, so
+# that it has the bytes it had before they existed.
+FRAME_KEYS = {"simulate": ("sensor_frames", "sensor_frame", "sensor_mount"),
+              "topics": ("tf_static", "tf")}
 BLOCK_EPOCHS = 64  # epochs drawn and written at a time
 CHUNK_SIZE = 512 * 1024
 
@@ -220,6 +231,10 @@ def write_log(cfg: Config, seed: int, out: str | Path, epochs: int | None = None
     resolved = {k: full[k] for k in SIMULATION_SECTIONS}
     resolved["simulate"]["seed"] = int(seed)
     resolved["simulate"]["epochs"] = n_epochs
+    if not cfg.simulate.sensor_frames:
+        for section, keys in FRAME_KEYS.items():
+            for k in keys:
+                resolved[section].pop(k, None)
     config_text = yaml.safe_dump(resolved, sort_keys=False)
     import tempfile
 
@@ -256,6 +271,8 @@ def _write(tmp: Path, cfg: Config, seed: int, domain: Domain, states: np.ndarray
         ch = _Channels(writer)
         sensors = _Sensors(run, ch, seed)
         _write_map(ch, run)
+        if cfg.simulate.sensor_frames:
+            _write_tf_static(ch, run)
         for b0 in range(0, n_epochs, BLOCK_EPOCHS):
             msgs = sensors.block_messages(b0, min(n_epochs, b0 + BLOCK_EPOCHS))
             # time order; at equal times by sensor (the stable sort keeps each one's own order)
@@ -280,6 +297,21 @@ def _write_map(ch: _Channels, run: _Run) -> None:
         cid = ch.add(occupancy.MAP_TOPIC, occupancy.OCCUPANCY_GRID,
                      definition=occupancy.DEFINITION, qos=occupancy.LATCHED_QOS)
         ch.write(cid, run.t0, occupancy.encode_occupancy_grid(occ, run.t0))
+
+
+def _write_tf_static(ch: _Channels, run: _Run) -> None:
+    """The sensor's chain (:func:`tf.sensor_chain`) on ``topics.tf_static`` at the log's start,
+    latched."""
+    from . import occupancy
+    from .tf import sensor_chain_message
+
+    cid = ch.add(run.cfg.topics.tf_static, ros2.TF_MESSAGE, qos=occupancy.LATCHED_QOS)
+    ch.write(cid, run.t0, sensor_chain_message(run.cfg, run.domain, run.t0))
+
+
+def range_frame(cfg: Config) -> str:
+    """The frame the simulated LaserScan and sightings are in."""
+    return cfg.simulate.sensor_frame if cfg.simulate.sensor_frames else cfg.simulate.frame_id
 
 
 def _run_metadata(run: _Run, seed: int, n_epochs: int) -> dict[str, str]:
@@ -342,6 +374,9 @@ class _Sensors:
         self.next_audio = 0  # the audio stream's next chunk number, counted from t0
         self.range_ns = int(round(NS / cfg.range.rate_hz))
         self.next_range = 0  # the range finder's next reading number, counted from t0
+        # map -> the sensor's frame, for sightings written in it (None: in the map frame)
+        self.to_sensor = (None if not cfg.simulate.sensor_frames else
+                          Rigid.compose(*sensor_chain(cfg, run.domain)).inverse())
 
     def block_messages(self, b0: int, b1: int) -> list[Msg]:
         """Every message of epochs ``b0 .. b1-1``, unsorted."""
@@ -433,7 +468,7 @@ class _Sensors:
         tau = (tj - t0 - ei * d_ns) / d_ns
         p0, p1 = g.positions[run.states[ei]], g.positions[run.states[ei + 1]]
         pos = p0 + tau[:, None] * (p1 - p0)
-        frame = cfg.simulate.frame_id
+        frame = range_frame(cfg)
         if self.c_range is None:
             return [(t, self.c_scan, 3, self.scan.message(t, x, y, self.rng_scan), t)
                     for t, (x, y) in zip(tj.tolist(), pos.tolist())]
@@ -441,8 +476,13 @@ class _Sensors:
         cell_state = np.where(tau < 0.5, run.states[ei], run.states[ei + 1])
         seen = g.in_view[cell_state] & (self.rng_range.random(len(tj)) < cfg.range.detect_prob)
         obs = pos + self.rng_range.normal(0.0, cfg.range.noise_std, size=pos.shape)
-        return [(t, self.c_range, 3, ros2.encode_point_stamped(t, frame, x, y), t)
-                for t, (x, y) in zip(tj[seen].tolist(), obs[seen].tolist())]
+        obs = obs[seen]
+        if self.to_sensor is None:
+            xyz = np.column_stack([obs, np.zeros(len(obs))])
+        else:  # the same points on the floor, as the sensor sees them
+            xyz = self.to_sensor.apply(np.column_stack([obs, np.zeros(len(obs))]))
+        return [(t, self.c_range, 3, ros2.encode_point_stamped(t, frame, x, y, z), t)
+                for t, (x, y, z) in zip(tj[seen].tolist(), xyz.tolist())]
 
 
 def check_seed(seed: int) -> int:

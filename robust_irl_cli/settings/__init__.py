@@ -7,6 +7,7 @@ Layering: these modules import nothing of the package but ``settings.schema`` an
 from .attack import AttackConfig
 from .config import Config
 from .domain import DEFAULT_PATROL_MAP, CorridorConfig, DomainConfig, PatrolConfig
+from .frames import FramesConfig, StaticPose
 from .learn import METHODS, LearnConfig
 from .loader import apply_overrides, config_from_mapping, load_config, parse_override, read_yaml
 from .logs import IngestConfig, SimulateConfig, TopicsConfig
@@ -15,7 +16,7 @@ from .sensors import RangeConfig, SoundConfig
 
 __all__ = [
     "DEFAULT_PATROL_MAP", "METHODS", "AttackConfig", "Config", "CorridorConfig", "DomainConfig",
-    "IngestConfig", "LearnConfig", "PatrolConfig", "RangeConfig", "RunConfig", "SimulateConfig",
-    "SoundConfig", "TopicsConfig", "apply_overrides", "config_from_mapping", "load_config",
-    "parse_override", "read_yaml",
+    "FramesConfig", "IngestConfig", "LearnConfig", "PatrolConfig", "RangeConfig", "RunConfig",
+    "SimulateConfig", "SoundConfig", "StaticPose", "TopicsConfig", "apply_overrides",
+    "config_from_mapping", "load_config", "parse_override", "read_yaml",
 ]

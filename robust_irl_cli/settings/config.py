@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from .attack import AttackConfig
 from .domain import DomainConfig
+from .frames import FramesConfig
 from .learn import LearnConfig
 from .logs import IngestConfig, SimulateConfig, TopicsConfig
 from .run import RunConfig
@@ -23,6 +24,7 @@ class Config:
     simulate: SimulateConfig = spec(help="rirl simulate: the expert's run")
     topics: TopicsConfig = spec(help="topic names in the logs")
     ingest: IngestConfig = spec(help="rirl ingest: epochs, windows, sources")
+    frames: FramesConfig = spec(help="the map frame, and sensors' poses in it")
     learn: LearnConfig = spec(help="rirl learn: methods, E-step, M-step, observation model")
     run: RunConfig = spec(help="rirl run: the logs to learn from and the report directory")
     attack: AttackConfig = spec(help="rirl attack: the penetration experiment (patrol domain)")

@@ -30,6 +30,17 @@ class SimulateConfig:
         1_700_000_000.0, help="log time of epoch 0 in seconds since the Unix epoch", min=0
     )
     frame_id: str = spec("map", help="frame_id of the ROS messages")
+    sensor_frames: bool = spec(
+        False, help="write the LaserScan and the sightings in the range finder's own frame "
+        "(sensor_frame), placed by /tf_static (frame_id -> base_link -> sensor_frame); false: "
+        "in frame_id",
+    )
+    sensor_frame: str = spec("base_laser", help="sensor_frames: the range finder's frame")
+    sensor_mount: tuple[float, float, float, float] = spec(
+        (0.2, 0.1, 0.35, 90.0), help="sensor_frames: the range finder's pose on base_link: x, "
+        "y, z (metres), yaw (degrees); base_link is placed so that the range finder sits at the "
+        "listener facing range.scan_yaw_deg",
+    )
 
 
 @dataclass(frozen=True)
@@ -47,6 +58,14 @@ class TopicsConfig:
     range: str = spec("/rirl/range_sighting", help="geometry_msgs/msg/PointStamped sightings")
     scan: str = spec("/scan", help="sensor_msgs/msg/LaserScan")
     ground_truth: str = spec("/rirl/ground_truth", help="JSON ground truth, one message per epoch")
+    tf_static: str = spec(
+        "/tf_static", help="tf2_msgs/msg/TFMessage static transforms (latched): sensor frames' "
+        "poses (see frames)"
+    )
+    tf: str = spec(
+        "/tf", help="tf2_msgs/msg/TFMessage moving transforms: read only to say why a frame "
+        "that needs them is refused"
+    )
 
 
 @dataclass(frozen=True)
@@ -73,4 +92,9 @@ class IngestConfig:
     )
     range_source: Literal["auto", "sightings", "scan", "none"] = spec(
         "auto", help="auto: PointStamped sightings if present, else LaserScan, else none"
+    )
+    stamp_tolerance: float | None = spec(
+        None, help="seconds: sightings and scans whose header.stamp is farther than this from "
+        "their log time are counted and warned about (still used, by header.stamp); empty: one "
+        "epoch", min_exclusive=0,
     )

@@ -100,7 +100,11 @@ class RangeConfig:
     scan_fov_deg: float = spec(
         360.0, help="scan field of view in degrees", min_exclusive=0, max=360
     )
-    scan_yaw_deg: float = spec(0.0, help="direction of the scan's centre beam (0 = east)")
+    scan_yaw_deg: float = spec(
+        0.0, help="direction of the scan's centre beam (0 = east) of a LaserScan in the map frame, "
+        "taken from a scanner at the listener; a scan in its own frame is placed by /tf_static "
+        "or frames.static instead (docs/frames.md)"
+    )
     scan_range_min: float = spec(0.05, help="shortest valid range in metres", min=0)
     scan_range_max: float = spec(
         5.0, help="longest valid range in metres (keep it at domain.patrol.view_range so that the "

@@ -44,6 +44,7 @@ from ..errors import UserError
 from ..hashing import sha256_file
 from ..logs import epochs as ep
 from ..logs.collect import LogCollector
+from ..logs.frames import place_source
 from ..logs.mcap_read import scan_log
 from ..sensors.sound import pooled_noise_std
 from ..settings import Config
@@ -66,6 +67,7 @@ def config_part(cfg: Config) -> dict:
         "domain": to_mapping(cfg.domain),
         "topics": to_mapping(cfg.topics),
         "ingest": to_mapping(cfg.ingest),
+        "frames": to_mapping(cfg.frames),
         "simulate_epoch_seconds": cfg.simulate.epoch_seconds,
         "sound": {k: getattr(cfg.sound, k) for k in ("k_move", "audio_reference", "audio_rate_hz")},
         "range": {k: v for k, v in r.items()
@@ -165,6 +167,7 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
 
     source, st, sv = _sound_stream(path, cfg, report, col)
     rsrc, rt, rxy = _range_stream(path, cfg, col)
+    rt, rxy, frame_notes, frames_rec = place_source(path, cfg, domain, col, rsrc, rt, rxy, d)
     grid = _epoch_grid(path, cfg, report, col.gt, d, (st, rt))
     n_epochs = grid.n
 
@@ -178,6 +181,9 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
     off = ep.offsets_of(sound.epoch, n_epochs)
     table = _epoch_columns(index, cfg, grid, off, fits, rng)
     notes = _notes(path, cfg, report, rsrc, logged_d, d, bool(col.gt), say)
+    for note in frame_notes:  # frames, stamps and sightings left out (logs.frames)
+        notes.append(note)
+        say(f"{path}: warning: {note}")
     if col.gt:
         _check_ground_truth(path, cfg, domain, col.gt, rirl_meta)
         table.update(_ground_truth_columns(col.gt, n_epochs))
@@ -185,6 +191,7 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
     samples = {"sound": (sound, off), "range": (rng, ep.offsets_of(rng.epoch, n_epochs))}
     meta = _log_meta(src, report, col, grid, (source, rsrc), sound, rng, fits, reasons, off,
                      notes)
+    meta["frames"] = frames_rec
     say(f"{path}: {n_epochs} epochs, {meta['fits']['ok']} fitted, {sound.counts['kept']} sound "
         f"samples ({source}), {rng.counts['kept']} sightings ({rsrc})"
         + (f", ground truth for {len(col.gt)}" if col.gt else ""))
