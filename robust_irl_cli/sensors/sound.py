@@ -395,11 +395,12 @@ REASONS = _REASONS
 
 
 def fit_sound_curves(tau: np.ndarray, intensity: np.ndarray, offsets: np.ndarray, k: float, *,
-                     min_samples: int = 8) -> SoundFits:
+                     min_samples: int = 8, max_iter: int = 200) -> SoundFits:
     """:func:`fit_sound_curve` of each epoch ``i``, whose samples are
     ``tau[offsets[i]:offsets[i+1]]`` and ``intensity[...]`` (``tau``, ``intensity``: ``(n,)``;
     ``offsets``: ``(E+1,)`` nondecreasing, from 0 to n), computed for many epochs at once.
-    Equal to the per-epoch fits up to rounding."""
+    Equal to the per-epoch fits up to rounding. A ``max_iter`` below the default 200 stops
+    the refinement earlier (a quicker, slightly higher residual: the clock check's use)."""
     tau = np.asarray(tau, dtype=np.float64).ravel()
     y = np.asarray(intensity, dtype=np.float64).ravel()
     off = np.asarray(offsets, dtype=np.int64).ravel()
@@ -432,7 +433,7 @@ def fit_sound_curves(tau: np.ndarray, intensity: np.ndarray, offsets: np.ndarray
     with np.errstate(all="ignore"):
         for rows in _blocks(np.flatnonzero(out.reason == _OK), n):
             t_pad, y_pad, mask = _padded(tau, y, starts, n, rows)
-            _fit_block(t_pad, y_pad, mask, n[rows], k, rows, out)
+            _fit_block(t_pad, y_pad, mask, n[rows], k, rows, out, max_iter)
     out.ok[:] = out.reason == _OK
     return out
 
@@ -485,7 +486,7 @@ def _fail(out: SoundFits, rows: np.ndarray, bad: np.ndarray, code: int) -> np.nd
     return ~bad
 
 
-def _fit_block(t_pad, y_pad, mask, n, k, rows, out: SoundFits) -> None:
+def _fit_block(t_pad, y_pad, mask, n, k, rows, out: SoundFits, max_iter: int = 200) -> None:
     """Fit the block's epochs (``(B, N)`` padded samples, ``n`` ``(B,)`` counts, ``rows`` their
     indices into ``out``) and write the results into ``out``."""
     yk = y_pad / k
@@ -501,7 +502,7 @@ def _fit_block(t_pad, y_pad, mask, n, k, rows, out: SoundFits) -> None:
     p, rss, has_start = _best_starts(data)
     alive = _fail(out, rows[sel], ~has_start, _NOCONV)
     sel, data, p, rss = sel[alive], data.take(alive), p[alive], rss[alive]
-    p, rss = _levenberg_marquardt_batch(data, p, rss)
+    p, rss = _levenberg_marquardt_batch(data, p, rss, max_iter)
     below = np.max(np.abs(p), axis=1) >= _DIVERGED
     alive = _fail(out, rows[sel], below, _BELOW)
     unconverged = alive & ~(_feasible_batch(p, data.lo, data.hi) & np.isfinite(rss))

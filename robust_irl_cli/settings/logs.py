@@ -93,6 +93,11 @@ class IngestConfig:
     range_source: Literal["auto", "sightings", "scan", "none"] = spec(
         "auto", help="auto: PointStamped sightings if present, else LaserScan, else none"
     )
+    check_clock: bool = spec(
+        True, help="compare how well the sound fits the epoch grid (start, epoch_seconds) with "
+        "nearby starts and lengths, and warn with the --set of one that fits clearly better "
+        "(docs/clock.md)"
+    )
     stamp_tolerance: float | None = spec(
         None, help="seconds: sightings and scans whose header.stamp is farther than this from "
         "their log time are counted and warned about (still used, by header.stamp); empty: one "

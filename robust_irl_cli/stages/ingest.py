@@ -23,7 +23,8 @@ Artifacts (in the entry):
   ``range_offsets``, ``range_tau``, ``range_xy (m, 2)``.
 * ``meta.json``: sources (path, sha256, size, health), topics used and their counts, what
   was skipped and why, cleaning counts, fits by outcome, the pooled noise estimate, the
-  true reward if the log carries one, the domain config, listener, epoch duration, window.
+  true reward if the log carries one, the domain config, listener, epoch duration, window;
+  per log, ``clock_check``: whether the sound fits the epoch grid (docs/clock.md).
 * ``manifest.json``: see :mod:`robust_irl_cli.stages.cache`.
 """
 
@@ -50,6 +51,7 @@ from ..sensors.sound import pooled_noise_std
 from ..settings import Config
 from ..settings.schema import to_mapping
 from .cache import Cache, CacheEntry, stage_key
+from .clock_check import check_clock
 from .source import code_version
 
 STAGE = "ingest"
@@ -181,6 +183,10 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
     off = ep.offsets_of(sound.epoch, n_epochs)
     table = _epoch_columns(index, cfg, grid, off, fits, rng)
     notes = _notes(path, cfg, report, rsrc, logged_d, d, bool(col.gt), say)
+    clock = check_clock(cfg, grid.t0, grid.d, n_epochs, sound, fits)
+    if clock.note:
+        notes.append(clock.note)
+        say(f"{path}: warning: {clock.note}")
     for note in frame_notes:  # frames, stamps and sightings left out (logs.frames)
         notes.append(note)
         say(f"{path}: warning: {note}")
@@ -191,6 +197,7 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
     samples = {"sound": (sound, off), "range": (rng, ep.offsets_of(rng.epoch, n_epochs))}
     meta = _log_meta(src, report, col, grid, (source, rsrc), sound, rng, fits, reasons, off,
                      notes)
+    meta["clock_check"] = clock.record
     meta["frames"] = frames_rec
     say(f"{path}: {n_epochs} epochs, {meta['fits']['ok']} fitted, {sound.counts['kept']} sound "
         f"samples ({source}), {rng.counts['kept']} sightings ({rsrc})"
