@@ -51,7 +51,31 @@ def table(results: list[dict]) -> str:
         notes.append("* stopped at learn.max_iter before its convergence test passed")
     if any(r.get("theta_true") is None for r in results):
         notes.append("ILE, EVD, agree: no ground truth in this log (the true reward is needed)")
+    notes += _calibration_notes(results)
     return "\n".join(lines + notes)
+
+
+def _calibration_notes(results: list[dict]) -> list[str]:
+    """One line per distinct calibration (the methods share one): the gains and noise
+    learned with the reward, against the configured gains."""
+    seen, out = set(), []
+    for r in results:
+        cal = r.get("sound_calibration") or {}
+        if not cal.get("calibrated"):
+            continue
+        gains = r["sound_gains"]
+        line = ("sound gains calibrated with the reward: "
+                + ", ".join(f"{k}={gains[k]:.3g}" for k in ("k_move", "k_turn", "k_stop"))
+                + f", noise std {cal['noise_std']:.3g} (configured "
+                + "/".join(f"{cal['configured'][k]:g}" for k in ("k_move", "k_turn", "k_stop"))
+                + ")")
+        kept = [k for k, est in cal.get("estimated", {}).items() if not est]
+        if kept:
+            line += f"; kept as configured (too little posterior mass): {', '.join(kept)}"
+        if line not in seen:
+            seen.add(line)
+            out.append(line)
+    return out
 
 
 def warn_unconverged(results: list[dict], max_iter: int, say) -> None:

@@ -1,0 +1,181 @@
+"""Write a log as your own robot's software would: the example for rirl's own-robot docs.
+
+A patroller walks the hallway of ``map.yaml`` (one cell of 1 m per 2.5 s epoch, 0.4 m/s);
+the learner's microphone publishes its loudness and its tracker the patroller's position
+as seen from the tracker's own frame. The log carries only what a real robot's would:
+
+* ``/mic/intensity``: ``std_msgs/msg/Float32`` at 20 Hz, intensity ``k / r^2`` plus noise,
+  stamped with the log time (a Float32 has no header);
+* ``/tracker/position``: ``geometry_msgs/msg/PointStamped`` at 5 Hz while the patroller
+  is in the tracker's view, in frame ``base_laser`` (the tracker's), ``header.stamp`` the
+  time of the measurement (the message reaches the log 30 ms later);
+* ``/tf_static``: ``tf2_msgs/msg/TFMessage`` placing ``base_link`` in ``map`` and
+  ``base_laser`` on ``base_link`` (what ``static_transform_publisher`` publishes);
+
+and no ground truth, no rirl metadata. The patroller is 1.5 times as loud as
+``config.yaml``'s gains say, which ``sound.calibrate`` finds. The route is drawn with
+rirl's own model (the MDP of the map, the soft policy of a reward that likes moving on
+and dislikes turning), as a stand-in for the robot.
+
+    python examples/own_robot/write_log.py robot.mcap [--epochs 300] [--seed 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+from mcap_ros2.writer import Writer
+
+HERE = Path(__file__).resolve().parent
+NS = 1_000_000_000
+EPOCH_S = 2.5  # one decision of the patroller
+START_NS = 1_765_432_100 * NS  # an arbitrary wall-clock start
+LOUDNESS = {"move": 1.5, "turn": 0.9, "stop": 0.45}  # the truth; config.yaml guesses 1/0.6/0.3
+NOISE = 0.05  # the microphone's noise std
+MIC_HZ, TRACKER_HZ, DETECT, TRACKER_NOISE = 20.0, 5.0, 0.9, 0.05
+TRUE_REWARD = (1.0, -0.5)  # moved_forward, turned: what the learner should find
+# the tracker: base_link stands at the hiding spot facing west, the laser 10 cm ahead, 30 cm up
+BASE_LINK = (14.5, 1.5, 0.0, math.pi)  # x, y, z, yaw in map
+BASE_LASER = (0.1, 0.0, 0.3, 0.0)  # in base_link
+
+FLOAT32 = "float32 data\n"
+POINT_STAMPED = """std_msgs/Header header
+geometry_msgs/Point point
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: geometry_msgs/Point
+float64 x
+float64 y
+float64 z
+"""
+TF_MESSAGE = """geometry_msgs/TransformStamped[] transforms
+================================================================================
+MSG: geometry_msgs/TransformStamped
+std_msgs/Header header
+string child_frame_id
+geometry_msgs/Transform transform
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: geometry_msgs/Transform
+geometry_msgs/Vector3 translation
+geometry_msgs/Quaternion rotation
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x
+float64 y
+float64 z
+float64 w
+"""
+
+
+def route(epochs: int, seed: int):
+    """The patroller's cells: positions ``(epochs + 1, 2)`` in metres and each epoch's
+    motion kind, and which positions the tracker sees ``(epochs + 1,)``."""
+    from robust_irl_cli import build_domain, soft_backup
+    from robust_irl_cli.core.rollout import sample_trajectories
+    from robust_irl_cli.domains import motion_kinds
+    from robust_irl_cli.stages.inputs import load_with_map
+
+    dom = build_domain(load_with_map(HERE / "config.yaml").domain)
+    policy = soft_backup(dom.mdp, np.array(TRUE_REWARD), epochs).policy
+    states = sample_trajectories(dom.mdp, policy, 1, np.random.default_rng(seed)).states[0]
+    kinds = motion_kinds(dom.geometry, states[:-1], states[1:])
+    return dom.geometry.positions[states], kinds, dom.geometry.in_view[states]
+
+
+def _transform(parent: str, child: str, pose) -> dict:
+    x, y, z, yaw = pose
+    return {"header": {"stamp": _stamp(START_NS), "frame_id": parent}, "child_frame_id": child,
+            "transform": {"translation": {"x": x, "y": y, "z": z},
+                          "rotation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2),
+                                       "w": math.cos(yaw / 2)}}}
+
+
+def _stamp(t_ns: int) -> dict:
+    sec, nanosec = divmod(int(t_ns), NS)
+    return {"sec": sec, "nanosec": nanosec}
+
+
+def in_laser_frame(p: np.ndarray) -> tuple[float, float, float]:
+    """A floor point of the map as the laser's frame has it."""
+    bx, by, _, byaw = BASE_LINK
+    lx, ly, lz, lyaw = BASE_LASER
+    ox, oy = bx + math.cos(byaw) * lx - math.sin(byaw) * ly, by + math.sin(byaw) * lx + \
+        math.cos(byaw) * ly
+    yaw = byaw + lyaw
+    dx, dy = p[0] - ox, p[1] - oy
+    return (math.cos(yaw) * dx + math.sin(yaw) * dy, -math.sin(yaw) * dx + math.cos(yaw) * dy,
+            -lz)
+
+
+def messages(epochs: int, seed: int):
+    """``(log time ns, topic, message)`` of the whole run, in no particular order."""
+    rng = np.random.default_rng(seed + 1)
+    pos, kinds, seen = route(epochs, seed)
+    listener = np.array(BASE_LINK[:2])
+    gain = np.array([LOUDNESS["move"], LOUDNESS["turn"], LOUDNESS["stop"]])
+    out = [(START_NS, "/tf_static", {"transforms": [
+        _transform("map", "base_link", BASE_LINK), _transform("base_link", "base_laser",
+                                                                BASE_LASER)]})]
+    for i in range(epochs):
+        t0 = START_NS + int(round(i * EPOCH_S * NS))
+        for tau in np.arange(0, EPOCH_S, 1 / MIC_HZ) / EPOCH_S:
+            p = pos[i] + tau * (pos[i + 1] - pos[i])
+            y = gain[kinds[i]] / float(np.sum((p - listener) ** 2)) + rng.normal(0, NOISE)
+            out.append((t0 + int(round(tau * EPOCH_S * NS)), "/mic/intensity", {"data": y}))
+        for tau in np.arange(0, EPOCH_S, 1 / TRACKER_HZ) / EPOCH_S:
+            if not seen[i if tau < 0.5 else i + 1] or rng.random() > DETECT:
+                continue
+            p = pos[i] + tau * (pos[i + 1] - pos[i]) + rng.normal(0, TRACKER_NOISE, 2)
+            stamp = t0 + int(round(tau * EPOCH_S * NS))
+            x, y, z = in_laser_frame(p)
+            out.append((stamp + 30_000_000, "/tracker/position", {
+                "header": {"stamp": _stamp(stamp), "frame_id": "base_laser"},
+                "point": {"x": x, "y": y, "z": z}}))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--epochs", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=7)
+    args = ap.parse_args()
+    with open(args.out, "wb") as fh:
+        writer = Writer(fh)
+        schemas = {"/mic/intensity": writer.register_msgdef("std_msgs/msg/Float32", FLOAT32),
+                   "/tracker/position": writer.register_msgdef("geometry_msgs/msg/PointStamped",
+                                                               POINT_STAMPED),
+                   "/tf_static": writer.register_msgdef("tf2_msgs/msg/TFMessage", TF_MESSAGE)}
+        for seq, (t, topic, msg) in enumerate(sorted(messages(args.epochs, args.seed),
+                                                     key=lambda m: m[0])):
+            writer.write_message(topic, schemas[topic], msg, log_time=t, publish_time=t,
+                                 sequence=seq)
+        writer.finish()
+    print(args.out)
+
+
+if __name__ == "__main__":
+    main()
