@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import warnings
@@ -473,6 +474,20 @@ def _roundtrip(d: Path, maps: list[OccupancyGrid], topic: str = "/map"):
             w.add_message(cid, t, encode_occupancy_grid(occ, t), t)
         w.finish()
     return read_map_topic(d / "maps.mcap")
+
+
+def test_a_log_map_in_another_frame_than_the_map_frame_is_refused(tmp_path):
+    write_pgm(tmp_path / "ring.pgm", ring_pixels())
+    write_map(tmp_path)
+    occ = dataclasses.replace(read_map_file(tmp_path / "ring.yaml"), frame_id="world")
+    _roundtrip(tmp_path, [occ])
+    no_map = patrol_config()
+    del no_map["domain"]["patrol"]["map_file"]
+    with pytest.raises(UserError, match=r"its /map is in frame 'world', not the map frame "
+                       r"'map'.*set frames.map_frame: world"):
+        log_map_config(config_from_mapping(no_map), [tmp_path / "maps.mcap"])
+    named = config_from_mapping(no_map, ["frames.map_frame=world"])
+    assert log_map_config(named, [tmp_path / "maps.mcap"]).domain.patrol.map
 
 
 def test_a_map_that_changes_mid_log_is_refused(tmp_path):

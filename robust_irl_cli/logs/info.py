@@ -21,7 +21,8 @@ from .mcap_read import scan_log
 
 SAMPLE = 1000
 ROLES = (("sound", SOUND_TYPES), ("audio", AUDIO_TYPES), ("audio_info", AUDIO_INFO_TYPES),
-         ("range", RANGE_TYPES), ("scan", SCAN_TYPES), ("ground_truth", None))
+         ("range", RANGE_TYPES), ("scan", SCAN_TYPES), ("tf_static", {"tf2_msgs/TFMessage"}),
+         ("ground_truth", None))
 
 
 def _decoder_for(ch, schema):

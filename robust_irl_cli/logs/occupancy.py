@@ -246,6 +246,11 @@ def log_map_config(cfg: Config, paths: Sequence[str | Path], topic: str = MAP_TO
                             "different maps separately")
     if first is None:
         return cfg
+    if first.frame_id not in ("", cfg.frames.map_frame):
+        raise UserError(f"{paths[0]}: its {topic} is in frame {first.frame_id!r}, not the map "
+                        f"frame {cfg.frames.map_frame!r} that learning works in (the hiding "
+                        f"spot, the goal and the sightings' frames); set frames.map_frame: "
+                        f"{first.frame_id}")
     try:
         return with_occupancy(cfg, first, source=f"the {topic} of {paths[0]}")
     except ConfigError as exc:
