@@ -46,6 +46,9 @@ sound:                    # microphone at the listener: k / r^2 + Gaussian noise
   audio_reference: 4.0    # intensity = audio_reference * mean((x / 32768)^2)
   likelihood: samples     # learning's sound emission: samples | params
   model_noise: 0.001      # params emission: Sigma_0 = model_noise^2 I
+  calibrate: false        # learn k_move, k_turn, k_stop and the noise with the reward
+  calibrate_tol: 0.0001
+  calibrate_max_rounds: 50
 range:                    # range finder at the listener
   enabled: true
   rate_hz: 5.0            # sightings (or scans) per second
@@ -73,6 +76,9 @@ simulate:
   seed: 0
   start_time: 1700000000.0  # log time of epoch 0 (a fixed origin, not the wall clock)
   frame_id: map
+  sensor_frames: false    # true: scans and sightings in the range finder's frame + /tf_static
+  sensor_frame: base_laser
+  sensor_mount: [0.2, 0.1, 0.35, 90.0]  # the range finder on base_link: x, y, z, yaw (deg)
 topics:                   # defaults match the simulator; an empty ground_truth writes none
   sound: /rirl/sound_intensity
   audio: /rirl/audio
@@ -80,6 +86,8 @@ topics:                   # defaults match the simulator; an empty ground_truth 
   range: /rirl/range_sighting
   scan: /scan
   ground_truth: /rirl/ground_truth
+  tf_static: /tf_static   # tf2_msgs/msg/TFMessage: sensor frames' poses
+  tf: /tf                 # read only to say why a frame that needs it is refused
 ingest:
   epoch_seconds: null     # null: the log's own (rirl metadata), else simulate.epoch_seconds
   window: 40              # epochs per learning window (H)
@@ -88,3 +96,9 @@ ingest:
   min_samples: 8          # fewer sound samples in an epoch: no fit
   sound_source: auto      # auto | intensity | audio
   range_source: auto      # auto | sightings | scan | none
+  check_clock: true       # warn when another epoch grid fits the sound clearly better
+  stamp_tolerance: null   # seconds between header.stamp and log time; null: one epoch
+frames:                   # learning works in the map frame (docs/frames.md)
+  map_frame: map
+  static: {}              # poses of frames the log's /tf_static does not place
+  view_margin: 0.25       # metres: a sighting this near a viewed cell counts as in view

@@ -135,3 +135,16 @@ def test_the_generator_imports_only_the_settings():
     ours = {m for m in imported if m.startswith("robust_irl_cli")}
     assert all(m.startswith("robust_irl_cli.settings") for m in ours), ours
     assert "yaml" not in imported
+
+
+
+def test_the_bundled_configs_show_every_sensor_and_log_key():
+    """They say so ("every key shows its default"), below their domain and learn sections."""
+    import yaml
+
+    hints = typing.get_type_hints(Config)
+    for name in ("patrol.yaml", "patrol_noisy.yaml", "corridor.yaml"):
+        data = yaml.safe_load((ROOT / "configs" / name).read_text())
+        for section in ("sound", "range", "simulate", "topics", "ingest", "frames"):
+            keys = {f.name for f in dataclasses.fields(hints[section])}
+            assert not keys - set(data[section]), (name, section, keys - set(data[section]))
