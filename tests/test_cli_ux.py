@@ -20,8 +20,8 @@ from robust_irl_cli.settings import load_config, parse_override
 from robust_irl_cli.stages.progress import Progress, duration, em_reporter
 
 runner = CliRunner()
-COMMANDS = ["init", "domain", "simulate", "info", "ingest", "learn", "report", "run", "attack", "cache",
-            "cache ls", "cache show", "cache clear"]
+COMMANDS = ["init", "domain", "simulate", "info", "ingest", "learn", "report", "run", "attack",
+            "sweep", "cache", "cache ls", "cache show", "cache clear"]
 
 
 def _invoke(*args, env=None):

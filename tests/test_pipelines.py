@@ -1,6 +1,8 @@
-"""The sweeps in pipelines/: the --fast noise sweep runs, is the same with --jobs 1 and 2,
-and resumes after a kill, recomputing only what is missing."""
+"""The sweeps in pipelines/ (thin wrappers over ``rirl sweep pipelines/<name>.yaml``): the
+--fast noise sweep runs, is the same with --jobs 1 and 2, and resumes after a kill,
+recomputing only what is missing."""
 
+import json
 import os
 import signal
 import subprocess
@@ -19,8 +21,14 @@ def _run(out: Path, jobs: int) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=900, cwd=out, env=sweep_env())
 
 
-def _done(stderr: str) -> list[str]:
-    return [ln.split()[1] for ln in stderr.splitlines() if ln.startswith("done ")]
+def _records(out: Path) -> list[dict]:
+    """The sweep's record of each point (``sweep.json``, written when the sweep ends)."""
+    return json.loads((out / "sweep.json").read_text())["records"]
+
+
+def _computed(out: Path) -> set[str]:
+    """The points the last sweep computed anything for (not all cache hits)."""
+    return {r["name"] for r in _records(out) if r["status"] == "done" and not r["cache_hit"]}
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +41,10 @@ def two_jobs(tmp_path_factory):
 
 def test_fast_noise_sweep_reports_every_point(two_jobs):
     out, res = two_jobs
-    points = (out / "noise_sweep.points").read_text().splitlines()
-    assert len(points) == len(set(_done(res.stderr))) == len(list((out / "results").glob("*.json")))
+    records = _records(out)
+    assert len(records) == 16 and {r["status"] for r in records} == {"done"}
+    assert len(_computed(out)) == 16 == len(list((out / "results").glob("*.json")))
+    assert {r["name"] + ".json" for r in records} == {p.name for p in (out / "results").iterdir()}
     table = (out / "report" / "ile_table.csv").read_text()
     assert table.startswith("domain,observation,estep,method,noise,settings,n_seeds,ile_mean")
     assert "3x20 epochs, l2 0.01" in table  # every point of the sweep: 60 epochs, windows of 20
@@ -50,27 +60,32 @@ def test_one_job_gives_the_same_table_as_two(two_jobs, tmp_path):
 
 
 def test_a_killed_sweep_resumes_and_recomputes_only_what_is_missing(two_jobs, tmp_path):
+    """Killed (client and workers at once) after 3 points: a rerun computes the missing
+    points, finds every point finished before the kill in the cache (all hits), leaves no
+    temporary behind and gives the uninterrupted sweep's table."""
     out, _ = two_jobs
     proc = subprocess.Popen(["bash", str(SWEEP), "--fast", "--jobs", "1", "--out", str(tmp_path)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path, env=sweep_env(), start_new_session=True)
     deadline = time.time() + 600
     results = tmp_path / "results"
-    while time.time() < deadline and proc.poll() is None and len(list(results.glob("*.json"))) < 3:
+    while time.time() < deadline and proc.poll() is None and (
+            not results.is_dir() or len(list(results.glob("*.json"))) < 3):
         time.sleep(0.1)
     assert proc.poll() is None, "the sweep ended before the kill: it tested nothing"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.communicate()
     finished = {p.stem for p in results.glob("*.json")}
-    points = (tmp_path / "noise_sweep.points").read_text().splitlines()
     assert finished, "the sweep finished no point before the kill"
-    assert len(finished) < len(points), "the kill landed after the last point"
+    assert len(finished) < 16, "the kill landed after the last point"
+    assert not (tmp_path / "sweep.json").exists()  # the sweep's record: only when it ends
     res = _run(tmp_path, 1)
     assert res.returncode == 0, res.stderr[-2000:]
-    again = set(_done(res.stderr))
+    again = _computed(tmp_path)
     assert again, "the resumed sweep recomputed nothing: the kill landed after the last point"
     assert not (again & finished)  # nothing finished before the kill was recomputed
-    assert len(again | finished) == len(points)
-    assert not list(results.glob("*.tmp.*"))
+    assert {r["name"] for r in _records(tmp_path)} >= again | finished
+    assert len(_records(tmp_path)) == 16
+    assert not list(results.glob(".*.tmp")) and not list((tmp_path / "logs").glob(".*.part"))
     table = "ile_table.csv"
     assert (tmp_path / "report" / table).read_bytes() == (out / "report" / table).read_bytes()

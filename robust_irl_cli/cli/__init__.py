@@ -15,12 +15,13 @@ from . import attack as attack_cmd
 from . import cache as cache_cmd
 from . import domain as domain_cmd
 from . import info as info_cmd
-from . import init as init_cmd
 from . import ingest as ingest_cmd
+from . import init as init_cmd
 from . import learn as learn_cmd
 from . import report as report_cmd
 from . import run as run_cmd
 from . import simulate as simulate_cmd
+from . import sweep as sweep_cmd
 from .common import CONTEXT, Command, Group, run_cli
 
 app = typer.Typer(
@@ -56,7 +57,7 @@ for _name, _fn in (("init", init_cmd.init), ("domain", domain_cmd.domain),
                    ("simulate", simulate_cmd.simulate), ("info", info_cmd.info),
                    ("ingest", ingest_cmd.ingest), ("learn", learn_cmd.learn),
                    ("report", report_cmd.report), ("run", run_cmd.run),
-                   ("attack", attack_cmd.attack)):
+                   ("attack", attack_cmd.attack), ("sweep", sweep_cmd.sweep)):
     app.command(_name, cls=Command)(_fn)
 app.add_typer(cache_cmd.app, name="cache")
 

@@ -278,8 +278,11 @@ def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
     return tables
 
 
-def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png") -> dict:
-    """Tables and plots for the results under ``paths`` into directory ``out``.
+def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png",
+                 context: dict | None = None) -> dict:
+    """Tables and plots for the results under ``paths`` into directory ``out``, and
+    ``index.html``, one page of them all (``report_html``; ``context``: a sweep's grid,
+    command and points, shown there too).
 
     Learn results give the ILE / EVD / agreement tables and their plots; ``attack.json``
     files (``rirl attack --out``) give ``success_table`` and the success-rate plot.
@@ -318,9 +321,13 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png")
             if fig is not None:
                 name = f"success_vs_noise_{_slug(domain)}_{_slug(obs)}.{fmt}"
                 plots.append(str(save_figure(fig, out / name)))
-    return {"results": counted, "attack_runs": attack_runs, "duplicates": duplicates,
-            "skipped": skipped, "warnings": warnings, "tables": tables, "plots": plots,
-            "out": str(out)}
+    summary = {"results": counted, "attack_runs": attack_runs, "duplicates": duplicates,
+               "skipped": skipped, "warnings": warnings, "tables": tables, "plots": plots,
+               "out": str(out)}
+    from .report_html import write_index
+
+    summary["page"] = str(write_index(out, summary, results, context))
+    return summary
 
 
 def _learn_outputs(results: list[dict], frame: pd.DataFrame, out: Path,

@@ -1,0 +1,173 @@
+"""The report's ``index.html``: one page with everything the report folder holds.
+
+Self-contained: the figures are embedded as ``data:`` URIs (PNG and SVG; a PDF figure is
+linked, relative to the page, since browsers do not draw PDF in ``<img>``), the styles
+are inline, and nothing is fetched from the network, so the page works when the folder is
+copied or opened from disk. It shows the tables (ILE, EVD, policy agreement, success
+rates, the learned weights), the figures, and links to each result's ``result.json``
+(relative to the page). From a sweep (``context``) it also shows the command, the
+cluster, the grid files and each point with its worker and status, linking the point's
+results file. The same inputs give the same bytes (no dates; PNG figures are
+byte-stable).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+import os
+from pathlib import Path
+
+PAGE = "index.html"
+TABLES = (("ile", "ILE (mean and 95% interval over seeds)"), ("evd", "EVD"),
+          ("agreement", "Policy agreement"), ("success", "Penetration success rates"),
+          ("theta", "Learned weights"))
+_MIME = {".png": "image/png", ".svg": "image/svg+xml"}
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em; color: #222; background: #fff; }
+h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 2em; }
+table { border-collapse: collapse; font-size: 0.85em; margin: 0.5em 0; }
+th, td { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: left; }
+th { background: #f0f0f0; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
+pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 0.85em; }
+figure { display: inline-block; margin: 0.5em; vertical-align: top; }
+figure img { max-width: 560px; border: 1px solid #ddd; }
+.failed { color: #b00; }
+"""
+
+
+def write_index(out: Path, summary: dict, results: list[dict], context: dict | None) -> Path:
+    """Write ``out/index.html`` for a report's ``summary`` (``stages.report.write_report``)
+    and its learn ``results``; returns the page's path."""
+    out = Path(out)
+    title = (context or {}).get("title") or f"rirl report: {out.name}"
+    body = [f"<h1>{_e(title)}</h1>", _counts(summary)]
+    if context:
+        body.append(_sweep(context))
+    body += _tables(summary.get("tables") or {})
+    body.append(_figures(out, summary.get("plots") or []))
+    if context and context.get("points"):
+        body.append(_points(context["points"]))
+    elif results:
+        body.append(_results(out, results))
+    page = ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>{_e(title)}</title>\n<style>{_STYLE}</style>\n</head>\n<body>\n"
+            + "\n".join(b for b in body if b) + "\n</body>\n</html>\n")
+    path = out / PAGE
+    path.write_text(page, encoding="utf-8")
+    return path
+
+
+def _e(text) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _counts(summary: dict) -> str:
+    parts = [f"{summary.get('results', 0)} learn results"]
+    if summary.get("attack_runs"):
+        parts.append(f"{summary['attack_runs']} attack runs")
+    lines = [f"<p>{_e(', '.join(parts))}.</p>"]
+    for w in summary.get("warnings") or []:
+        lines.append(f"<p class=\"failed\">warning: {_e(w)}</p>")
+    if summary.get("skipped"):
+        items = "".join(f"<li>{_e(s)}</li>" for s in summary["skipped"])
+        lines.append(f"<details><summary>skipped files ({len(summary['skipped'])})</summary>"
+                     f"<ul>{items}</ul></details>")
+    return "\n".join(lines)
+
+
+def _sweep(context: dict) -> str:
+    lines = ["<h2>Sweep</h2>"]
+    if context.get("command"):
+        lines.append(f"<p>Made by:</p><pre>{_e(context['command'])}</pre>")
+    if context.get("cluster"):
+        lines.append(f"<p>Cluster: {_e(context['cluster'])}</p>")
+    for path, text in (context.get("grid_files") or {}).items():
+        lines.append(f"<p>Grid <code>{_e(path)}</code>:</p><pre>{_e(text)}</pre>")
+    return "\n".join(lines)
+
+
+def _cell(value) -> str:
+    if isinstance(value, float):
+        text = "-" if not math.isfinite(value) else f"{value:.4g}"
+        return f"<td class=\"num\">{_e(text)}</td>"
+    if isinstance(value, (int,)) and not isinstance(value, bool):
+        return f"<td class=\"num\">{value}</td>"
+    return f"<td>{_e(value)}</td>"
+
+
+def html_table(frame) -> str:
+    """A DataFrame as an HTML table (numbers to 4 significant digits, NaN as '-')."""
+    head = "".join(f"<th>{_e(c)}</th>" for c in frame.columns)
+    rows = ["<tr>" + "".join(_cell(v) for v in row) + "</tr>"
+            for row in frame.itertuples(index=False)]
+    return f"<table>\n<tr>{head}</tr>\n" + "\n".join(rows) + "\n</table>"
+
+
+def _tables(tables: dict) -> list[str]:
+    out = []
+    for name, heading in TABLES:
+        if name in tables and len(tables[name]):
+            table = html_table(tables[name])
+            if name == "theta":  # one row per result and feature: long
+                table = (f"<details><summary>{len(tables[name])} rows</summary>\n{table}\n"
+                         "</details>")
+            out.append(f"<h2 id=\"{name}\">{_e(heading)}</h2>\n"
+                       f"<p><a href=\"{name}_table.csv\">{name}_table.csv</a></p>\n" + table)
+    return out
+
+
+def _figures(out: Path, plots: list[str]) -> str:
+    if not plots:
+        return ""
+    items = []
+    for plot in plots:
+        path = Path(plot)
+        mime = _MIME.get(path.suffix.lower())
+        if mime is None:
+            rel = os.path.relpath(path, out)
+            items.append(f"<p><a href=\"{_e(rel)}\">{_e(path.name)}</a></p>")
+            continue
+        data = base64.b64encode(path.read_bytes()).decode("ascii")
+        items.append(f"<figure><img src=\"data:{mime};base64,{data}\" alt=\"{_e(path.stem)}\">"
+                     f"<figcaption>{_e(path.name)}</figcaption></figure>")
+    return "<h2 id=\"figures\">Figures</h2>\n" + "\n".join(items)
+
+
+def _points(points: list[dict]) -> str:
+    head = ("<tr><th>point</th><th>status</th><th>worker</th><th>cache hit</th>"
+            "<th>seconds</th><th>results</th></tr>")
+    rows = []
+    for p in points:
+        ok = p.get("status") == "done"
+        link = (f"<a href=\"{_e(p['link'])}\">{_e(os.path.basename(p['link']))}</a>"
+                if ok and p.get("link") else _e(p.get("error", "")))
+        name = f"{p['grid']}/{p['name']}" if p.get("grid") else p["name"]
+        status = _e(p.get("status", "")) if ok else \
+            f"<span class=\"failed\">failed ({_e(p.get('stage', ''))})</span>"
+        rows.append(f"<tr><td>{_e(name)}</td><td>{status}</td><td>{_e(p.get('worker') or '-')}"
+                    f"</td><td>{_e(p.get('cache_hit', '-'))}</td>"
+                    f"<td class=\"num\">{_e(p.get('seconds', '-'))}</td><td>{link}</td></tr>")
+    return (f"<h2 id=\"points\">Points ({len(points)})</h2>\n<table>\n{head}\n"
+            + "\n".join(rows) + "\n</table>")
+
+
+def _results(out: Path, results: list[dict]) -> str:
+    from ..plots.labels import result_noise
+
+    head = ("<tr><th>domain</th><th>method</th><th>observation</th><th>noise</th>"
+            "<th>ILE</th><th>result</th></tr>")
+    rows = []
+    for r in results:
+        entry = r.get("entry")
+        link = "-"
+        if entry and (Path(entry) / "result.json").is_file():
+            rel = os.path.relpath(Path(entry) / "result.json", out)
+            link = f"<a href=\"{_e(rel)}\">result.json</a>"
+        rows.append(f"<tr><td>{_e(r.get('domain', ''))}</td><td>{_e(r.get('method', ''))}</td>"
+                    f"<td>{_e(r.get('observation', ''))}</td>"
+                    f"<td>{_e(result_noise(r).text())}</td>"
+                    f"<td>{_e(r.get('ile', '-'))}</td><td>{link}</td></tr>")
+    return (f"<h2 id=\"results\">Results ({len(results)})</h2>\n<table>\n{head}\n"
+            + "\n".join(rows) + "\n</table>")
