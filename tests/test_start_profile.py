@@ -84,7 +84,8 @@ def test_smooth_best_start_redoes_windows_it_cannot_scale_in_log_space(monkeypat
     redone = []
     log_smooth = kernels.log_smooth
     monkeypatch.setattr(kernels, "log_smooth",
-                        lambda sup, le, *a: redone.append(list(a[2])) or log_smooth(sup, le, *a))
+                        lambda sup, le, *a, **kw: redone.append(list(a[2]))
+                        or log_smooth(sup, le, *a, **kw))
     rng = np.random.default_rng(7)
     mdp = random_mdp(rng, 4, 2)
     policy = random_policy(rng, 4, 2, 6)
