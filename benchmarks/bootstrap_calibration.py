@@ -7,12 +7,14 @@ theta_true = (1, -0.5)), starts from the domain's start distribution, observed t
 noisy position sensor (each epoch reports the true next state with probability q, else a
 uniformly random state: ``e(s, a, s') = q [s' = o] + (1 - q) / S``, the exact likelihood).
 Robust-IRL (the default fit, ridge ``--l2`` per window) learns theta; the bootstrap over
-windows (``--resamples`` refits) gives the 95% percentile intervals; the script counts, per
-weight, how many of the datasets' intervals cover the truth (a calibrated interval: 90-99
-of 100), with the intervals' mean width and the bootstrap's cost; and how many the basic
-interval ``2 theta_hat - (high, low)`` from the same refits covers.
+windows (``--resamples`` refits) gives the 95% intervals (the default t interval); the
+script counts, per weight, how many of the datasets' intervals cover the truth (a
+calibrated interval: 90-99 of 100), with the intervals' mean width and the bootstrap's
+cost; and how many the refits' percentiles and the basic interval ``2 theta_hat - (high,
+low)`` from the same refits cover.
 
     python benchmarks/bootstrap_calibration.py [--datasets 100] [--resamples 100] [--jobs 2]
+        [--first-seed 0]
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ def dataset(seed: int, windows: int, epochs: int, q: float):
 def one(args) -> dict:
     """Fit and bootstrap one dataset; coverage and width per weight, seconds."""
     seed, windows, epochs, q, l2, resamples = args
-    from robust_irl_cli.irl.bootstrap import BootstrapOptions, covers
+    from robust_irl_cli.irl.bootstrap import BootstrapOptions, covers, percentile_interval
     from robust_irl_cli.irl.methods import bootstrap_method, run_method
     from robust_irl_cli.irl.options import FitOptions
 
@@ -62,12 +64,15 @@ def one(args) -> dict:
     out = run_method(dom.mdp, le, "robust", opts)
     fit_s = time.perf_counter() - t0
     boot = bootstrap_method(dom.mdp, le, "robust", opts, out, dom.discount,
-                            BootstrapOptions(resamples=resamples, seed=seed))
-    # the basic interval from the same refits, 2 theta_hat - (high, low): it reflects the
-    # refits' bias about the estimate (the ridge's pull toward 0) back onto the estimate
-    basic_lo, basic_hi = 2 * out.theta - boot.theta_high, 2 * out.theta - boot.theta_low
-    basic = (basic_lo <= dom.theta_true) & (dom.theta_true <= basic_hi)
-    return {"covers": covers(boot, dom.theta_true), "width": boot.theta_high - boot.theta_low,
+                            BootstrapOptions(resamples=resamples, seed=seed))  # t intervals
+    truth = dom.theta_true
+    # from the same refits: their percentiles (the previous release's interval) and the
+    # basic interval 2 theta_hat - (high, low), which reflects the refits' bias about the
+    # estimate (the ridge's pull toward 0) back onto the estimate
+    p_lo, p_hi = percentile_interval(boot.theta_draws, 0.95)
+    basic = (2 * out.theta - p_hi <= truth) & (truth <= 2 * out.theta - p_lo)
+    return {"t": covers(boot, truth), "t_width": boot.theta_high - boot.theta_low,
+            "covers": (p_lo <= truth) & (truth <= p_hi), "width": p_hi - p_lo,
             "basic": basic,
             "fit_seconds": fit_s, "boot_seconds": boot.seconds, "unconverged": boot.unconverged,
             "stability": boot.stability, "converged": out.converged}
@@ -82,6 +87,8 @@ def main() -> None:
     ap.add_argument("--q", type=float, default=0.5, help="the sensor's chance of the truth")
     ap.add_argument("--l2", type=float, default=0.01, help="ridge per window (the default)")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="datasets are seeds first-seed, first-seed + 1, ...")
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs, python {platform.python_version()}, numpy {np.__version__}, "
@@ -89,9 +96,9 @@ def main() -> None:
     print(f"patrol, theta_true (moved_forward, turned) = (1, -0.5); {args.datasets} datasets of "
           f"{args.windows} windows x {args.epochs} epochs from the soft policy, position sensor "
           f"q = {args.q}; ridge {args.l2} per window; {args.resamples} refits per dataset; "
-          f"95% percentile intervals", flush=True)
+          f"95% intervals: t (the default), percentile and basic", flush=True)
     jobs = [(seed, args.windows, args.epochs, args.q, args.l2, args.resamples)
-            for seed in range(args.datasets)]
+            for seed in range(args.first_seed, args.first_seed + args.datasets)]
     t0 = time.perf_counter()
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
@@ -102,10 +109,12 @@ def main() -> None:
     cov = np.stack([r["covers"] for r in rows]).sum(axis=0)
     basic = np.stack([r["basic"] for r in rows]).sum(axis=0)
     width = np.stack([r["width"] for r in rows]).mean(axis=0)
+    t_cov = np.stack([r["t"] for r in rows]).sum(axis=0)
+    t_width = np.stack([r["t_width"] for r in rows]).mean(axis=0)
     for k, name in enumerate(("moved_forward", "turned")):
-        print(f"  {name}: the 95% interval covers the truth in {cov[k]} of {len(rows)} "
-              f"datasets (the basic interval from the same refits: {basic[k]}); mean width "
-              f"{width[k]:.3f}")
+        print(f"  {name}: the 95% t interval covers the truth in {t_cov[k]} of {len(rows)} "
+              f"datasets (mean width {t_width[k]:.3f}); the refits' percentiles in {cov[k]} "
+              f"(width {width[k]:.3f}); the basic interval in {basic[k]}")
     boot = np.array([r["boot_seconds"] for r in rows])
     fit = np.array([r["fit_seconds"] for r in rows])
     print(f"  cost: fit {fit.mean():.3f} s, bootstrap {boot.mean():.2f} s per dataset "

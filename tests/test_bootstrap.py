@@ -36,7 +36,7 @@ def test_resamples_are_seeded_and_drawn_with_replacement():
 def test_percentiles_are_those_of_the_refits():
     rng = np.random.default_rng(0)
     values = rng.normal(size=(12, 3))
-    opts = BootstrapOptions(resamples=200, level=0.9, seed=5)
+    opts = BootstrapOptions(resamples=200, level=0.9, seed=5, interval="percentile")
     res = bootstrap(_mean_refit(values), 12, lambda t: np.array([t[0] > 0]), values.mean(0),
                     opts)
     means = np.stack([values[r].mean(axis=0) for r in resample_windows(12, 200, 5)])
@@ -50,6 +50,27 @@ def test_percentiles_are_those_of_the_refits():
     assert res.unconverged == 0
 
 
+def test_the_t_interval_is_the_estimate_plus_minus_t_times_the_widened_spread():
+    from scipy.stats import t as student
+
+    rng = np.random.default_rng(0)
+    values = rng.normal(size=(12, 3))
+    est = values.mean(0)
+    res = bootstrap(_mean_refit(values), 12, lambda t: np.array([t[0] > 0]), est,
+                    BootstrapOptions(resamples=200, level=0.9, seed=5))
+    means = np.stack([values[r].mean(axis=0) for r in resample_windows(12, 200, 5)])
+    half = student.ppf(0.95, 11) * means.std(axis=0, ddof=1) * np.sqrt(12 / 11)
+    np.testing.assert_allclose(res.theta_low, est - half)
+    np.testing.assert_allclose(res.theta_high, est + half)
+    unit = means / np.linalg.norm(means, axis=1, keepdims=True)
+    d_half = student.ppf(0.95, 11) * unit.std(axis=0, ddof=1) * np.sqrt(12 / 11)
+    d_est = est / np.linalg.norm(est)
+    np.testing.assert_allclose(res.direction_low, np.maximum(d_est - d_half, -1.0))
+    np.testing.assert_allclose(res.direction_high, np.minimum(d_est + d_half, 1.0))
+    with pytest.raises(ValueError, match="interval"):
+        BootstrapOptions(interval="bca")
+
+
 def test_threads_give_the_same_refits():
     values = np.random.default_rng(1).normal(size=(9, 2))
     runs = [bootstrap(_mean_refit(values), 9, lambda t: t > 0, values.mean(0),
@@ -57,17 +78,19 @@ def test_threads_give_the_same_refits():
     np.testing.assert_array_equal(runs[0].theta_draws, runs[1].theta_draws)
 
 
-def test_a_mean_s_interval_covers_the_truth_at_its_level():
-    """Calibration where the answer is known: the mean of 40 N(mu, 1) windows, 300 datasets;
-    a 90% percentile interval should cover mu in about 270 (binomial sd ~5)."""
+@pytest.mark.parametrize("interval,windows", [("t", 40), ("percentile", 40), ("t", 8)])
+def test_a_mean_s_interval_covers_the_truth_at_its_level(interval, windows):
+    """Calibration where the answer is known: the mean of W N(mu, 1) windows, 300 datasets;
+    a 90% interval should cover mu in about 270 (binomial sd ~5). With 8 windows only the t
+    interval is expected to (the percentile one shrinks by sqrt(7/8) and uses z)."""
     rng = np.random.default_rng(2)
     hits = 0
     for k in range(300):
-        values = rng.normal(loc=0.7, size=(40, 1))
-        res = bootstrap(_mean_refit(values), 40, lambda t: t > 0, values.mean(0),
-                        BootstrapOptions(resamples=200, level=0.9, seed=k))
+        values = rng.normal(loc=0.7, size=(windows, 1))
+        res = bootstrap(_mean_refit(values), windows, lambda t: t > 0, values.mean(0),
+                        BootstrapOptions(resamples=200, level=0.9, seed=k, interval=interval))
         hits += bool(covers(res, np.array([0.7]))[0])
-    assert 250 <= hits <= 288, hits
+    assert 255 <= hits <= 288, hits
 
 
 def test_unconverged_refits_are_counted_and_directions_of_zero_are_nan():

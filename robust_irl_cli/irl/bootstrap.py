@@ -2,8 +2,9 @@
 the learned reward?").
 
 The W windows are resampled with replacement ``resamples`` times and the method refitted on
-each resample, warm-started at the estimate. From the refits: percentile intervals for each
-weight ``theta_k`` and for the direction ``theta_k / |theta|`` (for a near-deterministic
+each resample, warm-started at the estimate. From the refits: intervals for each weight
+``theta_k`` and for the direction ``theta_k / |theta|`` (Student t intervals from the refits'
+spread by default, or their percentiles: ``BootstrapOptions.interval``; for a near-deterministic
 expert the scale of theta is set by the ridge, not by the data; the direction and the
 policy are what the data carry), and the policy stability: the share of refits whose
 greedy policy equals the estimate's in every state.
@@ -20,7 +21,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -32,14 +33,23 @@ class BootstrapOptions:
         level: the intervals' coverage, in (0, 1).
         seed: seeds the resampling.
         threads: refits run in this many threads (same result for any number).
+        interval: ``"t"`` (the default): ``estimate -+ t_{W-1} sd sqrt(W / (W - 1))``, the
+            refits' standard deviation ``sd`` widened by the bootstrap's known shrinkage of a
+            mean over W windows and a Student quantile (``t_interval``); ``"percentile"``: the
+            refits' quantiles. Calibration where the model is right (100 datasets of 20
+            windows, 100 refits each): the t interval covered the truth in 94 and 95 of 100,
+            the percentile one in 89 and 91 (``benchmarks/bootstrap_calibration.py``).
     """
 
     resamples: int = 100
     level: float = 0.95
     seed: int = 0
     threads: int = 1
+    interval: Literal["t", "percentile"] = "t"
 
     def __post_init__(self) -> None:
+        if self.interval not in ("t", "percentile"):
+            raise ValueError(f"interval: expected 't' or 'percentile', got {self.interval!r}")
         if self.resamples < 0 or self.threads < 1:
             raise ValueError(f"resamples must be >= 0 and threads >= 1, got "
                              f"{self.resamples} and {self.threads}")
@@ -114,15 +124,51 @@ def bootstrap(refit: Refit, w_count: int, greedy: Callable[[np.ndarray], np.ndar
     seconds = time.perf_counter() - t0
     draws = np.stack([np.asarray(theta, dtype=np.float64) for theta, _ in fits])
     unit = directions(draws)
-    tail = (1.0 - options.level) / 2
-    lo, hi = np.quantile(draws, [tail, 1.0 - tail], axis=0)
-    dlo, dhi = np.nanquantile(unit, [tail, 1.0 - tail], axis=0) if np.isfinite(unit).any() \
-        else (np.full(draws.shape[1], np.nan),) * 2
+    if options.interval == "t":
+        lo, hi = t_interval(estimate, draws, w_count, options.level)
+        dlo, dhi = t_interval(directions(estimate), unit, w_count, options.level, bound=1.0)
+    else:
+        lo, hi = percentile_interval(draws, options.level)
+        dlo, dhi = percentile_interval(unit, options.level)
     base = np.asarray(greedy(estimate))
     stable = float(np.mean([np.array_equal(greedy(theta), base) for theta in draws]))
     unconverged = int(sum(not ok for _, ok in fits))
     return BootstrapResult(draws, unit, lo, hi, dlo, dhi, stable, unconverged,
                            options.level, seconds)
+
+
+def percentile_interval(draws: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """The refits' ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles per column of
+    ``draws (B, K)`` (NaN rows skipped; NaN where a column has none)."""
+    tail = (1.0 - level) / 2
+    if not np.isfinite(draws).any():
+        return (np.full(draws.shape[1], np.nan),) * 2
+    lo, hi = np.nanquantile(draws, [tail, 1.0 - tail], axis=0)
+    return lo, hi
+
+
+def t_interval(estimate: np.ndarray, draws: np.ndarray, w_count: int, level: float,
+               bound: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``estimate -+ t_{W-1, (1+level)/2} sd sqrt(W / (W - 1))`` per entry of ``estimate (K,)``,
+    ``sd`` the standard deviation of ``draws (B, K)`` (NaN rows skipped).
+
+    Resampling W windows gives a mean over them ``(W - 1) / W`` of its variance, and with
+    few windows the estimate's spread is a Student's t with ``W - 1`` degrees of freedom
+    rather than a normal: both widen the refits' spread. ``bound``: clip to
+    ``[-bound, bound]`` (a direction's entries lie in [-1, 1]). NaN with fewer than 2 windows
+    or 2 finite draws."""
+    from scipy.stats import t as student
+
+    estimate = np.asarray(estimate, dtype=np.float64)
+    finite = draws[np.all(np.isfinite(draws), axis=1)]
+    if w_count < 2 or len(finite) < 2 or not np.all(np.isfinite(estimate)):
+        return (np.full(estimate.shape, np.nan),) * 2
+    half = (student.ppf((1.0 + level) / 2, w_count - 1) * finite.std(axis=0, ddof=1)
+            * np.sqrt(w_count / (w_count - 1)))
+    lo, hi = estimate - half, estimate + half
+    if bound is not None:
+        lo, hi = np.maximum(lo, -bound), np.minimum(hi, bound)
+    return lo, hi
 
 
 def covers(result: BootstrapResult, truth: np.ndarray) -> np.ndarray:

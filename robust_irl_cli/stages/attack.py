@@ -98,7 +98,7 @@ def config_part(cfg: Config, method: str) -> dict:
 
 
 # the attack learns the patrol's policy, not how sure it is: no bootstrap in its learn step
-NOT_READ = ("methods", "bootstrap", "bootstrap_level")
+NOT_READ = ("methods", "bootstrap", "bootstrap_level", "bootstrap_interval")
 
 
 def _model_policy(method: str, cfg: Config, domain: Domain, entry: Path, cache: Cache,

@@ -300,7 +300,8 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
             boot = _bootstrap(domain, cfg, data, method, outcome)
             result = _result(domain, cfg, ing, data, outcome, input_path)
             result.update(gains_record(cfg, calibration))
-            result["intervals"] = intervals_record(domain, boot, cfg.learn.bootstrap)
+            result["intervals"] = intervals_record(domain, boot, cfg.learn.bootstrap,
+                                                   cfg.learn.bootstrap_interval)
             if boot is not None:  # timings live in seconds and details.phase_seconds only
                 phases = result["details"].setdefault("phase_seconds", {})
                 phases["bootstrap"] = round(boot.seconds, 3)
@@ -351,12 +352,13 @@ def _bootstrap(domain: Domain, cfg: Config, data: LearningData, method: str,
     if cfg.learn.bootstrap < 1 or data.log_emissions.shape[0] < 2:
         return None
     boot = BootstrapOptions(resamples=cfg.learn.bootstrap, level=cfg.learn.bootstrap_level,
-                            seed=cfg.learn.seed)
+                            seed=cfg.learn.seed, interval=cfg.learn.bootstrap_interval)
     return bootstrap_method(domain.mdp, data.log_emissions, method, fit_options(cfg), outcome,
                             domain.discount, boot, data.truth)
 
 
-def intervals_record(domain: Domain, boot: BootstrapResult | None, asked: int) -> dict:
+def intervals_record(domain: Domain, boot: BootstrapResult | None, asked: int,
+                     interval: str = "t") -> dict:
     """``result.json``'s ``intervals``: per feature the bootstrap interval of the weight and
     of the direction, the policy stability, the refits; ``{"computed": false, "why": ...}``
     without them."""
@@ -365,7 +367,8 @@ def intervals_record(domain: Domain, boot: BootstrapResult | None, asked: int) -
         return {"computed": False, "why": why}
     names = domain.mdp.feature_names
     return {
-        "computed": True, "level": boot.level, "resamples": int(boot.theta_draws.shape[0]),
+        "computed": True, "level": boot.level, "interval": interval,
+        "resamples": int(boot.theta_draws.shape[0]),
         "unconverged": boot.unconverged, "stability": boot.stability,
         "theta": {n: [_json_float(lo), _json_float(hi)]
                   for n, lo, hi in zip(names, boot.theta_low, boot.theta_high)},
