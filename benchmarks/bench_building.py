@@ -55,9 +55,9 @@ CORRIDOR = 2  # metres, every corridor's width
 DOOR = 2  # metres, every room's door
 FREE, OCCUPIED, UNKNOWN = 254, 0, 205  # map_saver_cli's shades
 EPOCH_SECONDS = 2.0
-# the learn stage's peak RSS over its (W, L, nnz) float64 log-emissions: 4.8 measured at 30 min
-# on the 60 m x 30 m floor (the emissions summed per sensor, then the fit's own copies)
-LEARN_PEAK_FACTOR = 5.0
+# the learn stage's peak RSS over its (W, L, nnz) float64 log-emissions: 1.6 measured at 30 min
+# on the 60 m x 30 m floor since the baseline runs in chunks (4.8 before), with margin
+LEARN_PEAK_FACTOR = 2.0
 REWARD = {"moved_forward": 0.2, "turned": -0.1, "in_zone:east_wing": 1.0}
 
 
