@@ -4,7 +4,9 @@ A sweep's results (``pipelines/*.sh``: one JSON per point, named
 ``<domain>-noise<N>-seed<S>-<estep>-<observation>-<likelihood>-eps<T>.json``) were made by
 some release; this re-learns the named points from the sweep's own logs, in a fresh cache,
 and prints per method the stored and the new ILE and the largest change of a weight. Use it
-to tell whether a release changes the published tables.
+to tell whether a release changes the published tables. The log is the one the results name
+(``input``: ``rirl sweep`` names its logs by a hash), else ``logs/`` as the shell sweeps
+named them.
 
     python benchmarks/verify_stored_results.py runs/paper/noise_sweep NAME.json... \
         [--epochs 400] [--window 40]
@@ -24,12 +26,21 @@ ROOT = Path(__file__).resolve().parents[1]
 NAME = re.compile(r"(\w+)-noise([\d.]+)-seed(\d+)-(\w+)-(\w+)-(\w+)-eps([\d.]+)\.json")
 
 
-def relearn(sweep: Path, name: str, epochs: int, window: int, cache: Path) -> dict:
+def stored_log(sweep: Path, name: str, stored: list[dict]) -> Path:
+    """The log a stored point learned from: its results' ``input`` (``rirl sweep`` names its
+    logs by a hash of what they are simulated from), else the shell sweeps' layout."""
+    given = {r.get("input") for r in stored} - {None}
+    if len(given) == 1 and isinstance(path := given.pop(), str) and Path(path).is_file():
+        return Path(path)
+    domain, noise, seed = NAME.match(name).groups()[:3]
+    return sweep / "logs" / f"{domain}-noise{noise}-seed{seed}.mcap"
+
+
+def relearn(name: str, log: Path, epochs: int, window: int, cache: Path) -> dict:
     domain, noise, seed, estep, obs, lik, thr = NAME.match(name).groups()
     sets = [f"sound.noise_std={noise}", f"sound.likelihood={lik}", f"ingest.window={window}",
             f"simulate.epochs={epochs}", f"learn.gibbs_threshold={thr}", "learn.bootstrap=0"]
-    cmd = [sys.executable, "-m", "robust_irl_cli", "learn",
-           str(sweep / "logs" / f"{domain}-noise{noise}-seed{seed}.mcap"),
+    cmd = [sys.executable, "-m", "robust_irl_cli", "learn", str(log),
            "--config", str(ROOT / "configs" / f"{domain}.yaml"),
            *[a for s in sets for a in ("--set", s)], "--estep", estep, "--observation", obs,
            "-m", "robust", "-m", "mlt", "-m", "oracle", "--cache-dir", str(cache), "--json",
@@ -48,8 +59,10 @@ def main() -> None:
     same_ile, worst = True, 0.0
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.names:
-            new = relearn(args.sweep, name, args.epochs, args.window, Path(tmp))
-            old = {r["method"]: r for r in json.loads((args.sweep / "results" / name).read_text())}
+            stored = json.loads((args.sweep / "results" / name).read_text())
+            log = stored_log(args.sweep, name, stored)
+            new = relearn(name, log, args.epochs, args.window, Path(tmp))
+            old = {r["method"]: r for r in stored}
             for method, a in old.items():
                 b = new[method]
                 dtheta = max(abs(a["theta"][k] - b["theta"][k]) for k in a["theta"])
