@@ -42,52 +42,19 @@ BASE_LINK = (14.5, 1.5, 0.0, math.pi)  # x, y, z, yaw in map
 BASE_LASER = (0.1, 0.0, 0.3, 0.0)  # in base_link
 
 FLOAT32 = "float32 data\n"
-POINT_STAMPED = """std_msgs/Header header
-geometry_msgs/Point point
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-"""
-TF_MESSAGE = """geometry_msgs/TransformStamped[] transforms
-================================================================================
-MSG: geometry_msgs/TransformStamped
-std_msgs/Header header
-string child_frame_id
-geometry_msgs/Transform transform
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Transform
-geometry_msgs/Vector3 translation
-geometry_msgs/Quaternion rotation
-================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x
-float64 y
-float64 z
-float64 w
-"""
+SEPARATOR = "=" * 80 + "\n"
+HEADER = ("MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n" + SEPARATOR
+          + "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n")  # both messages'
+POINT_STAMPED = ("std_msgs/Header header\ngeometry_msgs/Point point\n" + SEPARATOR + HEADER
+                 + SEPARATOR + "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n")
+TF_MESSAGE = (
+    "geometry_msgs/TransformStamped[] transforms\n" + SEPARATOR
+    + "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\n"
+    "geometry_msgs/Transform transform\n" + SEPARATOR + HEADER + SEPARATOR
+    + "MSG: geometry_msgs/Transform\ngeometry_msgs/Vector3 translation\n"
+    "geometry_msgs/Quaternion rotation\n" + SEPARATOR
+    + "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n" + SEPARATOR
+    + "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n")
 
 
 def route(epochs: int, seed: int):

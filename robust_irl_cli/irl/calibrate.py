@@ -208,14 +208,13 @@ def alternate(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray, sig
 
 def _gain_step(mdp: TabularMDP, model: SoundEmissionModel, fit: FitResult, log_e: np.ndarray,
                gains: np.ndarray, min_mass: float):
-    """The gain step at the reward step's ``(theta, p0)``."""
-    policy = soft_backup(mdp, fit.theta, log_e.shape[1]).policy
-    xi, _ = pair_marginals(mdp, policy, log_e, fit.initial)
+    """The gain step at the reward step's ``(theta, p0)`` (``fit.policy``: theta's soft
+    policy)."""
+    xi, _ = pair_marginals(mdp, fit.policy, log_e, fit.initial)
     return gain_step(model.stats, model.kind, model.motion_posterior(xi), gains, min_mass)
 
 
 def _objective(mdp: TabularMDP, log_e: np.ndarray, fit: FitResult, l2: float) -> float:
     """``J`` at the fit's ``(theta, p0)`` for the emissions ``log_e (W, L, nnz)``."""
-    policy = soft_backup(mdp, fit.theta, log_e.shape[1]).policy
-    ll = float(np.sum(log_likelihood(mdp, policy, log_e, fit.initial)))
+    ll = float(np.sum(log_likelihood(mdp, fit.policy, log_e, fit.initial)))
     return ll - log_e.shape[0] * 0.5 * l2 * float(fit.theta @ fit.theta)

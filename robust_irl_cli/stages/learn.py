@@ -103,20 +103,21 @@ def resolve_input(path, cfg: Config, cache: Cache, force: bool = False,
 
 
 def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
-                  epochs: int | None = None, *, gains: np.ndarray | None = None,
-                  noise_std: float | None = None) -> LearningData:
+                  epochs: int | None = None, *,
+                  log_emissions: np.ndarray | None = None) -> LearningData:
     """Emissions per full window, truth and true reward from an ingest entry.
 
     ``epochs``: learn from the log's first this many epochs only (the windows lying wholly
-    inside them); ``None`` uses the whole log. ``gains (3,)`` and ``noise_std``: the sound's
-    loudness per motion kind and noise (default: the config's and the ingest's estimate).
+    inside them); ``None`` uses the whole log. ``log_emissions``: ``(W, L, nnz)`` made
+    elsewhere for these windows (the calibrated sound's), else ``epoch_log_emissions``'.
     """
     df = ing.epochs
     full, skipped, length = _full_windows(ing, cfg, epochs)
     rows = np.concatenate(full)
     sigma = float(ing.meta.get("pooled_noise_std", math.nan))
-    log_e = epoch_log_emissions(domain, ing, cfg, observation, rows, gains, noise_std)
     w = len(full)
+    log_e = (epoch_log_emissions(domain, ing, cfg, observation, rows)
+             if log_emissions is None else log_emissions)
     truth = None
     if ing.has_ground_truth and df["true_state"].notna().all():
         st = df["true_state"].to_numpy()
@@ -155,34 +156,33 @@ def _full_windows(ing: IngestResult, cfg: Config, epochs: int | None
 def calibrated_learning_data(domain: Domain, ing: IngestResult, cfg: Config,
                              epochs: int | None = None) -> tuple[LearningData, Calibration]:
     """``learning_data`` at the gains and noise learned with the reward
-    (``sound.calibrate``; ``stages.calibration``), and the calibration run."""
+    (``sound.calibrate``; ``stages.calibration``), and the calibration run. The emissions are
+    the calibration's own at its final gains, so every method learns from those its
+    last reward step fitted."""
     full, _, _ = _full_windows(ing, cfg, epochs)
     rows = np.concatenate(full)
     observation = cfg.learn.observation
     model = emission_model(domain, ing, cfg, observation, rows, len(full),
                            lambda motions: _range_motion_part(domain, ing, cfg, rows, motions))
     run = calibrate(domain, ing, cfg, model, fit_options(cfg))
-    data = learning_data(domain, ing, cfg, observation, epochs, gains=run.result.gains,
-                         noise_std=run.result.sigma)
+    data = learning_data(domain, ing, cfg, observation, epochs,
+                         log_emissions=model.log_emissions(run.result.gains, run.result.sigma))
     return data, run
 
 
 def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
-                        rows: np.ndarray, gains: np.ndarray | None = None,
-                        noise_std: float | None = None) -> np.ndarray:
+                        rows: np.ndarray) -> np.ndarray:
     """``log e_i`` ``(len(rows), nnz)`` for the epochs table's ``rows`` (support form), from
-    the sound (``samples`` or ``params`` likelihood), the range finder, or both (``fused``);
-    ``gains (3,)`` and ``noise_std`` replace the config's loudness and the ingest's noise."""
+    the sound (``samples`` or ``params`` likelihood), the range finder, or both (``fused``)."""
     df = ing.epochs
     rows = np.asarray(rows, dtype=np.int64)
     motions = support_motions(domain)
     # summed per distinct motion (M <= nnz) and spread onto the support once at the end:
     # one (L, nnz) array in all, not one per sensor (the same sums, entry by entry)
     log_m = np.zeros((len(rows), len(motions.kind)))
-    sigma = float(ing.meta.get("pooled_noise_std", math.nan)) if noise_std is None \
-        else float(noise_std)
+    sigma = float(ing.meta.get("pooled_noise_std", math.nan))
     if observation in ("sound", "fused"):
-        loud = tuple(configured_gains(cfg) if gains is None else map(float, gains))
+        loud = tuple(float(k) for k in configured_gains(cfg))
         listener = np.asarray(ing.meta.get("listener", domain.geometry.listener), dtype=float)
         if cfg.sound.likelihood == "samples":
             if not math.isfinite(sigma) or sigma <= 0:
