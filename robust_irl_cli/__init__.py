@@ -14,7 +14,8 @@ The Python API, math first (pure functions over numpy arrays):
 * ``metrics``: ``ile``, ``normalized_ile``, ``evd``, ``policy_agreement``, ``score``.
 * domains: ``load_config`` then ``build_domain(config.domain)``.
 * from a log: ``learning_inputs(log, config)`` (the MDP, the ``(W, L, nnz)``
-  log-emissions, the true reward and trajectories where known; ingested through the cache)
+  log-emissions kept per motion as ``MotionLogEmissions``, the true reward and
+  trajectories where known; ingested through the cache)
   and ``fit_options(config)`` (the config's ``FitOptions``); the bundled examples from any
   directory: ``example_log(name)`` and ``example_config(name)``.
 * ``calibrate_gains``: the microphone's loudness per motion kind learned with the reward.
@@ -43,6 +44,7 @@ _EXPORTS = {
     "ffbs_feature_expectations": "inference.ffbs",
     "robust_irl": "irl.fit", "FitOptions": "irl.options",
     "prepare_emissions": "inference.smoothing",
+    "MotionLogEmissions": "inference.motion_form",
     "learning_inputs": "stages.inputs", "LearningInputs": "stages.inputs",
     "fit_options": "stages.learn",
     "example_config": "stages.examples", "example_log": "stages.examples",

@@ -40,7 +40,7 @@ def test_emissions_have_one_row_per_epoch_on_the_support(patrol_log):
     states, actions = data.truth
     m = support_motions(dom)
     s, a, s2 = dom.mdp.support()
-    flat = data.log_emissions.reshape(100, -1)
+    flat = np.asarray(data.log_emissions).reshape(100, -1)
     true_s, true_s2 = states[:, :-1].ravel(), states[:, 1:].ravel()
     true_motion = [m.index[np.flatnonzero((s == x) & (s2 == y))[0]]
                    for x, y in zip(true_s, true_s2)]

@@ -35,6 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..core.mdp import TabularMDP
+from .motion_form import MotionLogEmissions
 
 TINY = 1e-250
 CAP = 1e300
@@ -77,22 +78,32 @@ def blocks(mdp: TabularMDP, w_count: int) -> Blocks:
                   np.diff(t.indptr), t.indices.astype(np.int64))
 
 
-def epoch_shifts(le: np.ndarray) -> np.ndarray:
+def epoch_shifts(le) -> np.ndarray:
     """``m[w, i] = max_j le[w, i, j]`` (0 where an epoch is all ``-inf``):
-    ``(W, L, nnz) -> (W, L)``."""
-    m = np.max(le, axis=2).astype(np.float64)  # float32 input: the shifts stay float64
+    ``(W, L, nnz) -> (W, L)`` (or from ``MotionLogEmissions``, over its motions)."""
+    if isinstance(le, MotionLogEmissions):
+        m = le.epoch_max()
+    else:
+        m = np.max(le, axis=2).astype(np.float64)  # float32 input: the shifts stay float64
     m[~np.isfinite(m)] = 0.0
     return m
 
 
-def _fill(b: Blocks, le_i: np.ndarray, shift_i: np.ndarray) -> None:
-    """``b.data = T exp(le_i - shift_i)`` for ``le_i (W, nnz)``, ``shift_i (W,)``."""
-    if le_i.dtype == np.float64:
-        np.subtract(le_i, shift_i[:, None], out=b.data)
+def _fill(b: Blocks, le, shift: np.ndarray, i: int) -> None:
+    """``b.data = T exp(le[:, i] - shift[:, i])`` for ``le (W, L, nnz)`` or
+    ``MotionLogEmissions`` (exponentiated per motion, then spread onto the support: the
+    same values, M exponentials instead of nnz)."""
+    if isinstance(le, MotionLogEmissions):
+        e = np.subtract(le.per_motion[:, i], shift[:, i, None], dtype=np.float64)
+        np.exp(e, out=e)
+        np.take(e, le.index, axis=1, out=b.data)
+    elif le.dtype == np.float64:
+        np.subtract(le[:, i], shift[:, i, None], out=b.data)
+        np.exp(b.data, out=b.data)
     else:  # float32: one casting copy, then float64 arithmetic (mixed-type ufuncs buffer)
-        np.copyto(b.data, le_i)
-        np.subtract(b.data, shift_i[:, None], out=b.data)
-    np.exp(b.data, out=b.data)
+        np.copyto(b.data, le[:, i])
+        np.subtract(b.data, shift[:, i, None], out=b.data)
+        np.exp(b.data, out=b.data)
     np.multiply(b.data, b.t, out=b.data)
 
 
@@ -101,14 +112,22 @@ def _fill(b: Blocks, le_i: np.ndarray, shift_i: np.ndarray) -> None:
 STORE_BYTES = 2**29
 
 
-def factors(b: Blocks, le: np.ndarray, shift: np.ndarray,
-            limit: int | None = None) -> np.ndarray | None:
+def factors(b: Blocks, le, shift: np.ndarray, limit: int | None = None) -> np.ndarray | None:
     """Every epoch's ``D_i`` as ``(L, W, nnz)`` (contiguous per epoch), or None if larger
-    than ``limit`` bytes (default ``STORE_BYTES``)."""
-    if le.size * 8 > (STORE_BYTES if limit is None else limit):  # float64 whatever le is
-        return None
-    out = np.empty((le.shape[1], le.shape[0], le.shape[2]))
-    for i in range(le.shape[1]):  # epoch by epoch: a transposing ufunc call is ~2x slower
+    than ``limit`` bytes (default ``STORE_BYTES``). ``le``: ``(W, L, nnz)`` or
+    ``MotionLogEmissions``."""
+    w_count, length, nnz = le.shape
+    if w_count * length * nnz * 8 > (STORE_BYTES if limit is None else limit):
+        return None  # float64 whatever le is
+    out = np.empty((length, w_count, nnz))
+    if isinstance(le, MotionLogEmissions):
+        for i in range(length):
+            e = np.subtract(le.per_motion[:, i], shift[:, i, None], dtype=np.float64)
+            np.exp(e, out=e)
+            np.take(e, le.index, axis=1, out=out[i])
+        np.multiply(out, b.t, out=out)
+        return out
+    for i in range(length):  # epoch by epoch: a transposing ufunc call is ~2x slower
         if le.dtype == np.float64:
             np.subtract(le[:, i], shift[:, i, None], out=out[i])
         else:
@@ -126,7 +145,7 @@ def _load(b: Blocks, le: np.ndarray, shift: np.ndarray, stored: np.ndarray | Non
     if stored is None:
         if not np.may_share_memory(b.by_row.data, b.data):  # a pass before read ``stored``
             b.by_row.data = b.by_next.data = b.data.reshape(-1)
-        _fill(b, le[:, i], shift[:, i])
+        _fill(b, le, shift, i)
         return b.data
     b.by_row.data = b.by_next.data = stored[i - offset].reshape(-1)
     return stored[i - offset]

@@ -42,6 +42,7 @@ import numpy as np
 from ..core.mdp import TabularMDP
 from ..core.planning import check_initial
 from . import kernels
+from .motion_form import MotionLogEmissions
 
 __all__ = ["Emissions", "Posterior", "prepare_emissions", "check_initial",
            "expected_feature_counts", "forward_messages", "last_epoch_log_factor",
@@ -139,23 +140,47 @@ def _scaled_then_log(
     return loglik
 
 
-def support_log_emissions(mdp: TabularMDP, log_emissions: np.ndarray) -> tuple[np.ndarray, bool]:
+def support_log_emissions(mdp: TabularMDP, log_emissions, *,
+                          motion_form: bool = False) -> tuple[np.ndarray, bool]:
     """Log-emissions as a batched support-form array ``(W, L, nnz)``, and whether the
     input was batched (``(W, L, nnz)`` or ``(W, L, S, A, S)``) rather than one window.
 
     Dense input ``(..., S, A, S)`` is read on the transition's support only.
+    ``MotionLogEmissions`` is materialised, or kept as it is with ``motion_form`` (for
+    callers that read it by epoch or window only).
     """
+    if isinstance(log_emissions, MotionLogEmissions):
+        le = _checked_motion_form(mdp, log_emissions)[0]
+        return (le if motion_form else np.asarray(le, dtype=np.float64)), True
     le, batched = _support_array(mdp, np.asarray(log_emissions, dtype=np.float64))
     if not np.max(le) < np.inf:  # one pass, no temporary: max is NaN or +inf if any entry is
         raise ValueError("log_emissions: contains NaN or +infinity")
     return le, batched
 
 
-def _support_form(mdp: TabularMDP, log_emissions: np.ndarray) -> tuple[np.ndarray, bool,
-                                                                        np.ndarray]:
+def _checked_motion_form(mdp: TabularMDP, le: MotionLogEmissions
+                         ) -> tuple[MotionLogEmissions, np.ndarray]:
+    """``le`` checked against ``mdp``, with its shifts ``(W, L)`` (as ``_support_form``)."""
+    if len(le.index) != mdp.nnz:
+        raise ValueError(f"log_emissions: the motion index has {len(le.index)} entries, "
+                         f"the transition support nnz={mdp.nnz}")
+    if le.shape[0] < 1 or le.shape[1] < 1:
+        raise ValueError(f"log_emissions: need at least one window and one epoch, got {le.shape}")
+    shift = le.epoch_max()
+    if not np.max(shift) < np.inf:
+        raise ValueError("log_emissions: contains NaN or +infinity")
+    shift[~np.isfinite(shift)] = 0.0
+    return le, shift
+
+
+def _support_form(mdp: TabularMDP, log_emissions) -> tuple[np.ndarray, bool, np.ndarray]:
     """``support_log_emissions`` for the E-step: float32 input is kept as it is (no float64
-    copy; the kernels compute in float64 epoch by epoch), and the check rides on the one
-    pass that finds each epoch's shift. Returns ``(le (W, L, nnz), batched, shift (W, L))``."""
+    copy; the kernels compute in float64 epoch by epoch), ``MotionLogEmissions`` too, and
+    the check rides on the one pass that finds each epoch's shift. Returns
+    ``(le (W, L, nnz), batched, shift (W, L))``."""
+    if isinstance(log_emissions, MotionLogEmissions):
+        le, shift = _checked_motion_form(mdp, log_emissions)
+        return le, True, shift
     le = np.asarray(log_emissions)
     if le.dtype not in (np.float32, np.float64):
         le = le.astype(np.float64)

@@ -58,7 +58,7 @@ def viterbi(
     (``s_L`` summed out). Ties go to the lowest support index / ``s*A+a``.
     Cost O(L * nnz) per window; back-pointers ``(W, L, S)`` int.
     """
-    le, batched = support_log_emissions(mdp, log_emissions)
+    le, batched = support_log_emissions(mdp, log_emissions, motion_form=True)  # read by epoch
     w_count, length, nnz = le.shape
     with np.errstate(divide="ignore"):
         log_pi = np.log(policy_per_epoch(mdp, policy, length))

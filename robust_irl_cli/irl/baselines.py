@@ -29,6 +29,7 @@ from ..core.mdp import TabularMDP
 from ..core.planning import soft_backup
 from ..core.rollout import check_trajectories as _trajectories
 from ..core.rollout import feature_counts  # noqa: F401  (part of this module's API)
+from ..inference.motion_form import observed_epochs
 from ..inference.smoothing import (
     last_epoch_log_factor,
     support_log_emissions,
@@ -97,16 +98,16 @@ def oracle(
 CHUNK_ENTRIES = 2**22  # log-emission entries per chunk of windows (32 MiB of float64)
 
 
-def _epoch_log_factors(mdp: TabularMDP, le: np.ndarray) -> np.ndarray:
-    """``last_epoch_log_factor`` of ``le (W, L, nnz)`` in chunks of whole windows of at
-    least ``CHUNK_ENTRIES`` entries, so that its temporaries (several copies of the input)
-    stay a chunk's. Each chunk is large enough to take the same summation path as the
-    whole, so the numbers are the same bit for bit."""
+def _epoch_log_factors(mdp: TabularMDP, le) -> np.ndarray:
+    """``last_epoch_log_factor`` of ``le (W, L, nnz)`` (or ``MotionLogEmissions``) in
+    chunks of whole windows of at least ``CHUNK_ENTRIES`` entries, so that its temporaries
+    (several copies of the input) stay a chunk's. Each chunk is large enough to take the
+    same summation path as the whole, so the numbers are the same bit for bit."""
     w_count, length, nnz = le.shape
     per = max(1, CHUNK_ENTRIES // max(1, length * nnz))
     if w_count <= per:
-        return last_epoch_log_factor(mdp, le)
-    return np.concatenate([last_epoch_log_factor(mdp, le[w:w + per])
+        return last_epoch_log_factor(mdp, np.asarray(le))
+    return np.concatenate([last_epoch_log_factor(mdp, np.asarray(le[w:w + per]))
                            for w in range(0, w_count, per)])
 
 
@@ -128,10 +129,10 @@ def most_likely_trajectory(
     is the empirical one over the windows whose epoch 0 was observed (``mdp.initial``
     if none was).
     """
-    le, _ = support_log_emissions(mdp, log_emissions)
+    le, _ = support_log_emissions(mdp, log_emissions, motion_form=True)  # read by window
     w_count, length, _ = le.shape
     horizon = length if horizon is None else horizon
-    observed = np.any(le != 0.0, axis=2)  # (W, L)
+    observed = observed_epochs(le)  # (W, L)
     if not observed.any():
         raise ValueError("most_likely_trajectory: no epoch has an observation")
     score = _epoch_log_factors(mdp, le)  # (W, L, S*A): log P(o_i | s, a)
@@ -167,7 +168,7 @@ def viterbi_irl(
     """
     if max_iter < 1:
         raise ValueError(f"max_iter: must be >= 1, got {max_iter}")
-    le, _ = support_log_emissions(mdp, log_emissions)
+    le, _ = support_log_emissions(mdp, log_emissions, motion_form=True)  # Viterbi's by epoch
     length = le.shape[1]
     pi = (np.full((mdp.num_states, mdp.num_actions), 1.0 / mdp.num_actions) if policy is None
           else policy)

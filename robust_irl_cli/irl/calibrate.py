@@ -42,6 +42,7 @@ import scipy.sparse as sp
 
 from ..core.mdp import TabularMDP
 from ..core.planning import soft_backup
+from ..inference.motion_form import MotionLogEmissions
 from ..inference.smoothing import log_likelihood, pair_marginals
 from ..sensors.sound_gains import SoundStatistics, gain_step, statistics_log_likelihood
 from .fit import robust_irl
@@ -93,11 +94,12 @@ class SoundEmissionModel(NamedTuple):
     index: np.ndarray
     windows: int
 
-    def log_emissions(self, gains: np.ndarray, sigma: float) -> np.ndarray:
-        """``(W, L, nnz)`` log-emissions at ``gains (3,)`` and ``sigma``."""
+    def log_emissions(self, gains: np.ndarray, sigma: float) -> MotionLogEmissions:
+        """``(W, L, nnz)`` log-emissions at ``gains (3,)`` and ``sigma``, per motion."""
         k = np.asarray(gains, dtype=np.float64)[self.kind]
         per_motion = statistics_log_likelihood(self.stats, k, sigma) + self.other
-        return per_motion[:, self.index].reshape(self.windows, -1, len(self.index))
+        return MotionLogEmissions(per_motion.reshape(self.windows, -1, len(self.kind)),
+                                  self.index)
 
     def motion_posterior(self, xi: np.ndarray) -> np.ndarray:
         """Pairwise posteriors ``(W, L, nnz)`` summed per motion: ``(W * L, M)``."""

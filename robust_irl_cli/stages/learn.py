@@ -25,6 +25,7 @@ import numpy as np
 from ..core.planning import soft_backup, value_iteration
 from ..domains import Domain, build_domain
 from ..errors import UserError
+from ..inference.motion_form import MotionLogEmissions
 from ..irl.bootstrap import BootstrapOptions, BootstrapResult
 from ..irl.methods import (
     MethodOutcome,
@@ -35,6 +36,7 @@ from ..irl.methods import (
 )
 from ..irl.options import FitOptions
 from ..sensors.observation import (
+    Motions,
     in_view_fraction,
     range_motion_emissions,
     sound_params_motion_emissions,
@@ -62,7 +64,8 @@ class LearningData(NamedTuple):
     """What learning needs from an ingest entry.
 
     Attributes:
-        log_emissions: ``(W, L, nnz)`` per full window.
+        log_emissions: ``(W, L, nnz)`` per full window, kept per distinct motion
+            (``MotionLogEmissions``; ``np.asarray`` gives the support-form array).
         truth: ``(states (W, L+1), actions (W, L))`` or ``None`` without ground truth.
         theta_true: the true reward ``(K,)`` if the log carries one, else ``None``.
         info: counts for the result (windows, epochs used and skipped, noise estimate).
@@ -109,15 +112,16 @@ def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: s
 
     ``epochs``: learn from the log's first this many epochs only (the windows lying wholly
     inside them); ``None`` uses the whole log. ``log_emissions``: ``(W, L, nnz)`` made
-    elsewhere for these windows (the calibrated sound's), else ``epoch_log_emissions``'.
+    elsewhere for these windows (the calibrated sound's), else ``epoch_motion_log_emissions``'.
     """
     df = ing.epochs
     full, skipped, length = _full_windows(ing, cfg, epochs)
     rows = np.concatenate(full)
     sigma = float(ing.meta.get("pooled_noise_std", math.nan))
     w = len(full)
-    log_e = (epoch_log_emissions(domain, ing, cfg, observation, rows)
-             if log_emissions is None else log_emissions)
+    if log_emissions is None:
+        log_m, motions = epoch_motion_log_emissions(domain, ing, cfg, observation, rows)
+        log_emissions = MotionLogEmissions(log_m.reshape(w, length, -1), motions.index)
     truth = None
     if ing.has_ground_truth and df["true_state"].notna().all():
         st = df["true_state"].to_numpy()
@@ -131,7 +135,10 @@ def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: s
             "epochs_skipped": skipped, "pooled_noise_std": sigma}
     if epochs is not None:
         info["epochs_limit"] = int(epochs)
-    return LearningData(log_e.reshape(w, length, domain.mdp.nnz), truth, theta_true, info)
+    if log_emissions.shape != (w, length, domain.mdp.nnz):
+        raise ValueError(f"log_emissions: expected {(w, length, domain.mdp.nnz)}, "
+                         f"got {log_emissions.shape}")
+    return LearningData(log_emissions, truth, theta_true, info)
 
 
 def _full_windows(ing: IngestResult, cfg: Config, epochs: int | None
@@ -174,11 +181,17 @@ def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observat
                         rows: np.ndarray) -> np.ndarray:
     """``log e_i`` ``(len(rows), nnz)`` for the epochs table's ``rows`` (support form), from
     the sound (``samples`` or ``params`` likelihood), the range finder, or both (``fused``)."""
+    log_m, motions = epoch_motion_log_emissions(domain, ing, cfg, observation, rows)
+    return motions.scatter(log_m)
+
+
+def epoch_motion_log_emissions(domain: Domain, ing: IngestResult, cfg: Config,
+                               observation: str, rows: np.ndarray) -> tuple[np.ndarray, Motions]:
+    """``epoch_log_emissions`` per distinct motion: ``((len(rows), M), motions)``, the sensors'
+    terms summed motion by motion (the support form is ``motions.scatter`` of it)."""
     df = ing.epochs
     rows = np.asarray(rows, dtype=np.int64)
     motions = support_motions(domain)
-    # summed per distinct motion (M <= nnz) and spread onto the support once at the end:
-    # one (L, nnz) array in all, not one per sensor (the same sums, entry by entry)
     log_m = np.zeros((len(rows), len(motions.kind)))
     sigma = float(ing.meta.get("pooled_noise_std", math.nan))
     if observation in ("sound", "fused"):
@@ -201,7 +214,7 @@ def epoch_log_emissions(domain: Domain, ing: IngestResult, cfg: Config, observat
                                                    model_cov)
     if observation in ("range", "fused"):
         log_m += _range_motion_part(domain, ing, cfg, rows, motions)
-    return motions.scatter(log_m)
+    return log_m, motions
 
 
 def _range_motion_part(domain: Domain, ing: IngestResult, cfg: Config, rows: np.ndarray,
