@@ -17,8 +17,9 @@ fork):
 
 * ``simulate`` a patrol of each ``--minutes`` (epochs = minutes * 60 / epoch length);
 * ``ingest`` it (a cache of its own under the output directory, ``--force``);
-* ``learn`` from the ingest entry with ``-m robust -m mlt --set learn.bootstrap=0`` (the
-  bootstrap's refits would multiply the fit's cost by ``learn.bootstrap``, 100 by default);
+* ``learn`` from the ingest entry with ``-m robust -m mlt --set learn.bootstrap=0 --set
+  learn.restarts=0`` (the bootstrap's refits would multiply the fit's cost by
+  ``learn.bootstrap``, 100 by default, and the default two restarts by 3);
   the fits' seconds, E-steps and phases are read from each method's ``result.json``;
 * ``attack`` (``--runs``, robust and mlt, once per cell size: it simulates its own
   patrols of ``attack.budget_seconds`` and learns from ``attack.observe_seconds``).
@@ -55,9 +56,12 @@ CORRIDOR = 2  # metres, every corridor's width
 DOOR = 2  # metres, every room's door
 FREE, OCCUPIED, UNKNOWN = 254, 0, 205  # map_saver_cli's shades
 EPOCH_SECONDS = 2.0
-# the learn stage's peak RSS over its (W, L, nnz) float64 log-emissions: 1.6 measured at 30 min
-# on the 60 m x 30 m floor since the baseline runs in chunks (4.8 before), with margin
+# the learn stage's peak RSS over its per-epoch arrays, W L (M + S A) float64 (the per-motion
+# log-emissions and the baseline's (W, L, S*A) scores): 1.82 measured at 30 min and 1.58 at
+# 120 min on the 60 m x 30 m floor, with margin
 LEARN_PEAK_FACTOR = 2.0
+# no bootstrap, and one start: two restarts (the default) triple the fit (bench_restarts.py)
+ONE_START = ("--set", "learn.bootstrap=0", "--set", "learn.restarts=0")
 REWARD = {"moved_forward": 0.2, "turned": -0.1, "in_zone:east_wing": 1.0}
 
 
@@ -230,7 +234,13 @@ def run_stage(name: str, argv: list[str], cwd: Path) -> Stage:
         return Stage(name, seconds, kib / 1024, out_f.read_text())
 
 
-def pipeline(config: Path, minutes: float, work: Path, nnz: int
+def learn_array_gib(epochs: int, sizes: dict) -> float:
+    """GiB of the learn stage's arrays that grow with the log: the log-emissions per motion
+    ``(W, L, M)`` and the baseline's per-epoch scores ``(W, L, S*A)``, float64."""
+    return epochs * (sizes["motions"] + sizes["states"] * sizes["actions"]) * 8 / 2**30
+
+
+def pipeline(config: Path, minutes: float, work: Path, sizes: dict
              ) -> tuple[list[Stage], list[dict]]:
     """simulate, ingest and learn a patrol of ``minutes``, each stage printed as it ends; the
     stages and the learn results (none when the learn stage would not fit in memory)."""
@@ -245,10 +255,10 @@ def pipeline(config: Path, minutes: float, work: Path, nnz: int
     stages.append(run_stage("ingest", cli("ingest", str(log), "-c", str(config), "--cache-dir",
                                           str(cache), "--force", "-q"), cwd))
     print_stage(stages[-1])
-    need = LEARN_PEAK_FACTOR * (epochs // 40) * 40 * nnz * 8 / 2**30
+    need = LEARN_PEAK_FACTOR * learn_array_gib((epochs // 40) * 40, sizes)
     if need > available_gib():
         print(f"  learn      skipped: its peak would be about {need:.1f} GiB "
-              f"({LEARN_PEAK_FACTOR:g}x the float64 log-emissions, as measured at 30 min), "
+              f"({LEARN_PEAK_FACTOR:g}x its per-epoch arrays, W L (M + S A) float64), "
               f"more than the {available_gib():.1f} GiB available")
         return stages, []
     stages.append(run_stage("learn", learn_argv(config, log_entry(stages[-1]), cache), cwd))
@@ -272,13 +282,13 @@ def available_gib() -> float:
 
 
 def learn_argv(config: Path, entry: str, cache: Path) -> list[str]:
-    return cli("learn", entry, "-c", str(config), "-m", "robust", "-m", "mlt",
-               "--set", "learn.bootstrap=0", "--cache-dir", str(cache), "--force", "--json")
+    return cli("learn", entry, "-c", str(config), "-m", "robust", "-m", "mlt", *ONE_START,
+               "--cache-dir", str(cache), "--force", "--json")
 
 
 def attack_argv(config: Path, runs: int, cache: Path) -> list[str]:
     return cli("attack", str(config), "--runs", str(runs), "-m", "robust", "-m", "mlt",
-               "--set", "learn.bootstrap=0", "--cache-dir", str(cache), "--force", "--json")
+               *ONE_START, "--cache-dir", str(cache), "--force", "--json")
 
 
 def run_attack(config: Path, runs: int, work: Path) -> tuple[Stage, dict]:
@@ -301,14 +311,18 @@ def machine() -> str:
 
 def describe_domain(config: Path) -> dict:
     """Sizes of the benchmark's domain, printed and returned."""
+    from robust_irl_cli.sensors.observation import support_motions
+
     cfg, domain = load_building(config)
     grid = domain.grid
     sizes = {"states": domain.mdp.num_states, "nnz": domain.mdp.nnz,
+             "actions": domain.mdp.num_actions, "motions": len(support_motions(domain).kind),
              "hallway": int(grid.walkable.sum()), "shape": grid.shape,
              "cell": cfg.domain.cell_size, "features": domain.mdp.feature_names}
     print(f"domain: {sizes['shape'][1]} x {sizes['shape'][0]} cells of {sizes['cell']:g} m, "
           f"{sizes['hallway']} hallway cells, {sizes['states']} states, "
-          f"nnz(T) = {sizes['nnz']}, features {', '.join(sizes['features'])}")
+          f"nnz(T) = {sizes['nnz']}, {sizes['motions']} distinct motions, "
+          f"features {', '.join(sizes['features'])}")
     return sizes
 
 
@@ -316,7 +330,7 @@ def print_stage(s: Stage) -> None:
     print(f"  {s.name:<10}{s.seconds:>10.1f}{s.peak_mib:>14.0f}", flush=True)
 
 
-def print_fits(results: list[dict], nnz: int, learn_seconds: float) -> float:
+def print_fits(results: list[dict], sizes: dict, learn: Stage) -> float:
     """Each method's fit: seconds, E-steps, phases; returns the fits' total seconds."""
     total = 0.0
     for r in results:
@@ -331,11 +345,16 @@ def print_fits(results: list[dict], nnz: int, learn_seconds: float) -> float:
             line += f"; {ev} E-steps ({per:.2f} s each); phases: {phases}"
         print(line + f"; normalised ILE {r.get('normalized_ile')}")
     r = results[0]
-    gib = r["windows"] * r["window_length"] * nnz * 8 / 2**30
+    epochs = r["windows"] * r["window_length"]
+    motion_gib, support_gib = (epochs * sizes[k] * 8 / 2**30 for k in ("motions", "nnz"))
+    arrays = learn_array_gib(epochs, sizes)
     print(f"  learn data: {r['windows']} windows of {r['window_length']} epochs "
-          f"({r['epochs_skipped']} skipped); log-emissions (W, L, nnz) float64 {gib:.2f} GiB; "
-          f"learn stage {learn_seconds:.1f} s, of which fits {total:.1f} s, the rest "
-          f"(emissions, planning, scores, files) {learn_seconds - total:.1f} s")
+          f"({r['epochs_skipped']} skipped); log-emissions per motion (W, L, M) float64 "
+          f"{motion_gib:.2f} GiB (the support form's (W, L, nnz) would be {support_gib:.2f}); "
+          f"peak RSS {learn.peak_mib / 1024:.2f} GiB = {learn.peak_mib / 1024 / arrays:.2f}x "
+          f"W L (M + S A) float64; learn stage {learn.seconds:.1f} s, of which fits "
+          f"{total:.1f} s, the rest (emissions, planning, scores, files) "
+          f"{learn.seconds - total:.1f} s")
     return total
 
 
@@ -459,13 +478,13 @@ def run_benchmark(args: argparse.Namespace, out: Path) -> None:
     config = make_building(out, args.width, args.height, args.cell, args.resolution)
     print(f"floor: {args.width} m x {args.height} m, map {out / (MAP_NAME + '.yaml')} "
           f"({args.resolution:g} m pixels); config {config}; epochs of {EPOCH_SECONDS:g} s; "
-          f"true reward {REWARD}; learn -m robust -m mlt --set learn.bootstrap=0")
+          f"true reward {REWARD}; learn -m robust -m mlt {' '.join(ONE_START)}")
     sizes = describe_domain(config)
     rows = []
     for minutes in sorted(args.minutes):
-        stages, results = pipeline(config, minutes, out / f"{minutes:g}min", sizes["nnz"])
+        stages, results = pipeline(config, minutes, out / f"{minutes:g}min", sizes)
         if results:
-            print_fits(results, sizes["nnz"], stages[-1].seconds)
+            print_fits(results, sizes, stages[-1])
         rows.append((minutes, stages))
         sys.stdout.flush()
     print_memory_outlook(rows)
