@@ -19,7 +19,7 @@ fork):
 * ``ingest`` it (a cache of its own under the output directory, ``--force``);
 * ``learn`` from the ingest entry with ``-m robust -m mlt --set learn.bootstrap=0 --set
   learn.restarts=0`` (the bootstrap's refits would multiply the fit's cost by
-  ``learn.bootstrap``, 100 by default, and the default two restarts by 3);
+  ``learn.bootstrap``, 100 by default, and the default four restarts by 5);
   the fits' seconds, E-steps and phases are read from each method's ``result.json``;
 * ``attack`` (``--runs``, robust and mlt, once per cell size: it simulates its own
   patrols of ``attack.budget_seconds`` and learns from ``attack.observe_seconds``).
@@ -60,7 +60,7 @@ EPOCH_SECONDS = 2.0
 # log-emissions and the baseline's (W, L, S*A) scores): 1.82 measured at 30 min and 1.58 at
 # 120 min on the 60 m x 30 m floor, with margin
 LEARN_PEAK_FACTOR = 2.0
-# no bootstrap, and one start: two restarts (the default) triple the fit (bench_restarts.py)
+# no bootstrap, and one start: four restarts (the default) make the fit 5x (bench_restarts.py)
 ONE_START = ("--set", "learn.bootstrap=0", "--set", "learn.restarts=0")
 REWARD = {"moved_forward": 0.2, "turned": -0.1, "in_zone:east_wing": 1.0}
 

@@ -4,13 +4,15 @@ Two parts, each printing the machine it ran on:
 
 * ``--patrol`` (default): the bundled 30-minute patrol log (``data/patrol.mcap``, ingested
   into a temporary cache). One exact E-step (``smooth`` at the fit's start) is timed (best
-  of 5); each optimiser's whole fit is timed once, in the same run, and reported in seconds
-  and in E-step equivalents (fit time / E-step time), with its E-steps, iterations and
-  final penalised objective ``J = log P(o) - W l2/2 |theta|^2``.
+  of 5); each whole fit is timed once, in the same run, and reported in seconds and in
+  E-step equivalents (fit time / E-step time), with its E-steps, iterations and final
+  penalised objective ``J = log P(o) - W l2/2 |theta|^2``: L-BFGS from one start, the
+  default (L-BFGS from theta = 0 and two restarts), EM from one start.
 * ``--flat``: corridor logs at sound noise 4x the loudest reading (the flat likelihoods
   where EM stopped 0.17-0.56 nats short), 320 epochs, several seeds, the CLI's settings.
-  Each fit from theta = 0 (the default) against the best of four starts (0, the truth,
-  (2, -2), (-2, 2)), each at its own learned start distribution.
+  The fit from one start at theta = 0, and the default fit (that start and two restarts),
+  against the best of four single starts (0, the truth, (2, -2), (-2, 2)), each at its own
+  learned start distribution.
 
     python benchmarks/bench_fit.py [--patrol] [--flat --seeds 6]
 """
@@ -69,9 +71,11 @@ def patrol(cache: Cache) -> None:
     estep = min(times)
     print(f"  one exact E-step (smooth, factors prepared): {estep:.4f} s (best of 5)")
     base = fit_options(cfg)
-    for name, options in (("lbfgs (default)", base),
-                          ("em, exact M-step", FitOptions.from_mapping(
-                              {**base.__dict__, "optimizer": "em"}))):
+    one = FitOptions.from_mapping({**base.__dict__, "restarts": 0})
+    for name, options in (("lbfgs, one start", one),
+                          (f"lbfgs, the default ({base.restarts} restarts)", base),
+                          ("em, exact M-step, one start", FitOptions.from_mapping(
+                              {**one.__dict__, "optimizer": "em"}))):
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -85,7 +89,8 @@ def patrol(cache: Cache) -> None:
 
 def flat(cache: Cache, seeds: int, noise: float, epochs: int) -> None:
     cfg = load_config(ROOT / "configs/corridor.yaml", [f"sound.noise_std={noise}"])
-    options = fit_options(cfg)
+    default = fit_options(cfg)
+    options = FitOptions.from_mapping({**default.__dict__, "restarts": 0})
     print(f"corridor at sound noise {noise} (4x the loudest reading), {epochs} epochs, "
           f"l2 {options.l2}, optimizer {options.resolved_optimizer}")
     gaps = []
@@ -104,12 +109,18 @@ def flat(cache: Cache, seeds: int, noise: float, epochs: int) -> None:
             finals[name] = (fit.objective[-1], fit.evaluations, time.perf_counter() - t0,
                             fit.theta)
         best = max(v[0] for v in finals.values())
-        gap = best - finals["0"][0]
-        gaps.append(gap)
+        t0 = time.perf_counter()
+        fit = robust_irl(domain.mdp, data.log_emissions, default)
+        seconds = time.perf_counter() - t0
+        gaps.append((best - finals["0"][0], best - fit.objective[-1]))
         print(f"  seed {seed}: from 0 J {finals['0'][0]:.4f} ({finals['0'][1]} E-steps, "
               f"{finals['0'][2]:.2f} s, theta {np.array2string(finals['0'][3], precision=2)}); "
-              f"best of 4 starts {best:.4f}; gap {gap:.2e} nats")
-    print(f"  largest gap below the best start: {max(gaps):.2e} nats over {seeds} seeds")
+              f"best of 4 starts {best:.4f}; gap {gaps[-1][0]:.2e} nats; the default "
+              f"({default.restarts} restarts) J {fit.objective[-1]:.4f} ({seconds:.2f} s), "
+              f"gap {gaps[-1][1]:.2e}")
+    one, dflt = np.array(gaps).max(axis=0)
+    print(f"  largest gap below the best start over {seeds} seeds: one start {one:.2e} nats, "
+          f"the default {dflt:.2e}")
 
 
 def main() -> None:

@@ -17,7 +17,9 @@ set:
   learn.gibbs_threshold: 0.01
 axes:
   sound.noise_std: [0.001, 0.05, 0.1, 0.2, 0.5, 1.0]
-  learn.estep: [exact, gibbs]
+  estep:                      # the exact E-step as rirl learn runs it (four restarts); the
+    - {learn.estep: exact}    # paper's Gibbs EM from one start, as the paper runs it (restarts
+    - {learn.estep: gibbs, learn.restarts: 0}  # would make the sweep's largest cost 5x)
 seeds: 10
 methods: [robust, mlt, oracle]
 fast:                         # a smoke version of a minute or two (CI runs it)

@@ -15,13 +15,13 @@ set:
   sound.likelihood: samples
   sound.noise_std: 0.5
 axes:
-  estep:                      # the exact E-step once, then Gibbs at each threshold
+  estep:                      # the exact E-step once, then Gibbs (one start) at each threshold
     - {learn.estep: exact, learn.gibbs_threshold: 0.01}
-    - {learn.estep: gibbs, learn.gibbs_threshold: 0.1}
-    - {learn.estep: gibbs, learn.gibbs_threshold: 0.03}
-    - {learn.estep: gibbs, learn.gibbs_threshold: 0.01}
-    - {learn.estep: gibbs, learn.gibbs_threshold: 0.003}
-    - {learn.estep: gibbs, learn.gibbs_threshold: 0.001}
+    - {learn.estep: gibbs, learn.restarts: 0, learn.gibbs_threshold: 0.1}
+    - {learn.estep: gibbs, learn.restarts: 0, learn.gibbs_threshold: 0.03}
+    - {learn.estep: gibbs, learn.restarts: 0, learn.gibbs_threshold: 0.01}
+    - {learn.estep: gibbs, learn.restarts: 0, learn.gibbs_threshold: 0.003}
+    - {learn.estep: gibbs, learn.restarts: 0, learn.gibbs_threshold: 0.001}
 seeds: 10
 methods: [robust]
 fast:
@@ -30,6 +30,6 @@ fast:
   axes:
     estep:
       - {learn.estep: exact, learn.gibbs_threshold: 0.01}
-      - {learn.estep: gibbs, learn.gibbs_threshold: 0.1}
-      - {learn.estep: gibbs, learn.gibbs_threshold: 0.01}
+      - {learn.estep: gibbs, learn.restarts: 0, learn.gibbs_threshold: 0.1}
+      - {learn.estep: gibbs, learn.restarts: 0, learn.gibbs_threshold: 0.01}
 point_name: "{block}-noise{sound.noise_std}-seed{seed}-{learn.estep}-{learn.observation}-{sound.likelihood}-eps{learn.gibbs_threshold}"

@@ -89,7 +89,8 @@ def test_em_objective_never_decreases(seed, mstep, deterministic):
         for l2, iters in ((1e-2, 25), (0.0, 10)):  # l2 = 0: theta may run off, keep it short
             seen = []
             res = robust_irl(mdp, le, FitOptions(optimizer="em", mstep=mstep, l2=l2,
-                                                 max_iter=iters, tol=1e-12, mstep_max_iter=100),
+                                                 max_iter=iters, tol=1e-12, mstep_max_iter=100,
+                                                 restarts=0),  # one run's trace
                              callback=seen.append)
             _assert_monotone(res.objective)
             assert res.objective[-1] > res.objective[0]
@@ -198,7 +199,8 @@ def test_maxent_mstep_can_decrease_the_likelihood_with_stochastic_transitions():
     le = rng.normal(scale=2.0, size=(3, 6, mdp.nnz))
     with pytest.warns(LogLikelihoodDecreaseWarning):
         res = robust_irl(mdp, le, FitOptions(optimizer="em", mstep="maxent", max_iter=3,
-                                             tol=1e-12))
+                                             tol=1e-12, restarts=0))  # the run from 0
     assert res.objective[1] < res.objective[0]
-    exact = robust_irl(mdp, le, FitOptions(optimizer="em", mstep="exact", max_iter=3, tol=1e-12))
+    exact = robust_irl(mdp, le, FitOptions(optimizer="em", mstep="exact", max_iter=3, tol=1e-12,
+                                           restarts=0))
     assert exact.objective[1] >= exact.objective[0]

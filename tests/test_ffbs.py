@@ -124,7 +124,7 @@ def test_em_with_the_ffbs_estep():
 
     mdp, _, le = _problem(5, length=6, windows=4)
     first = robust_irl(mdp, le, FitOptions(estep="ffbs", max_iter=0, gibbs_threshold=1e-4,
-                                            seed=2))
+                                            seed=2, restarts=0))  # the E-step at theta = 0
     policy = soft_backup(mdp, np.zeros(mdp.num_features), 6).policy
     exact = expected_feature_counts(mdp, smooth(mdp, policy, le))
     res = ffbs_feature_expectations(mdp, policy, le, threshold=1e-4)

@@ -1,6 +1,8 @@
 """Smoothing under the best start distribution, and the profile likelihood L-BFGS climbs:
 brute-force enumeration, an independent optimiser, finite differences, several starts."""
 
+import warnings
+
 import numpy as np
 import pytest
 from brute_force import enumerate_posterior, random_mdp, random_policy
@@ -49,6 +51,21 @@ def test_best_start_revives_a_start_its_guess_excluded():
     log_b = np.log(np.array([[1.0, 0.1], [0.1, 1.0], [0.1, 1.0]]))
     p = best_start(log_b, np.ones(2, dtype=bool), guess=np.array([1.0, 0.0]))
     assert p[1] > 0.5
+
+
+def test_best_start_from_a_guess_that_gives_a_window_probability_zero():
+    """A warm start (the last fit's p0) that is zero on every start a window can have come
+    from: the fixed point could never leave it; the maximum is found from uniform instead,
+    without a division by zero."""
+    with np.errstate(divide="ignore"):
+        log_b = np.log(np.array([[1.0, 0.0, 0.2], [0.0, 1.0, 0.0], [0.5, 0.0, 1.0]]))
+    allowed = np.ones(3, dtype=bool)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        p = best_start(log_b, allowed, guess=np.array([1.0, 0.0, 0.0]))
+    want = best_start(log_b, allowed)
+    np.testing.assert_allclose(p, want, atol=1e-8)
+    assert p[1] > 0.3  # window 1 can only have started in state 1
 
 
 @pytest.mark.parametrize("seed", range(5))

@@ -76,7 +76,9 @@ def best_start(log_b: np.ndarray, allowed: np.ndarray, guess: np.ndarray | None 
                          f"(window {bad})")
     b = np.exp(lb - m)[:, allowed]  # (W, n), each row's maximum 1
     p = None if guess is None else np.asarray(guess, dtype=np.float64)[allowed]
-    if p is None or not np.all(p >= 0) or p.sum() <= 0:
+    if p is None or not np.all(p >= 0) or p.sum() <= 0 or np.any(b @ p <= 0):
+        # (a warm start whose zeros cover every start some window can have come from
+        # explains that window with probability 0: the fixed point cannot leave it)
         p = np.full(b.shape[1], 1.0 / b.shape[1])
     p = p / p.sum()
     for _ in range(b.shape[1] + 1):
@@ -114,9 +116,10 @@ def _squarem(b: np.ndarray, p: np.ndarray, tol: float, max_iter: int) -> np.ndar
         if norm_v > 0:
             a = min(-np.linalg.norm(r) / norm_v, -1.0)
             jump = np.maximum(p - 2 * a * r + a * a * v, 0.0)
-            jump = step(jump / jump.sum())
-            if (fj := value(jump)) > fq:
-                q, fq = jump, fj
+            if np.all(b @ jump > 0):  # clipping may zero every start of some window
+                jump = step(jump / jump.sum())
+                if (fj := value(jump)) > fq:
+                    q, fq = jump, fj
         if fq - f < tol:
             return q if fq >= f else p
         p, f = q, fq

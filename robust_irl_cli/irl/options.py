@@ -38,7 +38,10 @@ class FitOptions:
         tol: convergence, relative: the fit stops when an iteration changes the penalised
             objective by less than ``tol * max(1, |J|)`` (EM), or when the gradient's
             largest entry falls below ``tol`` per window and epoch (L-BFGS).
-        restarts: extra fits from ``theta ~ N(0, restart_scale^2 I)``; the best objective wins.
+        restarts: extra fits from ``theta ~ N(0, restart_scale^2 I)``; the best objective
+            wins. The likelihood has several maxima on flat corridor logs and on noisy
+            patrol logs alike (``benchmarks/bench_restarts.py``: two restarts still missed
+            the best in 2 of 20 patrol logs, four in none), so four by default.
         restart_scale: the standard deviation of the restarts' theta.
         learn_initial: re-estimate the start distribution (else keep the one given).
         seed: seeds the restarts and the samplers.
@@ -54,7 +57,7 @@ class FitOptions:
     l2: float = DEFAULT_L2
     max_iter: int = 100
     tol: float = 1e-6
-    restarts: int = 0
+    restarts: int = 4
     restart_scale: float = 1.0
     learn_initial: bool = True
     seed: int = 0

@@ -49,7 +49,8 @@ class LearnConfig:
         "the ridge) changes by less than tol * max(1, |objective|); lbfgs when the gradient's "
         "largest entry is below tol per window and epoch", min_exclusive=0,
     )
-    restarts: int = spec(0, help="extra fits from random theta; the best objective wins", min=0)
+    restarts: int = spec(4, help="extra fits from random theta (N(0, I)); the best objective "
+                         "wins (the likelihood can have several maxima)", min=0)
     seed: int = spec(0, help="seed for restarts and the Gibbs sampler", min=0)
     gibbs_threshold: float = spec(
         1e-3, help="Gibbs stops when the running feature expectation moves less (relative)",

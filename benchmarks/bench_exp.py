@@ -1,0 +1,106 @@
+"""Would a compiled kernel speed up the E-step's factors ``D = T exp(log e - m)``?
+
+The E-step spends its elementwise time on that fill, over ``(W, nnz)`` per epoch
+(``inference.kernels``). This times, on one machine in one run (best of 5):
+
+* numpy's ``exp`` alone, per element;
+* numpy's fill as the kernels do it: subtract, exp, multiply, three passes, per entry;
+* numba's ``exp`` in a compiled loop (scalar unless numba finds Intel's SVML), if numba
+  is installed; and whether SVML is in use;
+* numexpr's fused ``exp(a - m) * t`` with 1 and 2 threads, if numexpr is installed.
+
+Neither numba nor numexpr is a dependency of rirl; install them beside it to run the
+comparison (``pip install numba numexpr``).
+
+    python benchmarks/bench_exp.py [--windows 8] [--entries 120000] [--epochs 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+
+def best(fn, repeat: int = 5) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--windows", type=int, default=8)
+    ap.add_argument("--entries", type=int, default=120_000)
+    ap.add_argument("--epochs", type=int, default=50)
+    args = ap.parse_args()
+    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, python "
+          f"{platform.python_version()}, numpy {np.__version__}, load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    rng = np.random.default_rng(0)
+    w, nnz, length = args.windows, args.entries, args.epochs
+    le = rng.normal(size=(w, length, nnz))
+    shift = rng.normal(size=(w, length))
+    t = rng.random(nnz)
+    out = np.empty((w, nnz))
+    flat = le.reshape(-1)[: 10_000_000].copy()
+    flat_out = np.empty_like(flat)
+    per_entry = w * nnz * length
+
+    seconds = best(lambda: np.exp(flat, out=flat_out))
+    print(f"numpy exp: {seconds / flat.size * 1e9:.2f} ns per element")
+
+    def numpy_fill():
+        for i in range(length):
+            np.subtract(le[:, i], shift[:, i, None], out=out)
+            np.exp(out, out=out)
+            np.multiply(out, t, out=out)
+    print(f"numpy fill (subtract, exp, multiply): {best(numpy_fill) / per_entry * 1e9:.2f} ns "
+          "per entry")
+    _numba(flat, flat_out)
+    _numexpr(le, shift, t, out, per_entry)
+
+
+def _numba(flat: np.ndarray, flat_out: np.ndarray) -> None:
+    try:
+        import numba
+    except ImportError:
+        print("numba: not installed")
+        return
+
+    @numba.njit(fastmath=True)
+    def loop_exp(x, y):
+        for i in range(x.size):
+            y[i] = np.exp(x[i])
+
+    loop_exp(flat[:10], flat_out[:10])  # compile
+    seconds = best(lambda: loop_exp(flat, flat_out))
+    print(f"numba {numba.__version__} exp loop: {seconds / flat.size * 1e9:.2f} ns per element "
+          f"(SVML in use: {bool(getattr(numba.config, 'USING_SVML', False))})")
+
+
+def _numexpr(le, shift, t, out, per_entry: int) -> None:
+    try:
+        import numexpr
+    except ImportError:
+        print("numexpr: not installed")
+        return
+    for threads in (1, 2):
+        numexpr.set_num_threads(threads)
+
+        def fused():
+            for i in range(le.shape[1]):
+                numexpr.evaluate("exp(a - m) * t", out=out,
+                                 local_dict={"a": le[:, i], "m": shift[:, i, None], "t": t})
+        print(f"numexpr {numexpr.__version__} fused, {threads} thread(s): "
+              f"{best(fused) / per_entry * 1e9:.2f} ns per entry")
+
+
+if __name__ == "__main__":
+    main()

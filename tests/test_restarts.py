@@ -1,0 +1,56 @@
+"""The likelihood has several maxima, on flat corridor logs and on noisy patrol logs alike
+(``benchmarks/bench_restarts.py``); the default fit, with its four restarts, ends at the
+highest of them found from several starts (the truth among them), where one start from
+theta = 0 stops short."""
+
+import numpy as np
+import pytest
+from paths import CONFIGS
+
+from robust_irl_cli.domains import build_domain
+from robust_irl_cli.inference.smoothing import prepare_emissions
+from robust_irl_cli.irl.fit import robust_irl
+from robust_irl_cli.irl.options import FitOptions
+from robust_irl_cli.logs.simulate import write_log
+from robust_irl_cli.settings import load_config
+from robust_irl_cli.stages.cache import Cache
+from robust_irl_cli.stages.ingest import ingest_logs, load_ingest
+from robust_irl_cli.stages.learn import fit_options, learning_data
+
+LOGS = {  # (config, overrides, seed): logs where one start from 0 stops short
+    # the corridor at sound noise 1.0, true reward (1, 0): maxima near (0, -1.3) and
+    # (2.9, -1.6), 0.57 nats apart
+    "corridor": ("corridor.yaml", ["sound.noise_std=1.0", "domain.reward.moved_forward=1",
+                                   "domain.reward.turned_around=0"], 2),
+    # the patrol at sound noise 0.5, fused: two maxima about 1 nat apart
+    "patrol": ("patrol.yaml", ["sound.noise_std=0.5"], 0),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(LOGS))
+def several_maxima(request, tmp_path_factory):
+    name, sets, seed = LOGS[request.param]
+    root = tmp_path_factory.mktemp("restarts")
+    cfg = load_config(CONFIGS / name, sets + ["simulate.epochs=400", "ingest.window=40"])
+    write_log(cfg, seed, root / "log.mcap")
+    domain = build_domain(cfg.domain)
+    data = learning_data(domain, load_ingest(ingest_logs([root / "log.mcap"], cfg,
+                                                         Cache(root))), cfg,
+                         cfg.learn.observation)
+    return domain, cfg, prepare_emissions(domain.mdp, data.log_emissions)
+
+
+def test_the_default_fit_reaches_the_highest_of_several_maxima(several_maxima):
+    domain, cfg, emissions = several_maxima
+    mdp, options = domain.mdp, fit_options(cfg)
+    assert options.restarts == FitOptions().restarts == 4
+    one = FitOptions(**{**options.__dict__, "restarts": 0})
+    starts = [np.zeros(2), domain.theta_true, np.array([2.0, -2.0]), np.array([-2.0, 2.0])]
+    best = max(robust_irl(mdp, emissions, one, theta0=s).objective[-1] for s in starts)
+    from_zero = robust_irl(mdp, emissions, one)
+    assert from_zero.objective[-1] < best - 0.1  # several maxima: one start stops short
+    fit = robust_irl(mdp, emissions, options)
+    assert len(fit.restart_objectives) == 5 and fit.best_restart > 0
+    assert fit.objective[-1] >= best - 0.01
+    again = robust_irl(mdp, emissions, options)  # the restarts are seeded
+    np.testing.assert_array_equal(again.theta, fit.theta)
