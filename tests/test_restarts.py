@@ -3,6 +3,8 @@
 highest of them found from several starts (the truth among them), where one start from
 theta = 0 stops short."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from paths import CONFIGS
@@ -44,7 +46,7 @@ def test_the_default_fit_reaches_the_highest_of_several_maxima(several_maxima):
     domain, cfg, emissions = several_maxima
     mdp, options = domain.mdp, fit_options(cfg)
     assert options.restarts == FitOptions().restarts == 4
-    one = FitOptions(**{**options.__dict__, "restarts": 0})
+    one = replace(options, restarts=0)
     starts = [np.zeros(2), domain.theta_true, np.array([2.0, -2.0]), np.array([-2.0, 2.0])]
     best = max(robust_irl(mdp, emissions, one, theta0=s).objective[-1] for s in starts)
     from_zero = robust_irl(mdp, emissions, one)
