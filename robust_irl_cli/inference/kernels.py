@@ -94,9 +94,7 @@ def _fill(b: Blocks, le, shift: np.ndarray, i: int) -> None:
     ``MotionLogEmissions`` (exponentiated per motion, then spread onto the support: the
     same values, M exponentials instead of nnz)."""
     if isinstance(le, MotionLogEmissions):
-        e = np.subtract(le.per_motion[:, i], shift[:, i, None], dtype=np.float64)
-        np.exp(e, out=e)
-        np.take(e, le.index, axis=1, out=b.data)
+        _motion_exp(le, shift, i, b.data)
     elif le.dtype == np.float64:
         np.subtract(le[:, i], shift[:, i, None], out=b.data)
         np.exp(b.data, out=b.data)
@@ -105,6 +103,14 @@ def _fill(b: Blocks, le, shift: np.ndarray, i: int) -> None:
         np.subtract(b.data, shift[:, i, None], out=b.data)
         np.exp(b.data, out=b.data)
     np.multiply(b.data, b.t, out=b.data)
+
+
+def _motion_exp(le: MotionLogEmissions, shift: np.ndarray, i: int, out: np.ndarray) -> None:
+    """``out = exp(le[:, i] - shift[:, i])`` ``(W, nnz)``: the epoch's M motions
+    exponentiated (float64), then spread onto the support entries."""
+    e = np.subtract(le.per_motion[:, i], shift[:, i, None], dtype=np.float64)
+    np.exp(e, out=e)
+    np.take(e, le.index, axis=1, out=out)
 
 
 # smooth() computes every epoch's D_i once (forward and backward share them) when they
@@ -122,9 +128,7 @@ def factors(b: Blocks, le, shift: np.ndarray, limit: int | None = None) -> np.nd
     out = np.empty((length, w_count, nnz))
     if isinstance(le, MotionLogEmissions):
         for i in range(length):
-            e = np.subtract(le.per_motion[:, i], shift[:, i, None], dtype=np.float64)
-            np.exp(e, out=e)
-            np.take(e, le.index, axis=1, out=out[i])
+            _motion_exp(le, shift, i, out[i])
         np.multiply(out, b.t, out=out)
         return out
     for i in range(length):  # epoch by epoch: a transposing ufunc call is ~2x slower

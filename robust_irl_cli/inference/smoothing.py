@@ -166,11 +166,7 @@ def _checked_motion_form(mdp: TabularMDP, le: MotionLogEmissions
                          f"the transition support nnz={mdp.nnz}")
     if le.shape[0] < 1 or le.shape[1] < 1:
         raise ValueError(f"log_emissions: need at least one window and one epoch, got {le.shape}")
-    shift = le.epoch_max()
-    if not np.max(shift) < np.inf:
-        raise ValueError("log_emissions: contains NaN or +infinity")
-    shift[~np.isfinite(shift)] = 0.0
-    return le, shift
+    return le, _checked_shift(le.epoch_max())
 
 
 def _support_form(mdp: TabularMDP, log_emissions) -> tuple[np.ndarray, bool, np.ndarray]:
@@ -185,11 +181,16 @@ def _support_form(mdp: TabularMDP, log_emissions) -> tuple[np.ndarray, bool, np.
     if le.dtype not in (np.float32, np.float64):
         le = le.astype(np.float64)
     le, batched = _support_array(mdp, le)
-    shift = np.max(le, axis=2).astype(np.float64)  # NaN or +inf if any entry is
+    return le, batched, _checked_shift(np.max(le, axis=2).astype(np.float64))
+
+
+def _checked_shift(shift: np.ndarray) -> np.ndarray:
+    """Each epoch's maximum log-emission ``(W, L)``, which is NaN or +inf if any entry is:
+    refused then; an all ``-inf`` epoch gets 0 (as ``kernels.epoch_shifts``)."""
     if not np.max(shift) < np.inf:
         raise ValueError("log_emissions: contains NaN or +infinity")
-    shift[~np.isfinite(shift)] = 0.0  # as kernels.epoch_shifts: an all -inf epoch
-    return le, batched, shift
+    shift[~np.isfinite(shift)] = 0.0
+    return shift
 
 
 def _support_array(mdp: TabularMDP, le: np.ndarray) -> tuple[np.ndarray, bool]:
