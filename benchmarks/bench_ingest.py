@@ -115,7 +115,7 @@ def _ingest_once(kind: str, log: str, cache: str, jobs: int) -> tuple[int, dict]
         setattr(mod, name, wrapper)
 
     if jobs == 1:  # in-process only: a pool cannot pickle the timing wrappers
-        timed(epochs_mod, "fit_range", "fits")  # sound.fit_sound_curve over the epochs
+        timed(epochs_mod, "fit_range", "fits")  # sound_fit_batch.fit_sound_curves over the epochs
         timed(scans_mod, "extract_batch", "scan_extraction")  # rangefinder.extract_sightings
     else:
         parts = {"fits": float("nan"), "scan_extraction": float("nan")}

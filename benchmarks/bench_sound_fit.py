@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 
-from robust_irl_cli.sensors.sound import curve_intensity, fit_sound_curve, motion_curve
+from robust_irl_cli.sensors.sound import curve_intensity, motion_curve
+from robust_irl_cli.sensors.sound_fit import fit_sound_curve
 
 MOVES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0], [0.0, 0.0]])
 

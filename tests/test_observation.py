@@ -11,7 +11,8 @@ from robust_irl_cli.sensors.observation import (
     sound_samples_emissions,
     support_motions,
 )
-from robust_irl_cli.sensors.sound import fit_sound_curve, motion_curve
+from robust_irl_cli.sensors.sound import motion_curve
+from robust_irl_cli.sensors.sound_fit import fit_sound_curve
 from robust_irl_cli.settings import load_config
 
 LOUD = (1.0, 0.6, 0.3)

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, assume, example, given, settings  # noqa: E4
 from hypothesis import strategies as st  # noqa: E402
 
 from robust_irl_cli.errors import ConfigError  # noqa: E402
-from robust_irl_cli.sensors import sound  # noqa: E402
+from robust_irl_cli.sensors import sound, sound_fit  # noqa: E402
 from robust_irl_cli.settings import Config, config_from_mapping, load_config  # noqa: E402
 from robust_irl_cli.settings.schema import escape_key  # noqa: E402
 
@@ -54,7 +54,7 @@ def _check_fit(fit):
 def test_any_finite_samples_give_a_fit_or_a_documented_refusal(samples, k, min_samples):
     tau = np.array([s[0] for s in samples], dtype=float)
     y = np.array([s[1] for s in samples], dtype=float)
-    _check_fit(sound.fit_sound_curve(tau, y, k, min_samples=min_samples))
+    _check_fit(sound_fit.fit_sound_curve(tau, y, k, min_samples=min_samples))
 
 
 @FAST
@@ -65,7 +65,7 @@ def test_extreme_intensities_give_a_fit_or_a_refusal(tau, level, k, noise):
     """Intensities from 1e-30 to 1e30 (and any loudness in that range)."""
     t = np.array(sorted(tau))
     y = level / (1.0 + (t - 0.5) ** 2) * (1 + 0.01 * noise[0] * np.cos(40 * t))
-    fit = sound.fit_sound_curve(t, y, k)
+    fit = sound_fit.fit_sound_curve(t, y, k)
     _check_fit(fit)
     assert fit.ok, fit.reason  # a clean positive curve at any scale is fitted
 
@@ -106,11 +106,11 @@ def test_a_time_shift_shifts_the_fitted_curve(epoch, delta):
     fit, moved, is also admissible for the other problem (the fit keeps its curve free of
     poles over [min(0, tau), max(1, tau)], an interval that does not move with the samples)."""
     tau, y = epoch
-    a = sound.fit_sound_curve(tau, y, 1.0)
-    b = sound.fit_sound_curve(tau + delta, y, 1.0)
+    a = sound_fit.fit_sound_curve(tau, y, 1.0)
+    b = sound_fit.fit_sound_curve(tau + delta, y, 1.0)
     assert a.ok and b.ok, (a.reason, b.reason)  # clean motion curves are always fitted
-    assume(sound._min_on_interval(_shifted(a.params, delta), *_interval(tau + delta)) > 0)
-    assume(sound._min_on_interval(_shifted(b.params, -delta), *_interval(tau)) > 0)
+    assume(sound_fit._min_on_interval(_shifted(a.params, delta), *_interval(tau + delta)) > 0)
+    assume(sound_fit._min_on_interval(_shifted(b.params, -delta), *_interval(tau)) > 0)
     assert b.rmse == pytest.approx(a.rmse, rel=1e-5)
     np.testing.assert_allclose(sound.curve_intensity(tau + delta, b.params, 1.0),
                                sound.curve_intensity(tau, a.params, 1.0), rtol=1e-4)
@@ -120,8 +120,8 @@ def test_a_time_shift_shifts_the_fitted_curve(epoch, delta):
 @given(noisy_epochs(), st.sampled_from([1e-30, 1e-10, 1e-3, 1e3, 1e10, 1e30]))
 def test_scaling_intensity_and_loudness_together_changes_nothing(epoch, s):
     tau, y = epoch
-    a = sound.fit_sound_curve(tau, y, 1.0)
-    b = sound.fit_sound_curve(tau, y * s, s)
+    a = sound_fit.fit_sound_curve(tau, y, 1.0)
+    b = sound_fit.fit_sound_curve(tau, y * s, s)
     assert a.ok == b.ok
     if a.ok:
         np.testing.assert_allclose(b.params, a.params, rtol=1e-6,
@@ -134,8 +134,8 @@ def test_the_fit_does_not_depend_on_sample_order(epoch, rnd):
     tau, y = epoch
     order = list(range(tau.size))
     rnd.shuffle(order)
-    a = sound.fit_sound_curve(tau, y, 1.0)
-    b = sound.fit_sound_curve(tau[order], y[order], 1.0)
+    a = sound_fit.fit_sound_curve(tau, y, 1.0)
+    b = sound_fit.fit_sound_curve(tau[order], y[order], 1.0)
     assert a.ok == b.ok
     if a.ok:
         assert np.array_equal(a.params, b.params)

@@ -15,12 +15,12 @@ from robust_irl_cli.sensors.sound import (
     SoundFit,
     curve_intensity,
     expected_fit_params,
-    fit_sound_curve,
     log_likelihood_params,
     log_likelihood_samples,
     motion_curve,
     pooled_noise_std,
 )
+from robust_irl_cli.sensors.sound_fit import fit_sound_curve
 
 LISTENER = np.array([0.5, -0.5])
 MOVES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0], [0.0, 0.0]])

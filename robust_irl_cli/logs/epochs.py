@@ -12,7 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..sensors.sound import SoundFit, fit_sound_curves
+from ..sensors.sound import SoundFit
+from ..sensors.sound_fit_batch import fit_sound_curves
 
 
 class Stream(NamedTuple):

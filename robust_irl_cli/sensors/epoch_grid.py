@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .sound import fit_sound_curves
+from .sound_fit_batch import fit_sound_curves
 
 DOF_PER_FIT = 3  # a, b, c
 
@@ -110,7 +110,7 @@ def grid_residuals(times: np.ndarray, values: np.ndarray, spans: np.ndarray,
     ``[starts[g] + j lengths[g], ...)`` (``starts``, ``lengths`` ``(G,)`` seconds). Every
     grid cuts the same samples (those inside the blocks); an epoch that a block's edge cuts
     counts the part inside the block. Each epoch with at least ``min_samples`` samples is
-    fitted with loudness ``k`` (:func:`.sound.fit_sound_curves`, at most ``max_iter``
+    fitted with loudness ``k`` (:func:`.sound_fit_batch.fit_sound_curves`, at most ``max_iter``
     Levenberg-Marquardt steps: the residual is the optimum's or slightly above); one whose fit
     fails counts its residual about ``max(mean, 0)``."""
     times = np.asarray(times, dtype=np.float64)
