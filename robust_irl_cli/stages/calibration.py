@@ -22,7 +22,7 @@ from ..irl.options import FitOptions
 from ..sensors.observation import Motions, support_motions
 from ..sensors.sound import motion_curve
 from ..settings import Config
-from .ingest import IngestResult
+from .ingest_result import IngestResult
 
 
 class Calibration(NamedTuple):

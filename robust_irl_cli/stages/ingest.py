@@ -50,8 +50,10 @@ from ..logs.mcap_read import scan_log
 from ..sensors.sound import pooled_noise_std
 from ..settings import Config
 from ..settings.schema import to_mapping
+from .artifacts import json_default, save_npz
 from .cache import Cache, CacheEntry, stage_key
 from .clock_check import check_clock
+from .ingest_result import IngestResult, load_ingest  # noqa: F401 (this stage's API)
 from .source import code_version
 
 STAGE = "ingest"
@@ -490,90 +492,4 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
         "config": config_part(cfg),
     }
     (out / "meta.json").write_text(
-        json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
-
-
-def save_npz(path: Path, **arrays: np.ndarray) -> None:
-    """Like ``np.savez`` but byte-stable: fixed zip timestamps, sorted names, no pickle."""
-    import zipfile
-
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:
-        for name in sorted(arrays):
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            with zf.open(info, "w", force_zip64=True) as fh:
-                np.lib.format.write_array(fh, np.ascontiguousarray(arrays[name]),
-                                          allow_pickle=False)
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, Counter):
-        return dict(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-@dataclass(frozen=True, eq=False)
-class IngestResult:
-    """An ingest entry, loaded.
-
-    Attributes:
-        path: the entry's directory.
-        epochs: the table (``epochs.csv``), one row per epoch.
-        sound_offsets, sound_tau, sound_intensity: row i's samples are
-            ``sound_tau[sound_offsets[i]:sound_offsets[i+1]]`` (and the intensities alike).
-        range_offsets, range_tau, range_xy: the sightings alike (``range_xy (m, 2)``).
-        meta: ``meta.json``.
-    """
-
-    path: Path
-    epochs: pd.DataFrame
-    sound_offsets: np.ndarray
-    sound_tau: np.ndarray
-    sound_intensity: np.ndarray
-    range_offsets: np.ndarray
-    range_tau: np.ndarray
-    range_xy: np.ndarray
-    meta: dict
-
-    def sound(self, row: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(tau, intensity)`` of table row ``row``."""
-        lo, hi = self.sound_offsets[row], self.sound_offsets[row + 1]
-        return self.sound_tau[lo:hi], self.sound_intensity[lo:hi]
-
-    def sightings(self, row: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(tau, xy (m, 2))`` of table row ``row``."""
-        lo, hi = self.range_offsets[row], self.range_offsets[row + 1]
-        return self.range_tau[lo:hi], self.range_xy[lo:hi]
-
-    @property
-    def has_ground_truth(self) -> bool:
-        return "true_state" in self.epochs.columns
-
-    def windows(self):
-        """``[(log, window, row indices)]`` in table order."""
-        return [(int(k[0]), int(k[1]), np.asarray(v)) for k, v in
-                self.epochs.groupby(["log", "window"], sort=True).indices.items()]
-
-
-def load_ingest(path: str | Path) -> IngestResult:
-    """Load an ingest entry (a cache entry or a ``--out`` copy). Raises ``UserError``."""
-    p = Path(path)
-    need = ("epochs.csv", "samples.npz", "meta.json")
-    missing = [n for n in need if not (p / n).is_file()]
-    if missing:
-        raise UserError(f"{p}: not an ingest result (missing {', '.join(missing)})")
-    if (p / "manifest.json").is_file():  # a cache entry or a copy of one: its checksums must hold
-        bad = Cache(p.parent).verify(p)
-        if bad:
-            raise UserError(f"{p}: {', '.join(bad)} edited or truncated since it was written "
-                            "(checksums in manifest.json differ); ingest the logs again")
-    df = pd.read_csv(p / "epochs.csv")
-    with np.load(p / "samples.npz", allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    meta = json.loads((p / "meta.json").read_text())
-    return IngestResult(p, df, arrays["sound_offsets"], arrays["sound_tau"],
-                        arrays["sound_intensity"], arrays["range_offsets"], arrays["range_tau"],
-                        arrays["range_xy"], meta)
+        json.dumps(meta, indent=2, sort_keys=True, default=json_default) + "\n")

@@ -475,7 +475,7 @@ def _write(tmp: Path, domain: Domain, data: LearningData, outcome: MethodOutcome
                                                 allow_nan=False) + "\n")
     greedy = value_iteration(domain.mdp, outcome.theta, domain.discount).policy
     soft = soft_backup(domain.mdp, outcome.theta, data.info["window_length"]).policy
-    from .ingest import save_npz
+    from .artifacts import save_npz
 
     arrays = {"greedy": greedy.astype(np.int64), "soft": soft,
               "theta": np.asarray(outcome.theta, dtype=np.float64)}
