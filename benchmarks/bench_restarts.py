@@ -3,14 +3,17 @@
 The corridor at sound noise 1.0 (``corridor_analysis.py``'s setting: 400 epochs, sound
 only, the CLI's settings), the true reward swept over 8 directions of (moved_forward,
 turned_around) on the unit circle, ``--seeds`` logs each; and the patrol (fused) at noise
-0.1 and 0.5, ``--seeds`` logs each. Every log is fitted with each ``--restarts`` count
-(``learn.restarts``: extra starts ``theta ~ N(0, I)``, the best objective wins; 0 is one
-start). Each fit's penalised objective ``J = max_p0 log P(o | theta, p0) - W l2/2 |theta|^2``
+0.1 and 0.5, ``--seeds`` logs each. Every log is fitted each of the ``--ways``: ``R`` is
+``R`` restarts, all run (``learn.restarts``: extra starts ``theta ~ N(0, I)``, the best
+objective wins; 0 is one start), ``R/P`` the same with ``learn.restart_patience = P`` (the
+restarts stop once ``P`` starts in a row gain no more than 0.01 nats; the default is 4/2).
+Each fit's penalised objective ``J = max_p0 log P(o | theta, p0) - W l2/2 |theta|^2``
 is compared with the true reward's and with the best found by any count. Prints, per
-count: the fits below the truth (a fit there stopped at a lower maximum than one the data
-have), the fits more than 0.01 nats below the best, the ILE and the seconds per fit.
+way: the fits below the truth (a fit there stopped at a lower maximum than one the data
+have), the fits more than 0.01 nats below the best, the ILE, the starts run and the seconds
+per fit.
 
-    python benchmarks/bench_restarts.py [--seeds 10] [--restarts 0 2 4] [--jobs 1]
+    python benchmarks/bench_restarts.py [--seeds 10] [--ways 0 2 4 4/2] [--jobs 1]
 """
 
 from __future__ import annotations
@@ -56,8 +59,8 @@ def _config(direction: float | None, patrol_noise: float | None = None):
 
 
 def _point(args) -> dict:
-    """Simulate and ingest one log; fit it the three ways."""
-    direction, patrol_noise, seed, restarts, root = args
+    """Simulate and ingest one log; fit it each of the ways."""
+    direction, patrol_noise, seed, ways, root = args
     cfg = _config(direction, patrol_noise)
     log = Path(root) / f"{direction}-{patrol_noise}-{seed}.mcap"
     write_log(cfg, seed, log)
@@ -70,12 +73,15 @@ def _point(args) -> dict:
     truth = marginal_objective(mdp, emissions, domain.theta_true, p0, cfg.learn.l2, p0 > 0)
     out = {"direction": direction, "patrol_noise": patrol_noise, "seed": seed,
            "j_true": truth.objective, "fits": {}}
-    for count in restarts:
+    for way in ways:
+        count, _, patience = way.partition("/")
         t0 = time.perf_counter()
-        fit = robust_irl(mdp, emissions, replace(fit_options(cfg), restarts=count))
-        out["fits"][count] = {"j": float(fit.objective[-1]),
-                              "seconds": time.perf_counter() - t0,
-                              "ile": ile(mdp, domain.theta_true, fit.theta, domain.discount)}
+        fit = robust_irl(mdp, emissions, replace(fit_options(cfg), restarts=int(count),
+                                                 restart_patience=int(patience or 0)))
+        out["fits"][way] = {"j": float(fit.objective[-1]),
+                            "seconds": time.perf_counter() - t0,
+                            "starts": len(fit.restart_objectives),
+                            "ile": ile(mdp, domain.theta_true, fit.theta, domain.discount)}
     return out
 
 
@@ -93,13 +99,15 @@ def _summary(rows: list[dict], label: str) -> None:
               + (f" (by up to {short.max():.3f})" if (short > 0.01).any() else "")
               + "; mean ILE "
               f"{np.mean([r['fits'][way]['ile'] for r in rows]):.1f}; "
+              f"{np.mean([r['fits'][way]['starts'] for r in rows]):.2f} starts, "
               f"{np.mean([r['fits'][way]['seconds'] for r in rows]):.2f} s per fit")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--restarts", type=int, nargs="+", default=[0, 2, 4])
+    ap.add_argument("--ways", nargs="+", default=["0", "2", "4", "4/2"],
+                    help="R (R restarts, all run) or R/P (patience P)")
     ap.add_argument("--jobs", type=int, default=1)
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, python "
@@ -108,13 +116,13 @@ def main() -> None:
     directions = [k * math.pi / 4 for k in range(8)]
     logs = ([(d, None) for d in directions] + [(None, 0.1), (None, 0.5)])
     with tempfile.TemporaryDirectory() as root, ProcessPoolExecutor(args.jobs) as pool:
-        tasks = [(d, n, s, args.restarts, root) for d, n in logs for s in range(args.seeds)]
+        tasks = [(d, n, s, args.ways, root) for d, n in logs for s in range(args.seeds)]
         rows = list(pool.map(_point, tasks))
     corridor = [r for r in rows if r["patrol_noise"] is None]
     _summary(corridor, f"corridor, noise {NOISE}, 8 directions x {args.seeds} seeds")
     _summary([r for r in rows if r["patrol_noise"] is not None],
              f"patrol, noise 0.1 and 0.5, {args.seeds} seeds each")
-    print(f"per log: J - J_true for restarts {', '.join(map(str, args.restarts))}")
+    print(f"per log: J - J_true for restarts {', '.join(args.ways)}")
     for r in rows:
         where = (f"corridor {math.degrees(r['direction']):5.0f} deg" if r["patrol_noise"] is None
                  else f"patrol noise {r['patrol_noise']}")

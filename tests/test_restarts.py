@@ -1,18 +1,20 @@
 """The likelihood has several maxima, on flat corridor logs and on noisy patrol logs alike
-(``benchmarks/bench_restarts.py``); the default fit, with its four restarts, ends at the
-highest of them found from several starts (the truth among them), where one start from
-theta = 0 stops short."""
+(``benchmarks/bench_restarts.py``); the default fit, with its up to four restarts, ends at
+the highest of them found from several starts (the truth among them), where one start from
+theta = 0 stops short. The restarts stop early once ``restart_patience`` starts in a row
+find no higher maximum."""
 
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from brute_force import random_mdp
 from paths import CONFIGS
 
 from robust_irl_cli.domains import build_domain
 from robust_irl_cli.inference.smoothing import prepare_emissions
 from robust_irl_cli.irl.fit import robust_irl
-from robust_irl_cli.irl.options import FitOptions
+from robust_irl_cli.irl.options import RESTART_GAIN, FitOptions
 from robust_irl_cli.logs.simulate import write_log
 from robust_irl_cli.settings import load_config
 from robust_irl_cli.stages.cache import Cache
@@ -52,7 +54,29 @@ def test_the_default_fit_reaches_the_highest_of_several_maxima(several_maxima):
     from_zero = robust_irl(mdp, emissions, one)
     assert from_zero.objective[-1] < best - 0.1  # several maxima: one start stops short
     fit = robust_irl(mdp, emissions, options)
-    assert len(fit.restart_objectives) == 5 and fit.best_restart > 0
+    assert 3 <= len(fit.restart_objectives) <= 5 and fit.best_restart > 0
     assert fit.objective[-1] >= best - 0.01
     again = robust_irl(mdp, emissions, options)  # the restarts are seeded
     np.testing.assert_array_equal(again.theta, fit.theta)
+
+
+@pytest.mark.parametrize("patience", [1, 2, 3])
+def test_the_restarts_stop_after_patience_starts_without_a_gain(patience):
+    rng = np.random.default_rng(19)  # a log whose third start finds a higher maximum
+    mdp = random_mdp(rng, 5, 2, 3)
+    le = rng.normal(scale=2.0, size=(3, 6, mdp.nnz))
+    options = FitOptions(restarts=8, restart_patience=0, restart_scale=3.0, seed=19)
+    every = robust_irl(mdp, le, options)
+    assert len(every.restart_objectives) == 9
+    fit = robust_irl(mdp, le, replace(options, restart_patience=patience))
+    ran = len(fit.restart_objectives)
+    # the same starts, in the same order: the first `ran` of the full run
+    np.testing.assert_array_equal(fit.restart_objectives, every.restart_objectives[:ran])
+    stale, best = [], -np.inf  # starts in a row without a gain of RESTART_GAIN, after each
+    for j in every.restart_objectives:
+        stale.append(0 if j > best + RESTART_GAIN else stale[-1] + 1)
+        best = max(best, j)
+    assert 0 in stale[1:]  # a later start gains: the count starts again
+    stop = next((i + 1 for i, k in enumerate(stale) if k >= patience), 9)
+    assert ran == stop
+    assert fit.objective[-1] == fit.restart_objectives.max()

@@ -20,7 +20,7 @@ from ..core.planning import check_initial
 from ..inference.smoothing import Emissions, prepare_emissions
 from .em import em_fit
 from .marginal import lbfgs_fit
-from .options import FitOptions
+from .options import RESTART_GAIN, FitOptions
 from .records import FitProgress, FitResult, FitRun
 
 
@@ -33,7 +33,8 @@ def robust_irl(
     initial: np.ndarray | None = None,
     callback: Callable[[FitProgress], None] | None = None,
 ) -> FitResult:
-    """Fit theta and p0 to the observations; the best of ``options.restarts + 1`` starts.
+    """Fit theta and p0 to the observations; the best of up to ``options.restarts + 1``
+    starts (fewer when ``options.restart_patience`` starts in a row find no higher maximum).
 
     Args:
         mdp: the known MDP.
@@ -58,8 +59,14 @@ def robust_irl(
                         for _ in range(options.restarts)]
     run_seeds = master.integers(2**63, size=len(starts))
     t_start = time.perf_counter()
-    runs = [_fit_one(mdp, emissions, theta, p0.copy(), options, int(seed), r, callback)
-            for r, (theta, seed) in enumerate(zip(starts, run_seeds))]
+    runs: list[FitRun] = []
+    stale = 0  # starts in a row that found no higher maximum
+    for r, (theta, seed) in enumerate(zip(starts, run_seeds)):
+        if options.restart_patience and stale >= options.restart_patience:
+            break
+        best_so_far = max((run.objective[-1] for run in runs), default=-np.inf)
+        runs.append(_fit_one(mdp, emissions, theta, p0.copy(), options, int(seed), r, callback))
+        stale = 0 if runs[-1].objective[-1] > best_so_far + RESTART_GAIN else stale + 1
     finals = np.array([run.objective[-1] for run in runs])
     best = int(np.argmax(finals))
     seconds = dict(runs[best].seconds, total=time.perf_counter() - t_start)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, fields
 from typing import Literal
 
 DEFAULT_L2 = 1e-2
+RESTART_GAIN = 1e-2  # nats: a restart that gains less has found no higher maximum
 
 Optimizer = Literal["auto", "lbfgs", "em"]
 EStep = Literal["exact", "gibbs", "ffbs"]
@@ -42,6 +43,10 @@ class FitOptions:
             wins. The likelihood has several maxima on flat corridor logs and on noisy
             patrol logs alike (``benchmarks/bench_restarts.py``: two restarts still missed
             the best in 2 of 20 patrol logs, four in none), so four by default.
+        restart_patience: stop restarting once this many starts in a row have not raised
+            the best objective by more than ``RESTART_GAIN`` nats (0: run every restart).
+            On the benchmark's 100 logs two in a row ran about 3 starts of 5 and ended where
+            all five do (``benchmarks/bench_restarts.py``).
         restart_scale: the standard deviation of the restarts' theta.
         learn_initial: re-estimate the start distribution (else keep the one given).
         seed: seeds the restarts and the samplers.
@@ -58,6 +63,7 @@ class FitOptions:
     max_iter: int = 100
     tol: float = 1e-6
     restarts: int = 4
+    restart_patience: int = 2
     restart_scale: float = 1.0
     learn_initial: bool = True
     seed: int = 0
@@ -77,8 +83,10 @@ class FitOptions:
                              f"estep={self.estep!r} use optimizer='em'")
         if not self.l2 >= 0:
             raise ValueError(f"l2: must be >= 0, got {self.l2}")
-        if self.max_iter < 0 or self.restarts < 0 or self.mstep_max_iter < 1:
-            raise ValueError("max_iter and restarts must be >= 0, mstep_max_iter >= 1")
+        if (self.max_iter < 0 or self.restarts < 0 or self.restart_patience < 0
+                or self.mstep_max_iter < 1):
+            raise ValueError("max_iter, restarts and restart_patience must be >= 0, "
+                             "mstep_max_iter >= 1")
         if not (self.tol > 0 and self.mstep_tol > 0 and self.gibbs_threshold > 0):
             raise ValueError("tol, mstep_tol and gibbs_threshold must be > 0")
         if self.threads < 1:

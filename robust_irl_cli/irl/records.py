@@ -52,7 +52,8 @@ class FitResult(NamedTuple):
     """The outcome of ``robust_irl``: the best restart's ``FitRun`` fields, and
 
     Attributes:
-        restart_objectives: final J of every restart, ``(restarts + 1,)``.
+        restart_objectives: final J of every start run, ``(starts run,)``: at most
+            ``restarts + 1`` (``FitOptions.restart_patience`` can stop them earlier).
         best_restart: index of the returned restart (0: the start ``theta0``).
         optimizer: ``"lbfgs"`` or ``"em"``.
     """
