@@ -14,9 +14,9 @@ from robust_irl_cli.sensors.rangefinder import (
     extract_sightings,
     extract_sightings_batch,
 )
-from robust_irl_cli.sensors.sound import curve_intensity, motion_curve
+from robust_irl_cli.sensors.sound import REASONS, curve_intensity, motion_curve
 from robust_irl_cli.sensors.sound_fit import fit_sound_curve
-from robust_irl_cli.sensors.sound_fit_batch import REASONS, fit_sound_curves
+from robust_irl_cli.sensors.sound_fit_batch import fit_sound_curves
 
 LISTENER = np.array([0.5, -0.5])
 MOVES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0], [0.0, 0.0]])

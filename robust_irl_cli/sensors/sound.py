@@ -40,6 +40,9 @@ REASON_NO_SIGNAL = "no positive signal"
 REASON_BELOW_NOISE = "signal below noise"
 REASON_BAD_K = "non-positive loudness"
 REASON_NO_CONVERGENCE = "no convergence"
+# every reason, in the order of the batched fit's int8 codes (``""``: a fit was made)
+REASONS = ("", REASON_TOO_FEW, REASON_DEGENERATE, REASON_NON_FINITE, REASON_NO_SIGNAL,
+           REASON_BELOW_NOISE, REASON_BAD_K, REASON_NO_CONVERGENCE)
 
 _NAN3 = np.full(3, np.nan)
 _NAN33 = np.full((3, 3), np.nan)

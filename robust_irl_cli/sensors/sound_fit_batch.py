@@ -15,22 +15,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .sound import (
-    REASON_BAD_K,
-    REASON_BELOW_NOISE,
-    REASON_DEGENERATE,
-    REASON_NO_CONVERGENCE,
-    REASON_NO_SIGNAL,
-    REASON_NON_FINITE,
-    REASON_TOO_FEW,
-    SoundFit,
-    no_fit,
-)
+from .sound import REASONS, SoundFit, no_fit
 from .sound_fit import DIVERGED
 
-_REASONS = ("", REASON_TOO_FEW, REASON_DEGENERATE, REASON_NON_FINITE, REASON_NO_SIGNAL,
-            REASON_BELOW_NOISE, REASON_BAD_K, REASON_NO_CONVERGENCE)
-_OK, _TOO_FEW, _DEGEN, _NONFIN, _NOSIG, _BELOW, _BADK, _NOCONV = range(len(_REASONS))
+_OK, _TOO_FEW, _DEGEN, _NONFIN, _NOSIG, _BELOW, _BADK, _NOCONV = range(len(REASONS))
 _BLOCK_ELEMENTS = 1 << 18  # padded samples per block: bounds the fit's working memory
 
 
@@ -52,15 +40,13 @@ class SoundFits(NamedTuple):
     def fit(self, i: int) -> SoundFit:
         """Epoch ``i`` as a :class:`SoundFit`."""
         if not self.ok[i]:
-            return no_fit(int(self.n[i]), _REASONS[self.reason[i]])
+            return no_fit(int(self.n[i]), REASONS[self.reason[i]])
         return SoundFit(self.params[i].copy(), self.cov[i].copy(), float(self.rmse[i]),
                         int(self.n[i]), True, "")
 
     def fits(self) -> list[SoundFit]:
         return [self.fit(i) for i in range(self.n.size)]
 
-
-REASONS = _REASONS
 
 
 def fit_sound_curves(tau: np.ndarray, intensity: np.ndarray, offsets: np.ndarray, k: float, *,
