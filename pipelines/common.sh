@@ -30,9 +30,13 @@ usage() {
   echo "  --cache-dir   rirl's cache (default: DIR/cache)" >&2
 }
 
-parse_args() {
-  local sweep=$1
-  shift
+# _flags NAME MODE ARGS...: the scripts' flags into JOBS, FAST, OUT and CACHE (OUT defaults
+# to runs/NAME[-fast]; the caller defaults CACHE to OUT/cache). MODE strict: any other
+# argument is an error (exit 2); MODE pass: other arguments are kept in EXTRA, in order.
+_flags() {
+  local name=$1 mode=$2
+  shift 2
+  EXTRA=()
   while [ $# -gt 0 ]; do
     case "$1" in
       --jobs) JOBS=$2; shift 2 ;;
@@ -40,19 +44,31 @@ parse_args() {
       --fast) FAST=1; shift ;;
       --out) OUT=$2; shift 2 ;;
       --cache-dir) CACHE=$2; shift 2 ;;
-      -h|--help) usage; exit 0 ;;
-      *) echo "$(basename "$0"): unknown argument $1" >&2; usage; exit 2 ;;
+      -h|--help) usage
+                 [ "$mode" = pass ] &&
+                   echo "  other arguments go to rirl sweep (see rirl sweep --help)" >&2
+                 exit 0 ;;
+      *) if [ "$mode" = pass ]; then EXTRA+=("$1"); shift
+         else echo "$(basename "$0"): unknown argument $1" >&2; usage; exit 2; fi ;;
     esac
   done
   case "$JOBS" in ''|*[!0-9]*|0) echo "$(basename "$0"): --jobs needs a positive integer" >&2; exit 2 ;; esac
   if [ -z "$OUT" ]; then
-    OUT="$ROOT/runs/$sweep"
+    OUT="$ROOT/runs/$name"
     [ "$FAST" = 1 ] && OUT="$OUT-fast"
   fi
+  return 0
+}
+
+# parse_args NAME ARGS...: the flags (strict), then OUT made and absolute, the files a killed
+# run was still writing removed (complete ones were renamed into place), all exported.
+parse_args() {
+  local sweep=$1
+  shift
+  _flags "$sweep" strict "$@"
   mkdir -p "$OUT/logs" "$OUT/results"
   OUT=$(cd "$OUT" && pwd)
   [ -n "$CACHE" ] || CACHE="$OUT/cache"
-  # files a killed run was still writing (complete ones were renamed into place)
   find "$OUT/logs" "$OUT/results" -name '*.tmp.*' -delete
   export OUT CACHE FAST ROOT
 }
@@ -61,29 +77,13 @@ parse_args() {
 # --out, --cache-dir; the cache defaults to OUT/cache, as it always did here). Any other
 # argument goes to rirl sweep as it is, e.g. --scheduler tcp://10.0.0.5:8786 or -q.
 sweep() {
-  local name=$1 extra=()
+  local name=$1
   shift
-  while [ $# -gt 0 ]; do
-    case "$1" in
-      --jobs) JOBS=$2; shift 2 ;;
-      --jobs=*) JOBS=${1#*=}; shift ;;
-      --fast) FAST=1; shift ;;
-      --out) OUT=$2; shift 2 ;;
-      --cache-dir) CACHE=$2; shift 2 ;;
-      -h|--help) usage; echo "  other arguments go to rirl sweep (see rirl sweep --help)" >&2
-                 exit 0 ;;
-      *) extra+=("$1"); shift ;;
-    esac
-  done
-  case "$JOBS" in ''|*[!0-9]*|0) echo "$(basename "$0"): --jobs needs a positive integer" >&2; exit 2 ;; esac
-  if [ -z "$OUT" ]; then
-    OUT="$ROOT/runs/$name"
-    [ "$FAST" = 1 ] && OUT="$OUT-fast"
-  fi
+  _flags "$name" pass "$@"
   [ -n "$CACHE" ] || CACHE="$OUT/cache"
   local args=("$ROOT/pipelines/$name.yaml" --jobs "$JOBS" --out "$OUT" --cache-dir "$CACHE")
   [ "$FAST" = 1 ] && args+=(--fast)
-  run_rirl sweep "${args[@]}" "${extra[@]}"
+  run_rirl sweep "${args[@]}" ${EXTRA[@]+"${EXTRA[@]}"}
 }
 
 report() {
