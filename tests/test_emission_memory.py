@@ -49,9 +49,10 @@ def test_fused_emissions_are_the_per_support_sum_in_one_array(tmp_path):
 
 
 def test_the_baseline_scores_window_by_window_to_the_same_bits():
-    """most_likely_trajectory computes log P(o_i | s, a) one window at a time (a building
-    floor's batch made 4-5 copies of the whole (W, L, nnz) log-emissions): the same numbers
-    as the batched computation, so the same baseline."""
+    """most_likely_trajectory scores log P(o_i | s, a) a chunk of windows at a time and keeps
+    only each epoch's best pair (a building floor's batch made 4-5 copies of the whole
+    (W, L, nnz) log-emissions, and its (W, L, S*A) scores were as large): the same scores as
+    the batched computation, so the same pairs and the same baseline."""
     from brute_force import random_mdp
 
     import robust_irl_cli.irl.baselines as baselines
@@ -66,7 +67,10 @@ def test_the_baseline_scores_window_by_window_to_the_same_bits():
     assert chunk > 16_384
     baselines.CHUNK_ENTRIES, saved = chunk, baselines.CHUNK_ENTRIES
     try:
-        np.testing.assert_array_equal(baselines._epoch_log_factors(mdp, le), batched)
+        np.testing.assert_array_equal(
+            baselines.last_epoch_log_factor(mdp, le[2:4]), batched[2:4])  # a chunk's scores
+        np.testing.assert_array_equal(baselines._epoch_best_pairs(mdp, le),
+                                      np.argmax(batched, axis=2))
         res = most_likely_trajectory(mdp, le)
     finally:
         baselines.CHUNK_ENTRIES = saved

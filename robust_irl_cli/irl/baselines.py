@@ -98,17 +98,17 @@ def oracle(
 CHUNK_ENTRIES = 2**22  # log-emission entries per chunk of windows (32 MiB of float64)
 
 
-def _epoch_log_factors(mdp: TabularMDP, le) -> np.ndarray:
-    """``last_epoch_log_factor`` of ``le (W, L, nnz)`` (or ``MotionLogEmissions``) in
-    chunks of whole windows of at least ``CHUNK_ENTRIES`` entries, so that its temporaries
-    (several copies of the input) stay a chunk's. Each chunk is large enough to take the
-    same summation path as the whole, so the numbers are the same bit for bit."""
+def _epoch_best_pairs(mdp: TabularMDP, le) -> np.ndarray:
+    """``argmax_{s,a} last_epoch_log_factor`` per window and epoch, ``(W, L)`` int (the flat
+    ``s * A + a``, ties to the lowest), of ``le (W, L, nnz)`` (or ``MotionLogEmissions``).
+    The scores ``(W, L, S*A)`` are made and reduced chunk by chunk of whole windows of at
+    least ``CHUNK_ENTRIES`` entries, so that neither they nor their temporaries (several
+    copies of the input) outgrow a chunk's. Each chunk is large enough to take the same
+    summation path as the whole, so the scores, hence the pairs, are the same bit for bit."""
     w_count, length, nnz = le.shape
     per = max(1, CHUNK_ENTRIES // max(1, length * nnz))
-    if w_count <= per:
-        return last_epoch_log_factor(mdp, np.asarray(le))
-    return np.concatenate([last_epoch_log_factor(mdp, np.asarray(le[w:w + per]))
-                           for w in range(0, w_count, per)])
+    return np.concatenate([np.argmax(last_epoch_log_factor(mdp, np.asarray(le[w:w + per])),
+                                     axis=2) for w in range(0, w_count, per)])
 
 
 def most_likely_trajectory(
@@ -135,8 +135,7 @@ def most_likely_trajectory(
     observed = observed_epochs(le)  # (W, L)
     if not observed.any():
         raise ValueError("most_likely_trajectory: no epoch has an observation")
-    score = _epoch_log_factors(mdp, le)  # (W, L, S*A): log P(o_i | s, a)
-    best = np.argmax(score, axis=2)  # (W, L), first maximiser
+    best = _epoch_best_pairs(mdp, le)  # (W, L): argmax_{s,a} log P(o_i | s, a)
     states = np.where(observed, best // mdp.num_actions, -1)
     actions = np.where(observed, best % mdp.num_actions, -1)
     phi = mdp.features[best // mdp.num_actions, best % mdp.num_actions]  # (W, L, K)
