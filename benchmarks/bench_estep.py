@@ -198,16 +198,19 @@ def patrol(windows: int = 45, epochs: int = 40, seed: int = 0) -> None:
         else:
             print(f"  -> {name} never reached 1e-2 ({spent:.1f} s over all thresholds; final "
                   f"error {err:.2e}): exact is faster by more than {gsec / exact_s:.0f}x")
-    for optimizer, mstep, restarts in (("em", "maxent", 0), ("em", "exact", 0),
-                                       ("lbfgs", "exact", 0), ("lbfgs", "exact", 4)):
+    for optimizer, mstep, restarts, patience in (("em", "maxent", 0, 0), ("em", "exact", 0, 0),
+                                                 ("lbfgs", "exact", 0, 0), ("lbfgs", "exact", 4, 0),
+                                                 ("lbfgs", "exact", 4, 2)):
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # mstep="maxent" is not monotone here; reported below
             fit = robust_irl(mdp, le, FitOptions(optimizer=optimizer, mstep=mstep, max_iter=200,
-                                                 restarts=restarts))
+                                                 restarts=restarts, restart_patience=patience))
         drops = int(np.sum(np.diff(fit.objective) < -1e-9 * np.abs(fit.objective[:-1])))
         total = time.perf_counter() - t0
-        print(f"  robust_irl ({optimizer}, mstep={mstep}, restarts={restarts}): {total:.2f} s = "
+        print(f"  robust_irl ({optimizer}, mstep={mstep}, restarts={restarts}, patience "
+              f"{patience}, "
+              f"{len(fit.restart_objectives)} starts run): {total:.2f} s = "
               f"{total / exact_s:.1f} E-step equivalents, {fit.evaluations} E-steps, "
               f"{fit.iterations} iterations, converged {fit.converged}, phases "
               f"{ {k: round(v, 2) for k, v in fit.seconds.items()} }, "

@@ -7,10 +7,10 @@ Two parts, each printing the machine it ran on:
   of 5); each whole fit is timed once, in the same run, and reported in seconds and in
   E-step equivalents (fit time / E-step time), with its E-steps, iterations and final
   penalised objective ``J = log P(o) - W l2/2 |theta|^2``: L-BFGS from one start, the
-  default (L-BFGS from theta = 0 and two restarts), EM from one start.
+  default (L-BFGS from theta = 0 and four restarts), EM from one start.
 * ``--flat``: corridor logs at sound noise 4x the loudest reading (the flat likelihoods
   where EM stopped 0.17-0.56 nats short), 320 epochs, several seeds, the CLI's settings.
-  The fit from one start at theta = 0, and the default fit (that start and two restarts),
+  The fit from one start at theta = 0, and the default fit (that start and its restarts),
   against the best of four single starts (0, the truth, (2, -2), (-2, 2)), each at its own
   learned start distribution.
 
@@ -73,7 +73,8 @@ def patrol(cache: Cache) -> None:
     base = fit_options(cfg)
     one = FitOptions.from_mapping({**base.__dict__, "restarts": 0})
     for name, options in (("lbfgs, one start", one),
-                          (f"lbfgs, the default ({base.restarts} restarts)", base),
+                          (f"lbfgs, the default (up to {base.restarts} restarts, patience "
+                           f"{base.restart_patience})", base),
                           ("em, exact M-step, one start", FitOptions.from_mapping(
                               {**one.__dict__, "optimizer": "em"}))):
         t0 = time.perf_counter()
@@ -83,7 +84,8 @@ def patrol(cache: Cache) -> None:
         total = time.perf_counter() - t0
         print(f"  {name}: {total:.2f} s = {total / estep:.1f} E-step equivalents, "
               f"{fit.evaluations} E-steps, {fit.iterations} iterations, converged "
-              f"{fit.converged}, J {fit.objective[-1]:.4f}, theta "
+              f"{fit.converged}, {len(fit.restart_objectives)} starts run, J "
+              f"{fit.objective[-1]:.4f}, theta "
               f"{np.array2string(fit.theta, precision=3)}")
 
 
@@ -116,7 +118,8 @@ def flat(cache: Cache, seeds: int, noise: float, epochs: int) -> None:
         print(f"  seed {seed}: from 0 J {finals['0'][0]:.4f} ({finals['0'][1]} E-steps, "
               f"{finals['0'][2]:.2f} s, theta {np.array2string(finals['0'][3], precision=2)}); "
               f"best of 4 starts {best:.4f}; gap {gaps[-1][0]:.2e} nats; the default "
-              f"({default.restarts} restarts) J {fit.objective[-1]:.4f} ({seconds:.2f} s), "
+              f"({len(fit.restart_objectives)} starts) J {fit.objective[-1]:.4f} "
+              f"({seconds:.2f} s), "
               f"gap {gaps[-1][1]:.2e}")
     one, dflt = np.array(gaps).max(axis=0)
     print(f"  largest gap below the best start over {seeds} seeds: one start {one:.2e} nats, "

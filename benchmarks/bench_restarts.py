@@ -6,7 +6,7 @@ turned_around) on the unit circle, ``--seeds`` logs each; and the patrol (fused)
 0.1 and 0.5, ``--seeds`` logs each. Every log is fitted each of the ``--ways``: ``R`` is
 ``R`` restarts, all run (``learn.restarts``: extra starts ``theta ~ N(0, I)``, the best
 objective wins; 0 is one start), ``R/P`` the same with ``learn.restart_patience = P`` (the
-restarts stop once ``P`` starts in a row gain no more than 0.01 nats; the default is 4/2).
+restarts stop once ``P`` starts in a row gain no more than 0.01 nats; the default is 4).
 Each fit's penalised objective ``J = max_p0 log P(o | theta, p0) - W l2/2 |theta|^2``
 is compared with the true reward's and with the best found by any count. Prints, per
 way: the fits below the truth (a fit there stopped at a lower maximum than one the data

@@ -1,8 +1,9 @@
 """The likelihood has several maxima, on flat corridor logs and on noisy patrol logs alike
 (``benchmarks/bench_restarts.py``); the default fit, with its up to four restarts, ends at
 the highest of them found from several starts (the truth among them), where one start from
-theta = 0 stops short. The restarts stop early once ``restart_patience`` starts in a row
-find no higher maximum."""
+theta = 0 stops short. ``restart_patience`` can stop the restarts early, once that many
+starts in a row find no higher maximum; it is off by default, as a later start can still
+find the highest."""
 
 from dataclasses import replace
 
@@ -54,7 +55,7 @@ def test_the_default_fit_reaches_the_highest_of_several_maxima(several_maxima):
     from_zero = robust_irl(mdp, emissions, one)
     assert from_zero.objective[-1] < best - 0.1  # several maxima: one start stops short
     fit = robust_irl(mdp, emissions, options)
-    assert 3 <= len(fit.restart_objectives) <= 5 and fit.best_restart > 0
+    assert len(fit.restart_objectives) == 5 and fit.best_restart > 0
     assert fit.objective[-1] >= best - 0.01
     again = robust_irl(mdp, emissions, options)  # the restarts are seeded
     np.testing.assert_array_equal(again.theta, fit.theta)
@@ -80,3 +81,27 @@ def test_the_restarts_stop_after_patience_starts_without_a_gain(patience):
     stop = next((i + 1 for i, k in enumerate(stale) if k >= patience), 9)
     assert ran == stop
     assert fit.objective[-1] == fit.restart_objectives.max()
+
+
+def test_stopping_the_restarts_early_can_miss_the_highest_maximum(tmp_path):
+    """Why ``restart_patience`` is off by default: on this patrol log (the paper's ``params``
+    sound likelihood, noise 0.1, the paper sweep's seed 1) the first four starts end at one
+    maximum and only the last finds one 1.36 nats higher; stopping after two starts in a
+    row without a gain misses it."""
+    cfg = load_config(CONFIGS / "patrol.yaml", [
+        "learn.observation=sound", "sound.likelihood=params", "sound.noise_std=0.1",
+        "simulate.epochs=400", "ingest.window=40"])
+    write_log(cfg, 1, tmp_path / "log.mcap")
+    domain = build_domain(cfg.domain)
+    data = learning_data(domain, load_ingest(ingest_logs([tmp_path / "log.mcap"], cfg,
+                                                         Cache(tmp_path))), cfg,
+                         cfg.learn.observation)
+    emissions = prepare_emissions(domain.mdp, data.log_emissions)
+    options = fit_options(cfg)
+    assert options.restart_patience == FitOptions().restart_patience == 0
+    every = robust_irl(domain.mdp, emissions, options)
+    assert every.best_restart == 4
+    assert every.objective[-1] > every.restart_objectives[:4].max() + 1.0
+    early = robust_irl(domain.mdp, emissions, replace(options, restart_patience=2))
+    assert len(early.restart_objectives) == 3
+    assert early.objective[-1] < every.objective[-1] - 1.0

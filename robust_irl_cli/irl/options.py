@@ -44,9 +44,12 @@ class FitOptions:
             patrol logs alike (``benchmarks/bench_restarts.py``: two restarts still missed
             the best in 2 of 20 patrol logs, four in none), so four by default.
         restart_patience: stop restarting once this many starts in a row have not raised
-            the best objective by more than ``RESTART_GAIN`` nats (0: run every restart).
-            On the benchmark's 100 logs two in a row ran about 3 starts of 5 and ended where
-            all five do (``benchmarks/bench_restarts.py``).
+            the best objective by more than ``RESTART_GAIN`` nats (0, the default: run every
+            restart). 2 ran about 3.3 starts of 5 on ``benchmarks/bench_restarts.py``'s 100
+            logs and ended where all five do, but on a patrol log with the ``params`` sound
+            likelihood only the last start finds the highest maximum, 1.36 nats above the
+            others (``tests/test_restarts.py``): a fit that must be at the maximum runs them
+            all.
         restart_scale: the standard deviation of the restarts' theta.
         learn_initial: re-estimate the start distribution (else keep the one given).
         seed: seeds the restarts and the samplers.
@@ -63,7 +66,7 @@ class FitOptions:
     max_iter: int = 100
     tol: float = 1e-6
     restarts: int = 4
-    restart_patience: int = 2
+    restart_patience: int = 0
     restart_scale: float = 1.0
     learn_initial: bool = True
     seed: int = 0

@@ -52,8 +52,9 @@ class LearnConfig:
     restarts: int = spec(4, help="extra fits from random theta (N(0, I)); the best objective "
                          "wins (the likelihood can have several maxima)", min=0)
     restart_patience: int = spec(
-        2, help="stop restarting once this many starts in a row have not raised the best "
-        "objective by more than 0.01 nats (0: run all restarts)", min=0)
+        0, help="stop restarting once this many starts in a row have not raised the best "
+        "objective by more than 0.01 nats (0: run all restarts; 2 runs about 3 of 5 and "
+        "can miss the highest maximum)", min=0)
     seed: int = spec(0, help="seed for restarts and the Gibbs sampler", min=0)
     gibbs_threshold: float = spec(
         1e-3, help="Gibbs stops when the running feature expectation moves less (relative)",
