@@ -56,10 +56,10 @@ CORRIDOR = 2  # metres, every corridor's width
 DOOR = 2  # metres, every room's door
 FREE, OCCUPIED, UNKNOWN = 254, 0, 205  # map_saver_cli's shades
 EPOCH_SECONDS = 2.0
-# the learn stage's peak RSS over its per-epoch arrays, W L (M + S A) float64 (the per-motion
-# log-emissions and the baseline's (W, L, S*A) scores): 1.82 measured at 30 min and 1.58 at
-# 120 min on the 60 m x 30 m floor, with margin
-LEARN_PEAK_FACTOR = 2.0
+# the learn stage's peak RSS over its per-epoch array, the per-motion log-emissions W L M
+# float64 (the baseline keeps only each epoch's best pair since 8193773): 3.01 measured at 30
+# min and 2.13 at 120 min on the 60 m x 30 m floor, with margin
+LEARN_PEAK_FACTOR = 3.5
 # no bootstrap, and one start: four restarts (the default) make the fit 5x (bench_restarts.py)
 ONE_START = ("--set", "learn.bootstrap=0", "--set", "learn.restarts=0")
 REWARD = {"moved_forward": 0.2, "turned": -0.1, "in_zone:east_wing": 1.0}
@@ -235,9 +235,9 @@ def run_stage(name: str, argv: list[str], cwd: Path) -> Stage:
 
 
 def learn_array_gib(epochs: int, sizes: dict) -> float:
-    """GiB of the learn stage's arrays that grow with the log: the log-emissions per motion
-    ``(W, L, M)`` and the baseline's per-epoch scores ``(W, L, S*A)``, float64."""
-    return epochs * (sizes["motions"] + sizes["states"] * sizes["actions"]) * 8 / 2**30
+    """GiB of the learn stage's array that grows with the log: the log-emissions per motion
+    ``(W, L, M)``, float64."""
+    return epochs * sizes["motions"] * 8 / 2**30
 
 
 def pipeline(config: Path, minutes: float, work: Path, sizes: dict
@@ -258,7 +258,7 @@ def pipeline(config: Path, minutes: float, work: Path, sizes: dict
     need = LEARN_PEAK_FACTOR * learn_array_gib((epochs // 40) * 40, sizes)
     if need > available_gib():
         print(f"  learn      skipped: its peak would be about {need:.1f} GiB "
-              f"({LEARN_PEAK_FACTOR:g}x its per-epoch arrays, W L (M + S A) float64), "
+              f"({LEARN_PEAK_FACTOR:g}x its per-epoch array, W L M float64), "
               f"more than the {available_gib():.1f} GiB available")
         return stages, []
     stages.append(run_stage("learn", learn_argv(config, log_entry(stages[-1]), cache), cwd))
@@ -352,7 +352,7 @@ def print_fits(results: list[dict], sizes: dict, learn: Stage) -> float:
           f"({r['epochs_skipped']} skipped); log-emissions per motion (W, L, M) float64 "
           f"{motion_gib:.2f} GiB (the support form's (W, L, nnz) would be {support_gib:.2f}); "
           f"peak RSS {learn.peak_mib / 1024:.2f} GiB = {learn.peak_mib / 1024 / arrays:.2f}x "
-          f"W L (M + S A) float64; learn stage {learn.seconds:.1f} s, of which fits "
+          f"W L M float64; learn stage {learn.seconds:.1f} s, of which fits "
           f"{total:.1f} s, the rest (emissions, planning, scores, files) "
           f"{learn.seconds - total:.1f} s")
     return total
