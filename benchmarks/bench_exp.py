@@ -7,6 +7,9 @@ The E-step spends its elementwise time on that fill, over ``(W, nnz)`` per epoch
 * numpy's fill as the kernels do it: subtract, exp, multiply, three passes, per entry;
 * numba's ``exp`` in a compiled loop (scalar unless numba finds Intel's SVML), if numba
   is installed; and whether SVML is in use;
+* numba's fused fill with an exponential written out in arithmetic that a compiler can
+  vectorise without SVML (Cody-Waite reduction by ln 2, a degree-13 polynomial, the power
+  of two by ``np.ldexp``), per entry, and its largest error in ulps against numpy's;
 * numexpr's fused ``exp(a - m) * t`` with 1 and 2 threads, if numexpr is installed.
 
 Neither numba nor numexpr is a dependency of rirl; install them beside it to run the
@@ -64,6 +67,7 @@ def main() -> None:
     print(f"numpy fill (subtract, exp, multiply): {best(numpy_fill) / per_entry * 1e9:.2f} ns "
           "per entry")
     _numba(flat, flat_out)
+    _numba_polynomial(le, shift, t, out, per_entry, numpy_fill)
     _numexpr(le, shift, t, out, per_entry)
 
 
@@ -83,6 +87,47 @@ def _numba(flat: np.ndarray, flat_out: np.ndarray) -> None:
     seconds = best(lambda: loop_exp(flat, flat_out))
     print(f"numba {numba.__version__} exp loop: {seconds / flat.size * 1e9:.2f} ns per element "
           f"(SVML in use: {bool(getattr(numba.config, 'USING_SVML', False))})")
+
+
+LOG2E, LN2_HI, LN2_LO = 1.4426950408889634, 6.93147180369123816490e-01, 1.90821492927058770002e-10
+
+
+def _numba_polynomial(le, shift, t, out, per_entry: int, numpy_fill) -> None:
+    try:
+        import numba
+    except ImportError:
+        return
+    import math
+
+    c = tuple(1.0 / math.factorial(n) for n in range(14))
+
+    @numba.njit(fastmath={"contract"}, boundscheck=False, error_model="numpy")
+    def mantissa(x, m, t, p_out, k_out):  # p_out = t exp(r), k_out = k: exp(x - m) = 2^k e^r
+        for j in range(x.size):
+            y = max(x[j] - m, -708.0)
+            k = math.floor(y * LOG2E + 0.5)
+            r = (y - k * LN2_HI) - k * LN2_LO
+            p = c[13]
+            for n in range(12, -1, -1):
+                p = p * r + c[n]
+            p_out[j] = p * t[j]
+            k_out[j] = k
+
+    powers = np.empty(out.shape)
+
+    def fill():
+        for i in range(le.shape[1]):
+            for w in range(le.shape[0]):
+                mantissa(le[w, i], shift[w, i], t, out[w], powers[w])
+            np.ldexp(out, powers.astype(np.int32), out=out)
+
+    fill()  # compile
+    seconds = best(fill)
+    got = out.copy()
+    numpy_fill()
+    ulps = float(np.max(np.abs(got - out) / np.spacing(out)))
+    print(f"numba {numba.__version__} fused fill, polynomial exp: {seconds / per_entry * 1e9:.2f} "
+          f"ns per entry, at most {ulps:.0f} ulps from numpy's")
 
 
 def _numexpr(le, shift, t, out, per_entry: int) -> None:
