@@ -126,8 +126,10 @@ def _numba_polynomial(le, shift, t, out, per_entry: int, numpy_fill) -> None:
     got = out.copy()
     numpy_fill()
     ulps = float(np.max(np.abs(got - out) / np.spacing(out)))
+    asm = "".join(mantissa.inspect_asm().values())
     print(f"numba {numba.__version__} fused fill, polynomial exp: {seconds / per_entry * 1e9:.2f} "
-          f"ns per entry, at most {ulps:.0f} ulps from numpy's")
+          f"ns per entry, at most {ulps:.0f} ulps from numpy's; its loop's code uses "
+          f"{asm.count('%ymm')} ymm (AVX2) and {asm.count('%zmm')} zmm (AVX-512) operands")
 
 
 def _numexpr(le, shift, t, out, per_entry: int) -> None:
