@@ -108,6 +108,43 @@ def test_the_gain_step_maximises_the_expected_log_likelihood():
     assert not kept.updated.any()
 
 
+def test_the_gain_step_in_blocks_of_windows_is_the_whole_one_to_the_bit():
+    """The gain step makes the (W, L, nnz) pairwise posteriors a block of windows at a time
+    and sums them per motion at once (a building floor's would be 4.75 GiB at 120 minutes):
+    any block size gives the same motion posterior, so the same gains, bit for bit."""
+    from types import SimpleNamespace
+
+    import robust_irl_cli.irl.calibrate as calibrate
+    from robust_irl_cli.core.planning import soft_backup
+
+    rng = np.random.default_rng(6)
+    mdp = random_mdp(rng, 6, 2)
+    w_count, length, m_count = 5, 7, 9
+    index = np.concatenate([np.arange(m_count), rng.integers(m_count, size=mdp.nnz - m_count)])
+    taus, ys = _epochs(rng, w_count * length)
+    curves = np.column_stack([rng.random(m_count), 0.1 * rng.random(m_count),
+                              1.0 + rng.random(m_count)])
+    model = calibrate.SoundEmissionModel(sound_statistics(curves, taus, ys),
+                                         np.zeros((w_count * length, m_count)),
+                                         rng.integers(3, size=m_count), index, w_count)
+    log_e = model.log_emissions(np.array([1.0, 0.6, 0.3]), 0.1)
+    fit = SimpleNamespace(policy=soft_backup(mdp, rng.normal(size=mdp.num_features),
+                                             length).policy, initial=mdp.initial)
+    whole = calibrate._gain_step(mdp, model, fit, log_e, np.ones(3), 0.0)
+    one_window = 8 * length * (mdp.nnz + mdp.num_states * mdp.num_actions)
+    saved = calibrate.PAIR_BLOCK_BYTES
+    try:
+        for block in (one_window, 2 * one_window):  # blocks of 1 and of 2 windows
+            calibrate.PAIR_BLOCK_BYTES = block
+            part = calibrate._gain_step(mdp, model, fit, log_e, np.ones(3), 0.0)
+            np.testing.assert_array_equal(part.gains, whole.gains)
+            np.testing.assert_array_equal(part.mass, whole.mass)
+            assert part.sigma == whole.sigma
+    finally:
+        calibrate.PAIR_BLOCK_BYTES = saved
+    assert whole.mass.sum() > 0
+
+
 # ------------------------------------------------------------------ the alternation, a log
 
 LOUD = ["--set", "sound.k_move=2.0", "--set", "sound.k_turn=1.2", "--set", "sound.k_stop=0.6"]

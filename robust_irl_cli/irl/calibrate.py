@@ -208,12 +208,26 @@ def alternate(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray, sig
                              np.array(trace_g), np.array(trace_s), rounds, converged)
 
 
+# the pairwise posteriors (and smooth's marginals) of one block of windows at a time
+PAIR_BLOCK_BYTES = 2**28
+
+
 def _gain_step(mdp: TabularMDP, model: SoundEmissionModel, fit: FitResult, log_e: np.ndarray,
                gains: np.ndarray, min_mass: float):
     """The gain step at the reward step's ``(theta, p0)`` (``fit.policy``: theta's soft
-    policy)."""
-    xi, _ = pair_marginals(mdp, fit.policy, log_e, fit.initial)
-    return gain_step(model.stats, model.kind, model.motion_posterior(xi), gains, min_mass)
+    policy), on the motion posterior ``(W * L, M)``. The pairwise posteriors ``(W, L, nnz)``
+    are made and summed per motion a block of windows at a time (at most
+    ``PAIR_BLOCK_BYTES`` of them), so they never exist for all windows at once; windows
+    are independent and each motion's sum runs over its entries in order, so the result is
+    the same to the last bit for any block size."""
+    w_count, length, nnz = log_e.shape
+    sa = mdp.num_states * mdp.num_actions
+    per = max(1, PAIR_BLOCK_BYTES // (8 * length * (nnz + sa)))
+    posterior = np.concatenate([
+        model.motion_posterior(pair_marginals(mdp, fit.policy, log_e[w:w + per],
+                                              fit.initial)[0])
+        for w in range(0, w_count, per)])
+    return gain_step(model.stats, model.kind, posterior, gains, min_mass)
 
 
 def _objective(mdp: TabularMDP, log_e: np.ndarray, fit: FitResult, l2: float) -> float:
