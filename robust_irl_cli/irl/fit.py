@@ -60,13 +60,14 @@ def robust_irl(
     run_seeds = master.integers(2**63, size=len(starts))
     t_start = time.perf_counter()
     runs: list[FitRun] = []
-    stale = 0  # starts in a row that found no higher maximum
+    best_j, stale = -np.inf, 0  # the best J so far; starts in a row that did not raise it
     for r, (theta, seed) in enumerate(zip(starts, run_seeds)):
         if options.restart_patience and stale >= options.restart_patience:
             break
-        best_so_far = max((run.objective[-1] for run in runs), default=-np.inf)
         runs.append(_fit_one(mdp, emissions, theta, p0.copy(), options, int(seed), r, callback))
-        stale = 0 if runs[-1].objective[-1] > best_so_far + RESTART_GAIN else stale + 1
+        j = runs[-1].objective[-1]
+        stale = 0 if j > best_j + RESTART_GAIN else stale + 1
+        best_j = max(best_j, j)
     finals = np.array([run.objective[-1] for run in runs])
     best = int(np.argmax(finals))
     seconds = dict(runs[best].seconds, total=time.perf_counter() - t_start)
