@@ -86,7 +86,7 @@ def test_the_restarts_stop_after_patience_starts_without_a_gain(patience):
 def test_stopping_the_restarts_early_can_miss_the_highest_maximum(tmp_path):
     """Why ``restart_patience`` is off by default: on this patrol log (the paper's ``params``
     sound likelihood, noise 0.1, the paper sweep's seed 1) the first four starts end at one
-    maximum and only the last finds one 1.36 nats higher; stopping after two starts in a
+    maximum and only the last finds one more than 1 nat higher; stopping after two starts in a
     row without a gain misses it."""
     cfg = load_config(CONFIGS / "patrol.yaml", [
         "learn.observation=sound", "sound.likelihood=params", "sound.noise_std=0.1",

@@ -47,8 +47,8 @@ class FitOptions:
             the best objective by more than ``RESTART_GAIN`` nats (0, the default: run every
             restart). 2 ran about 3.3 starts of 5 on ``benchmarks/bench_restarts.py``'s 100
             logs and ended where all five do, but on a patrol log with the ``params`` sound
-            likelihood only the last start finds the highest maximum, 1.36 nats above the
-            others (``tests/test_restarts.py``): a fit that must be at the maximum runs them
+            likelihood only the last start finds the highest maximum, more than 1 nat above
+            the others (``tests/test_restarts.py``): a fit that must be at the maximum runs them
             all.
         restart_scale: the standard deviation of the restarts' theta.
         learn_initial: re-estimate the start distribution (else keep the one given).
