@@ -30,7 +30,14 @@ StageOption = Annotated[
 
 
 def _what(row: dict) -> str:
-    """One entry's inputs in a few words."""
+    """One entry's inputs in a few words, on one line (they come from the entry's files: a
+    newline or another control character in them is escaped, ``\\n``, ``\\x1b``)."""
+    from ..stages.cache_index import printable
+
+    return printable(_inputs_text(row))
+
+
+def _inputs_text(row: dict) -> str:
     i = row["inputs"]
     if row["stage"] == "ingest":
         return ", ".join(str(p) for p in i.get("logs") or []) or "?"
@@ -62,14 +69,15 @@ def ls(stage: StageOption = None, cache_dir: CacheDirOption = None,
     """List the cache's entries by stage, newest first: key, age, size and inputs (with
     --json also each entry's settings)."""
     from ..stages.cache import Cache
-    from ..stages.cache_index import entries
+    from ..stages.cache_index import survey
 
     with user_errors():
         cache = Cache(cache_dir)
-        rows, leftovers = entries(cache, stage)
+        rows, leftovers, foreign = survey(cache, stage)
     if json_:
         print_json({"root": str(cache.root), "entries": rows,
-                    "leftovers": [str(p) for p in leftovers]})
+                    "leftovers": [str(p) for p in leftovers],
+                    "not_the_cache_s": [str(p) for p in foreign]})
         return
     if not rows:
         typer.echo(f"cache: no entries in {cache.root}", err=True)
@@ -78,6 +86,9 @@ def ls(stage: StageOption = None, cache_dir: CacheDirOption = None,
     if leftovers:
         typer.echo(f"cache: {len(leftovers)} leftovers (temporaries, damaged entries moved "
                    "aside); rirl cache clear removes those no running process owns", err=True)
+    if foreign:
+        typer.echo(f"cache: {len(foreign)} paths in it are not the cache's (other files, "
+                   "symlinks): not listed, and rirl cache clear leaves them alone", err=True)
 
 
 @app.command("show", cls=Command)
@@ -90,7 +101,7 @@ def show(key: Annotated[str, typer.Argument(metavar="KEY", show_default=False,
     import json
 
     from ..stages.cache import Cache
-    from ..stages.cache_index import human_size
+    from ..stages.cache_index import human_size, printable
     from ..stages.cache_index import show as show_entry
     from ..stages.progress import duration
 
@@ -100,12 +111,13 @@ def show(key: Annotated[str, typer.Argument(metavar="KEY", show_default=False,
         print_json(info)
         return
     intact = "yes" if not info["damaged_files"] else "no: " + ", ".join(info["damaged_files"])
-    lines = [f"stage     {info['stage']}", f"key       {info['key']}", f"path      {info['path']}",
+    lines = [f"stage     {info['stage']}", f"key       {info['key']}",
+             f"path      {printable(info['path'])}",
              f"created   {info['created']} ({duration(info['age_seconds'])} ago)",
              f"size      {human_size(info['size'])}", f"inputs    {_what(info)}",
-             f"intact    {intact}", f"seed      {info['seed']}",
-             f"git       {info['git_commit']}", "files"]
-    lines += [f"  {n:<20} {human_size(s):>10}" for n, s in info["files"].items()]
+             f"intact    {printable(intact)}", f"seed      {printable(info['seed'])}",
+             f"git       {printable(info['git_commit'])}", "files"]
+    lines += [f"  {printable(n):<20} {human_size(s):>10}" for n, s in info["files"].items()]
     lines += ["settings", json.dumps(info["settings"], indent=2, sort_keys=True)]
     typer.echo("\n".join(lines))
 
@@ -123,22 +135,47 @@ def clear(
     quiet: QuietOption = False,
 ) -> None:
     """Remove entries (by stage and age; everything when neither is given) and, without
-    --older-than, the leftovers of killed runs. The next run recomputes what it needs."""
+    --older-than, the leftovers of killed runs. The next run recomputes what it needs. Only
+    the cache's own entries and temporaries go: the folder must be a cache (its CACHEDIR.TAG),
+    anything else in it is left alone and said so, and no symlink is followed."""
     from ..stages.cache import Cache
     from ..stages.cache_index import clear as clear_entries
-    from ..stages.cache_index import human_size, parse_age
+    from ..stages.cache_index import parse_age
 
     with user_errors():
         age = parse_age(older_than) if older_than is not None else None
-        done = clear_entries(Cache(cache_dir), stage, age, dry_run)
+        cache = Cache(cache_dir)
+        done = clear_entries(cache, stage, age, dry_run)
     if json_:
         print_json({**done, "removed": [r["path"] for r in done["removed"]]})
         return
-    verb = "would remove" if dry_run else "removed"
+    _say_cleared(cache, done, quiet)
+
+
+def _say_cleared(cache, done: dict, quiet: bool) -> None:
+    """What ``clear`` removed (would remove: ``--dry-run``) on stdout, path by path; what it
+    left alone and the totals on stderr."""
+    import os
+
+    from ..stages.cache_index import human_size, printable
+
+    verb = "would remove" if done["dry_run"] else "removed"
     for r in done["removed"]:
-        typer.echo(f"{verb} {r['stage']}/{r['key'][:12]}  {_what(r)}")
-    if not quiet:
-        extra = (f" and {len(done['leftovers_removed'])} leftovers"
-                 if done["leftovers_removed"] else "")
-        typer.echo(f"cache: {verb} {len(done['removed'])} entries{extra} "
-                   f"({human_size(done['bytes'])}); {done['kept']} kept", err=True)
+        typer.echo(f"{verb} {r['stage']}/{r['key'][:12]}  {printable(r['path'])}  {_what(r)}")
+    for p in done["leftovers_removed"]:
+        typer.echo(f"{verb} {printable(p)}")
+    if quiet:
+        return
+    if done["adopted"]:
+        tag = "would tag" if done["dry_run"] else "tagged"
+        typer.echo(f"cache: {printable(cache.root)} holds only the cache's files (an older "
+                   f"rirl's cache): {tag} it with CACHEDIR.TAG", err=True)
+    for p in done["left_alone"]:
+        why = " (a symlink, not followed)" if os.path.islink(p) else ""
+        typer.echo(f"cache: not the cache's, left alone: {printable(p)}{why}", err=True)
+    extra = (f" and {len(done['leftovers_removed'])} leftovers"
+             if done["leftovers_removed"] else "")
+    alone = f"; {len(done['left_alone'])} paths not the cache's left alone" \
+        if done["left_alone"] else ""
+    typer.echo(f"cache: {verb} {len(done['removed'])} entries{extra} "
+               f"({human_size(done['bytes'])}); {done['kept']} kept{alone}", err=True)

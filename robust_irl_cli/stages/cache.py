@@ -23,7 +23,16 @@ not parse) is not trusted: it is moved out of the way with a warning on stderr a
 ``lookup`` answers None, so the stage recomputes it.
 
 Root: ``--cache-dir``, else ``$RIRL_CACHE_DIR``, else ``.rirl-cache`` in the working
-directory.
+directory. The cache marks a root it creates with ``CACHEDIR.TAG`` (the Cache Directory
+Tagging spec, https://bford.info/cachedir/), which ``rirl cache clear`` requires; a root made
+before that is tagged on its next use only when it holds nothing but the cache's own layout
+(:func:`first_foreign`).
+
+Layout (what the cache made, and all that ``clear`` ever removes): in a stage folder
+(``ingest``, ``learn``, ``attack``), entries ``<key>/`` (64 hex digits, with a
+``manifest.json``) and temporaries: ``.<key12>.<host>.<pid>.*`` (being written),
+``.damaged-<key12>.*`` and ``.old-<key12>.*`` (moved aside), ``.removed-<key>.<host>.<pid>``
+(being removed by ``clear``). A symlink is never part of the layout, nor followed.
 """
 
 from __future__ import annotations
@@ -31,7 +40,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
@@ -46,6 +57,17 @@ from ..hashing import sha256_file
 MANIFEST = "manifest.json"
 ENV_VAR = "RIRL_CACHE_DIR"
 PACKAGES = ("robust-irl", "numpy", "scipy", "pandas", "mcap", "mcap-ros2-support")
+STAGES = ("ingest", "learn", "attack")
+EXAMPLES_DIR = "examples"  # stages.examples' simulated example logs (<name>-<version>.mcap)
+TAG = "CACHEDIR.TAG"
+TAG_SIGNATURE = "Signature: 8a477f597d28d172789f06886806bc55"
+_TAG_TEXT = (f"{TAG_SIGNATURE}\n# This file is a cache directory tag created by robust-irl "
+             "(rirl).\n# For information about cache directory tags, see:\n"
+             "#\thttps://bford.info/cachedir/\n")
+KEY = re.compile(r"[0-9a-f]{64}")  # every pattern is matched whole (fullmatch), ASCII only
+WRITING = re.compile(r"\.(?P<key>[0-9a-f]{12})\.(?P<host>[^./]+)\.(?P<pid>\d+)\.\w+", re.ASCII)
+REMOVING = re.compile(r"\.removed-[0-9a-f]{12,64}\.(?P<host>[^./]+)\.(?P<pid>\d+)", re.ASCII)
+ASIDE = re.compile(r"\.(?:damaged|old)-[0-9a-f]{12}\.\w+", re.ASCII)
 
 
 def canonical_json(obj: Any) -> str:
@@ -110,6 +132,99 @@ def _alive(pid: int) -> bool:
     except OSError:
         return True  # exists, not ours
     return True
+
+
+def _mode(path: Path) -> int | None:
+    """``path``'s own mode (a symlink's, not its target's); None when it does not exist."""
+    try:
+        return os.lstat(path).st_mode
+    except OSError:
+        return None
+
+
+def real_dir(path: Path) -> bool:
+    """A directory, and not a symlink to one."""
+    mode = _mode(path)
+    return mode is not None and stat.S_ISDIR(mode)
+
+
+def real_file(path: Path) -> bool:
+    """A regular file, and not a symlink to one."""
+    mode = _mode(path)
+    return mode is not None and stat.S_ISREG(mode)
+
+
+def in_stage(path: Path) -> str:
+    """What ``path`` (a child of a stage folder) is: ``"entry"``, ``"temporary"`` (the
+    cache's, see the module docstring), ``"link"`` (a symlink, never followed) or
+    ``"foreign"`` (not the cache's)."""
+    if os.path.islink(path):
+        return "link"
+    if not real_dir(path):
+        return "foreign"
+    if KEY.fullmatch(path.name):
+        return "entry" if real_file(path / MANIFEST) else "foreign"
+    if any(p.fullmatch(path.name) for p in (WRITING, REMOVING, ASIDE)):
+        return "temporary"
+    return "foreign"
+
+
+def in_root(path: Path) -> str:
+    """What ``path`` (a child of a cache root) is: ``"tag"``, ``"stage"``, ``"examples"``,
+    ``"link"`` or ``"foreign"``."""
+    if os.path.islink(path):
+        return "link"
+    if path.name == TAG and real_file(path):
+        return "tag"
+    if path.name in STAGES and real_dir(path):
+        return "stage"
+    if path.name == EXAMPLES_DIR and real_dir(path):
+        return "examples"
+    return "foreign"
+
+
+def _example_file(path: Path) -> bool:
+    """A simulated example log, or the temporary it is written to (``logs.simulate``)."""
+    return real_file(path) and path.name.endswith((".mcap", ".part"))
+
+
+def first_foreign(root: Path) -> Path | None:
+    """The first path under ``root`` that is not of the cache's layout (None: ``root`` holds
+    nothing else, so it can be taken for a cache made before roots were tagged)."""
+    for child in sorted(root.iterdir()):
+        kind = in_root(child)
+        if kind in ("link", "foreign"):
+            return child
+        inside = sorted(child.iterdir()) if kind in ("stage", "examples") else []
+        for p in inside:
+            ours = in_stage(p) in ("entry", "temporary") if kind == "stage" else _example_file(p)
+            if not ours:
+                return p
+    return None
+
+
+def tagged(root: Path) -> bool:
+    """Whether ``root`` carries a cache directory tag (a regular file that starts with the
+    spec's signature)."""
+    if not real_file(root / TAG):
+        return False
+    try:
+        fd = os.open(root / TAG, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return False
+    with os.fdopen(fd, "rb") as fh:
+        return fh.read(len(TAG_SIGNATURE)) == TAG_SIGNATURE.encode()
+
+
+def write_tag(root: Path) -> None:
+    """Tag ``root`` as a cache (never over a file or symlink that is there)."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        fd = os.open(root / TAG, flags, 0o666)
+    except FileExistsError:
+        return
+    with os.fdopen(fd, "w") as fh:
+        fh.write(_TAG_TEXT)
 
 
 def umask() -> int:
@@ -186,6 +301,21 @@ class Cache:
                             f"{manifest.get('stage')}/{manifest.get('key')})")
         return cls(entry.parent.parent, warn), manifest
 
+    def ensure_root(self) -> None:
+        """Create the root if missing, with its cache directory tag. An existing root without
+        one is tagged only when it holds nothing but the cache's layout (an older release's
+        cache); otherwise it stays untagged, and ``rirl cache clear`` refuses it."""
+        if tagged(self.root):
+            return
+        try:
+            self.root.mkdir(parents=True)
+        except FileExistsError:
+            if not self.root.is_dir():
+                return  # not a folder: writing the entry fails with the OS's error
+            if first_foreign(self.root) is not None:
+                return
+        write_tag(self.root)
+
     def entry_dir(self, stage: str, key: str) -> Path:
         return self.root / stage / key
 
@@ -249,6 +379,7 @@ class Cache:
         Returns the entry's directory. With ``force`` an existing entry is replaced.
         """
         final = self.entry_dir(stage, key)
+        self.ensure_root()
         final.parent.mkdir(parents=True, exist_ok=True)
         _remove_dead_temporaries(final.parent, key)
         tmp = Path(tempfile.mkdtemp(prefix=f".{key[:12]}.{_HOST}.{os.getpid()}.", dir=final.parent))

@@ -4,12 +4,16 @@ An entry is ``<root>/<stage>/<key>/`` with its ``manifest.json`` (``stages.cache
 listing says what it was computed from, read from the entry itself: an ingest's logs
 (``meta.json``), a learn result's method and input (``result.json``), an attack outcome's
 run, seed and method (``run.json``). Its age comes from the manifest's ``created``, or, for
-entries made before that was recorded, from the manifest's mtime. Everything else
-under a stage folder (dot-named temporaries of running or killed processes, damaged entries
-moved aside, folders without a manifest) is a leftover: listed as a count, removed by
-``clear`` unless a live process of this host still owns it.
-"""
+entries made before that was recorded, from the manifest's mtime. The cache's other paths in a
+stage folder (dot-named temporaries of running or killed processes, damaged entries moved
+aside, entries whose manifest does not read) are leftovers: listed as a count, removed by
+``clear`` unless a live process of this host still owns it. Anything else (another name, a
+symlink) is not the cache's: never removed, never followed, reported as left alone.
 
+``clear`` requires the root's ``CACHEDIR.TAG`` (``stages.cache``); a root without one is a
+cache of an older release only when it holds nothing but the cache's layout, and is then
+tagged; else ``clear`` refuses it and says how to tag it.
+"""
 from __future__ import annotations
 
 import datetime
@@ -19,11 +23,29 @@ import re
 import shutil
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 from ..errors import UserError
-from .cache import _HOST, MANIFEST, Cache, _alive
+from .cache import (
+    _HOST,
+    MANIFEST,
+    REMOVING,
+    STAGES,
+    TAG,
+    TAG_SIGNATURE,
+    WRITING,
+    Cache,
+    _alive,
+    first_foreign,
+    in_root,
+    in_stage,
+    real_dir,
+    real_file,
+    tagged,
+    write_tag,
+)
 
-STAGES = ("ingest", "learn", "attack")
+__all__ = ["STAGES", "clear", "describe", "entries", "find", "show", "survey"]
 _AGE = re.compile(r"\s*(\d+(?:\.\d*)?)\s*([smhdw]?)\s*")
 _UNITS = {"": 1, "s": 1, "m": 60, "h": 3600, "d": 86400, "w": 7 * 86400}
 
@@ -50,15 +72,32 @@ def _created(entry: Path, manifest: dict) -> float:
             return datetime.datetime.fromisoformat(text.replace("Z", "+00:00")).timestamp()
         except ValueError:
             pass
-    return (entry / MANIFEST).stat().st_mtime
+    return os.lstat(entry / MANIFEST).st_mtime
 
 
 def _read_json(path: Path) -> dict:
+    """A JSON object read from the regular file ``path`` (never through a symlink); {} when
+    it is not one or does not parse."""
+    if not real_file(path):
+        return {}
     try:
-        data = json.loads(path.read_text())
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        with os.fdopen(fd, "rb") as fh:
+            data = json.loads(fh.read())
     except (OSError, ValueError):
         return {}
     return data if isinstance(data, dict) else {}
+
+
+def printable(text) -> str:
+    """``text`` for one line of a terminal: each character that is not printable (a newline,
+    an escape, a tab) written as Python's ``repr`` writes it (``\\n``, ``\\x1b``, ``\\t``)."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def _files(entry: Path) -> list[Path]:
+    """An entry's regular files (a symlink in it is not followed)."""
+    return [p for p in sorted(entry.iterdir()) if real_file(p)]
 
 
 def _inputs(stage: str, entry: Path, manifest: dict) -> dict:
@@ -86,7 +125,7 @@ def describe(entry: Path, now: float | None = None) -> dict | None:
     now = time.time() if now is None else now
     stage = entry.parent.name
     created = _created(entry, manifest)
-    size = sum(p.stat().st_size for p in entry.iterdir() if p.is_file())
+    size = sum(os.lstat(p).st_size for p in _files(entry))
     return {"stage": stage, "key": entry.name, "path": str(entry),
             "created": datetime.datetime.fromtimestamp(created, datetime.timezone.utc)
             .replace(microsecond=0).isoformat().replace("+00:00", "Z"),
@@ -95,29 +134,56 @@ def describe(entry: Path, now: float | None = None) -> dict | None:
             "seed": manifest.get("seed"), "version": manifest.get("version")}
 
 
-def _stage_dirs(cache: Cache, stage: str | None) -> list[Path]:
-    if not cache.root.is_dir():
+class Survey(NamedTuple):
+    """What a cache root holds (``survey``)."""
+
+    entries: list[dict]  # by stage, each stage's newest first
+    leftovers: list[Path]  # the cache's temporaries, entries whose manifest does not read
+    foreign: list[Path]  # not the cache's (symlinks included): never removed nor followed
+
+
+def _root_children(cache: Cache, stage: str | None) -> list[Path]:
+    root = cache.root
+    if not root.is_dir():
         return []
-    names = [stage] if stage else sorted(p.name for p in cache.root.iterdir() if p.is_dir()
-                                         and not p.name.startswith("."))
-    return [cache.root / n for n in names if (cache.root / n).is_dir()]
+    if stage:
+        return [root / stage] if os.path.lexists(root / stage) else []
+    return sorted(root.iterdir())
+
+
+def _survey_stage(folder: Path, now: float, out: Survey) -> None:
+    rows = []
+    for p in sorted(folder.iterdir()):
+        kind = in_stage(p)
+        info = describe(p, now) if kind == "entry" else None
+        if info is not None:
+            rows.append(info)
+        elif kind in ("entry", "temporary"):
+            out.leftovers.append(p)
+        else:
+            out.foreign.append(p)
+    out.entries.extend(sorted(rows, key=lambda r: r["age_seconds"]))
+
+
+def survey(cache: Cache, stage: str | None = None) -> Survey:
+    """The entries, leftovers and paths not the cache's of ``stage`` (every stage: None; then
+    also the root's own children that are not the cache's). No symlink is followed."""
+    check_stage(stage)
+    now = time.time()
+    out = Survey([], [], [])
+    for child in _root_children(cache, stage):
+        kind = in_root(child)
+        if kind == "stage":
+            _survey_stage(child, now, out)
+        elif kind in ("link", "foreign"):
+            out.foreign.append(child)
+    return out
 
 
 def entries(cache: Cache, stage: str | None = None) -> tuple[list[dict], list[Path]]:
     """The entries (by stage, newest first) and the leftovers under the stage folders."""
-    check_stage(stage)
-    now = time.time()
-    found, leftovers = [], []
-    for d in _stage_dirs(cache, stage):
-        rows = []
-        for p in sorted(d.iterdir()):
-            info = None if p.name.startswith(".") or not p.is_dir() else describe(p, now)
-            if info is None:
-                leftovers.append(p)
-            else:
-                rows.append(info)
-        found += sorted(rows, key=lambda r: r["age_seconds"])
-    return found, leftovers
+    found = survey(cache, stage)
+    return found.entries, found.leftovers
 
 
 def find(cache: Cache, key: str) -> Path:
@@ -129,8 +195,9 @@ def find(cache: Cache, key: str) -> Path:
     if len(key) < 4 or not re.fullmatch(r"[0-9a-fA-F]+", key):
         raise UserError(f"{key}: not a cache key (give at least 4 hex digits of one, as "
                         "rirl cache ls prints them, or an entry's directory)")
-    hits = [d / k.name for d in _stage_dirs(cache, None) for k in d.iterdir()
-            if k.name.startswith(key.lower()) and (k / MANIFEST).is_file()]
+    stages = [d for d in _root_children(cache, None) if in_root(d) == "stage"]
+    hits = [k for d in stages for k in sorted(d.iterdir())
+            if k.name.startswith(key.lower()) and in_stage(k) == "entry"]
     if not hits:
         raise UserError(f"{key}: no such entry in the cache {cache.root}")
     if len(hits) > 1:
@@ -145,7 +212,7 @@ def show(cache: Cache, key: str) -> dict:
     entry = find(cache, key)
     info = describe(entry)
     manifest = cache.manifest(entry)
-    info["files"] = {p.name: p.stat().st_size for p in sorted(entry.iterdir()) if p.is_file()}
+    info["files"] = {p.name: os.lstat(p).st_size for p in _files(entry)}
     info["damaged_files"] = cache.verify(entry)
     info["packages"] = manifest.get("packages")
     info["git_commit"] = manifest.get("git_commit")
@@ -154,46 +221,88 @@ def show(cache: Cache, key: str) -> dict:
 
 
 def _owned_by_live_process(p: Path) -> bool:
-    """A temporary ``.<key12>.<host>.<pid>.*`` whose process still runs on this host."""
-    parts = p.name.split(".")
-    if len(parts) < 4 or parts[2] != _HOST:
+    """A temporary ``.<key12>.<host>.<pid>.*`` (or ``.removed-<key>.<host>.<pid>``) whose
+    process still runs on this host."""
+    m = WRITING.fullmatch(p.name) or REMOVING.fullmatch(p.name)
+    if not m or m["host"] != _HOST:
         return False
-    try:
-        pid = int(parts[3])
-    except ValueError:
-        return False
+    pid = int(m["pid"])
     return pid == os.getpid() or _alive(pid)
+
+
+def shown(path) -> str:
+    """A path for a one-line message (control characters escaped)."""
+    return printable(path)
+
+
+def check_is_cache(cache: Cache, write: bool = True) -> bool:
+    """Raise ``UserError`` unless the root is a cache: it carries ``CACHEDIR.TAG``, or holds
+    nothing but the cache's layout (an older release's cache: then it is tagged, with
+    ``write``, and True returned). A root that does not exist holds nothing to clear."""
+    root = cache.root
+    if not os.path.lexists(root):
+        return False
+    if not root.is_dir():
+        raise UserError(f"{shown(root)}: not a folder, so not a rirl cache; rirl cache clear "
+                        "removes nothing from it")
+    if tagged(root):
+        return False
+    stray = first_foreign(root)
+    if stray is not None:
+        raise UserError(f"{shown(root)}: not a rirl cache (no {TAG}, and {shown(stray)} is not "
+                        "one of the cache's files); rirl cache clear removes nothing from it. "
+                        f"If it is a cache of an older rirl, mark it: printf '{TAG_SIGNATURE}\\n' "
+                        f"> {shown(root / TAG)}")
+    if write:
+        write_tag(root)
+    return True
 
 
 def clear(cache: Cache, stage: str | None = None, older_than: float | None = None,
           dry_run: bool = False) -> dict:
     """Remove the entries of ``stage`` (all stages: None) older than ``older_than`` seconds
     (any age: None), and, without an age limit, the leftovers no live process owns. Each
-    entry is first renamed aside (atomically), so a reader never sees half of one."""
-    found, leftovers = entries(cache, stage)
-    chosen = [r for r in found if older_than is None or r["age_seconds"] >= older_than]
-    junk = [] if older_than is not None else [p for p in leftovers
+    entry is first renamed aside (atomically), so a reader never sees half of one. Refuses a
+    root that is not a cache (``check_is_cache``); removes nothing that is not of the cache's
+    layout, and follows no symlink (those paths are returned as ``left_alone``)."""
+    adopted = check_is_cache(cache, write=not dry_run)
+    found = survey(cache, stage)
+    chosen = [r for r in found.entries if older_than is None or r["age_seconds"] >= older_than]
+    junk = [] if older_than is not None else [p for p in found.leftovers
                                               if not _owned_by_live_process(p)]
     freed = sum(r["size"] for r in chosen)
     if not dry_run:
         for r in chosen:
-            _remove(Path(r["path"]))
+            _remove_entry(Path(r["path"]))
         for p in junk:
-            _remove(p)
+            _remove_leftover(p)
     return {"removed": chosen, "leftovers_removed": [str(p) for p in junk], "bytes": freed,
-            "dry_run": dry_run, "kept": len(found) - len(chosen)}
+            "dry_run": dry_run, "kept": len(found.entries) - len(chosen),
+            "left_alone": [str(p) for p in found.foreign], "adopted": adopted}
 
 
-def _remove(path: Path) -> None:
-    aside = path.with_name(f".removed-{path.name[:12]}.{_HOST}.{os.getpid()}")
+def _remove_entry(path: Path) -> None:
+    """Rename the entry aside (atomically), then remove it; a symlink swapped in for it in
+    between is put back, not followed."""
+    aside = path.with_name(f".removed-{path.name}.{_HOST}.{os.getpid()}")
     try:
         os.replace(path, aside)
     except OSError:
         return  # already gone (another clear), or not ours to move
-    if aside.is_dir():
+    if real_dir(aside):
         shutil.rmtree(aside, ignore_errors=True)
     else:
-        aside.unlink(missing_ok=True)
+        try:
+            os.replace(aside, path)
+        except OSError:
+            pass
+
+
+def _remove_leftover(path: Path) -> None:
+    """Remove a temporary of the cache (``shutil.rmtree`` neither follows nor removes a
+    symlink, and walks by file descriptors, so a link swapped in is not followed either)."""
+    if real_dir(path):
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def human_size(n: int) -> str:
