@@ -86,6 +86,12 @@ def warn_unconverged(results: list[dict], max_iter: int, say) -> None:
             say(f"warning: {r['method']} stopped after {r['iterations']} iterations without "
                 f"converging (learn.max_iter={max_iter}); its weights are not the maximum: "
                 "raise learn.max_iter")
+        cal = r.get("sound_calibration") or {}
+        if cal.get("scale_on_edge") and r.get("method") == "robust":
+            lo, hi = cal["scales_searched"]
+            say(f"warning: the sound gains' best scale lies on the edge of the search "
+                f"({lo:g}x to {hi:g}x the configured gains): the configured gains are far "
+                "from the log's; set sound.k_move, k_turn, k_stop nearer the truth")
         iv = r.get("intervals") or {}
         if iv.get("unconverged"):
             say(f"warning: {r['method']}: {iv['unconverged']} of {iv['resamples']} bootstrap "

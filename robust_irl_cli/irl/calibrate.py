@@ -48,6 +48,7 @@ from ..sensors.sound_gains import SoundStatistics, gain_step, statistics_log_lik
 from .fit import robust_irl
 from .options import FitOptions
 from .records import FitResult
+from .scale_search import ScaleSearch, search_scale
 
 
 @dataclass(frozen=True)
@@ -59,21 +60,25 @@ class CalibrationOptions:
         tol: stop when every gain and sigma changes by less than this, relative.
         min_mass: epochs of posterior mass a motion kind needs for its gain to be
             re-estimated (else it keeps the configured one).
-        scales: the factors of the configured gains screened for the starts.
-        starts: how many of the best-screened scales the alternation runs from.
+        scales: the factors of the configured gains screened for the starts; None (the
+            default): ``scale_search.search_scale``'s decades, then eighth-decades.
+        starts: how many basins of the screen the alternation runs from (the best
+            factor of each).
     """
 
     max_rounds: int = 50
     tol: float = 1e-4
     min_mass: float = 2.0
-    scales: tuple[float, ...] = tuple(float(2.0 ** (e / 4)) for e in range(-12, 13))
+    scales: tuple[float, ...] | None = None
     starts: int = 2
 
     def __post_init__(self) -> None:
         if self.max_rounds < 1 or not self.tol > 0 or not self.min_mass >= 0:
             raise ValueError("max_rounds must be >= 1, tol > 0, min_mass >= 0")
-        if not self.scales or min(self.scales) <= 0 or self.starts < 1:
-            raise ValueError("scales: at least one, all > 0; starts >= 1")
+        if self.scales is not None and (not self.scales or min(self.scales) <= 0):
+            raise ValueError("scales: at least one, all > 0")
+        if self.starts < 1:
+            raise ValueError("starts must be >= 1")
 
 
 class SoundEmissionModel(NamedTuple):
@@ -124,7 +129,10 @@ class CalibrationResult(NamedTuple):
         rounds: gain steps taken (R).
         converged: the last gain step moved nothing by more than ``tol``.
         start_scale: the factor of the given gains this run started from.
-        screen: ``(len(scales),)`` ``log P(o)`` of each scale under the uniform policy.
+        screen: ``(F,)`` ``log P(o)`` of each factor screened under the uniform policy.
+        screen_factors: ``(F,)`` those factors.
+        scale_on_edge: the best screened factor lay on the search's edge (the truth may
+            lie beyond it).
     """
 
     gains: np.ndarray
@@ -139,6 +147,8 @@ class CalibrationResult(NamedTuple):
     converged: bool
     start_scale: float = 1.0
     screen: np.ndarray | None = None
+    screen_factors: np.ndarray | None = None
+    scale_on_edge: bool = False
 
 
 def calibrate_gains(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray,
@@ -154,23 +164,31 @@ def calibrate_gains(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarra
     if fit_options.estep != "exact":
         raise ValueError("calibrating the gains needs the exact E-step (estep='exact')")
     gains = np.asarray(gains, dtype=np.float64)
-    screen = screen_scales(mdp, model, gains, sigma, options.scales)
-    best = np.argsort(-screen, kind="stable")[:options.starts]
-    runs = [alternate(mdp, model, options.scales[b] * gains, sigma, fit_options, options,
-                      callback)._replace(start_scale=float(options.scales[b]), screen=screen)
-            for b in sorted(best)]
+    search = screen_search(mdp, model, gains, sigma, options.scales, options.starts)
+    runs = [alternate(mdp, model, c * gains, sigma, fit_options, options, callback)._replace(
+                start_scale=c, screen=search.scores, screen_factors=search.factors,
+                scale_on_edge=search.on_edge)
+            for c in sorted(search.starts)]
     return max(runs, key=lambda r: r.objective[-1])
 
 
-def screen_scales(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray, sigma: float,
-                  scales) -> np.ndarray:
-    """``sum_w log P(o^w)`` ``(len(scales),)`` at ``c * gains`` for each ``c`` in ``scales``,
-    under the uniform policy and ``mdp.initial``."""
+def screen_search(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray,
+                  sigma: float, scales=None, basins: int = 2) -> ScaleSearch:
+    """The gains' scale screened under the uniform policy: over ``scales`` when given
+    (never on an edge; its ``basins`` best are the starts), else by ``search_scale``."""
     length = model.stats.count.shape[0] // model.windows
     uniform = soft_backup(mdp, np.zeros(mdp.num_features), length).policy
-    return np.array([float(np.sum(log_likelihood(mdp, uniform,
-                                                 model.log_emissions(c * gains, sigma))))
-                     for c in scales])
+
+    def score(c: float) -> float:
+        return float(np.sum(log_likelihood(mdp, uniform, model.log_emissions(c * gains,
+                                                                              sigma))))
+
+    if scales is None:
+        return search_scale(score, basins=basins)
+    values = np.array([score(c) for c in scales])
+    best = np.argsort(-values, kind="stable")[:basins]
+    return ScaleSearch(np.asarray(scales, dtype=float), values,
+                       tuple(float(scales[b]) for b in best), False)
 
 
 def alternate(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray, sigma: float,
@@ -196,7 +214,7 @@ def alternate(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray, sig
         change = np.abs(np.append(step.gains - gains, step.sigma - sigma))
         converged = bool(np.all(change <= options.tol * np.abs(np.append(gains, sigma))))
         gains, sigma = step.gains, step.sigma
-        objective.append(_objective(mdp, model.log_emissions(gains, sigma), fit,
+        objective.append(fit_objective(mdp, model.log_emissions(gains, sigma), fit,
                                     fit_options.l2))
         trace_g.append(gains.copy())
         trace_s.append(sigma)
@@ -212,25 +230,31 @@ def alternate(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray, sig
 PAIR_BLOCK_BYTES = 2**28
 
 
-def _gain_step(mdp: TabularMDP, model: SoundEmissionModel, fit: FitResult, log_e: np.ndarray,
-               gains: np.ndarray, min_mass: float):
-    """The gain step at the reward step's ``(theta, p0)`` (``fit.policy``: theta's soft
-    policy), on the motion posterior ``(W * L, M)``. The pairwise posteriors ``(W, L, nnz)``
-    are made and summed per motion a block of windows at a time (at most
-    ``PAIR_BLOCK_BYTES`` of them), so they never exist for all windows at once; windows
-    are independent and each motion's sum runs over its entries in order, so the result is
-    the same to the last bit for any block size."""
+def fit_motion_posterior(mdp: TabularMDP, motion_posterior: Callable, fit: FitResult,
+                         log_e: MotionLogEmissions) -> np.ndarray:
+    """The motion posterior ``(W * L, M)`` at the reward step's ``(theta, p0)``
+    (``fit.policy``: theta's soft policy): ``motion_posterior(xi)`` of the pairwise
+    posteriors ``(W, L, nnz)``, made and summed per motion a block of windows at a time
+    (at most ``PAIR_BLOCK_BYTES`` of them), so they never exist for all windows at once;
+    windows are independent and each motion's sum runs over its entries in order, so the
+    result is the same to the last bit for any block size."""
     w_count, length, nnz = log_e.shape
     sa = mdp.num_states * mdp.num_actions
     per = max(1, PAIR_BLOCK_BYTES // (8 * length * (nnz + sa)))
-    posterior = np.concatenate([
-        model.motion_posterior(pair_marginals(mdp, fit.policy, log_e[w:w + per],
-                                              fit.initial)[0])
+    return np.concatenate([
+        motion_posterior(pair_marginals(mdp, fit.policy, log_e[w:w + per], fit.initial)[0])
         for w in range(0, w_count, per)])
+
+
+def _gain_step(mdp: TabularMDP, model: SoundEmissionModel, fit: FitResult, log_e: np.ndarray,
+               gains: np.ndarray, min_mass: float):
+    """The gain step on the motion posterior at the reward step's fit
+    (``fit_motion_posterior``)."""
+    posterior = fit_motion_posterior(mdp, model.motion_posterior, fit, log_e)
     return gain_step(model.stats, model.kind, posterior, gains, min_mass)
 
 
-def _objective(mdp: TabularMDP, log_e: np.ndarray, fit: FitResult, l2: float) -> float:
+def fit_objective(mdp: TabularMDP, log_e: np.ndarray, fit: FitResult, l2: float) -> float:
     """``J`` at the fit's ``(theta, p0)`` for the emissions ``log_e (W, L, nnz)``."""
     ll = float(np.sum(log_likelihood(mdp, fit.policy, log_e, fit.initial)))
     return ll - log_e.shape[0] * 0.5 * l2 * float(fit.theta @ fit.theta)

@@ -87,5 +87,9 @@ def gains_record(cfg: Config, calibration: Calibration | None) -> dict:
             "estimated": {n: bool(u) for n, u in zip(names, c.updated)},
             "posterior_epochs": {n: float(m) for n, m in zip(names, c.mass)},
             "objective": [float(x) for x in c.objective],
+            "start_scale": float(c.start_scale),
+            "scale_on_edge": bool(c.scale_on_edge),
+            "scales_searched": ([float(np.min(c.screen_factors)), float(np.max(c.screen_factors))]
+                                if c.screen_factors is not None else None),
         },
     }
