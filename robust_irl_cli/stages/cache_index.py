@@ -14,6 +14,7 @@ symlink) is not the cache's: never removed, never followed, reported as left alo
 cache of an older release only when it holds nothing but the cache's layout, and is then
 tagged; else ``clear`` refuses it and says how to tag it.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -45,7 +46,6 @@ from .cache import (
     write_tag,
 )
 
-__all__ = ["STAGES", "clear", "describe", "entries", "find", "show", "survey"]
 _AGE = re.compile(r"\s*(\d+(?:\.\d*)?)\s*([smhdw]?)\s*")
 _UNITS = {"": 1, "s": 1, "m": 60, "h": 3600, "d": 86400, "w": 7 * 86400}
 
