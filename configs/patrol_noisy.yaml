@@ -59,6 +59,7 @@ range:                    # range finder at the listener
   noise_std: 0.05         # sighting position noise, metres
   detect_prob: 0.9
   unseen: none            # learning: none | negative
+  extent: cell            # learning: cell (the position anywhere in its cell) | point (the paper)
   laser_scan: false       # write sensor_msgs/LaserScan instead of PointStamped sightings
   scan_beams: 360
   scan_fov_deg: 360.0

@@ -42,7 +42,7 @@ def test_fused_emissions_are_the_per_support_sum_in_one_array(tmp_path):
                             noise_std=max(cfg.range.noise_std, 1e-3),
                             detect_prob=cfg.range.detect_prob,
                             frames_per_epoch=cfg.range.rate_hz * ing.meta["epoch_seconds"],
-                            unseen=cfg.range.unseen)
+                            unseen=cfg.range.unseen, cell_size=domain.cell_size)
     np.testing.assert_array_equal(got, want)
     assert math.isfinite(got.sum())
     assert peak < 1.6 * got.nbytes, (peak, got.nbytes)  # one support array, not three

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
+from scipy.special import log_ndtr
 
 from ..domains import Domain, motion_kinds
 from .sound import expected_fit_params, log_likelihood_params, log_likelihood_samples
@@ -153,6 +154,96 @@ def in_view_fraction(motions: Motions, domain: Domain, points: int = 16) -> np.n
     return seen[row, col].mean(axis=1)
 
 
+ROW_BLOCK_ELEMENTS = 1 << 15
+"""The range emission is computed this many (epoch, motion) pairs at a time, so that its
+temporaries stay small beside the ``(L, M)`` result."""
+
+
+def log_box_gaussian(d: np.ndarray, half: float, sigma: np.ndarray | float) -> np.ndarray:
+    """``log int_{[-half, half]^2} N(d; u, sigma^2 I) du / (2 half)^2``: the log density of a
+    point ``d`` away from the centre of a uniform ``2 half`` square, seen through isotropic
+    Gaussian noise of std ``sigma`` (the square's axes are ``d``'s axes). The integral
+    factorises into the two axes' ``log_box_gaussian_axis``; ``half = 0`` is the Gaussian
+    ``log N(d; 0, sigma^2 I)`` itself.
+
+    Args:
+        d: ``(..., 2)`` offsets from the square's centre, metres.
+        half: half the square's side, metres (``>= 0``).
+        sigma: the noise std, a scalar or broadcastable to ``d[..., 0]``.
+    Returns:
+        ``d.shape[:-1]``.
+    """
+    return (log_box_gaussian_axis(d[..., 0], half, sigma)
+            + log_box_gaussian_axis(d[..., 1], half, sigma))
+
+
+def log_box_gaussian_axis(d: np.ndarray, half: float, sigma: np.ndarray | float) -> np.ndarray:
+    """One axis of ``log_box_gaussian``: ``log int_{-half}^{half} N(d; u, sigma^2) du / (2 half)``
+    ``= log(Phi((d + half) / sigma) - Phi((d - half) / sigma)) - log(2 half)``, by
+    ``log_ndtr_diff``: finite and decreasing in ``|d|`` however far ``d`` is (where the
+    density underflows, its log does not). ``half = 0`` is ``log N(d; 0, sigma^2)``.
+
+    Args:
+        d: offsets (any shape), metres.
+        half: half the interval's length, metres (``>= 0``).
+        sigma: the noise std, broadcastable to ``d``.
+    Returns:
+        ``np.broadcast(d, sigma).shape``.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    if half <= 0:
+        return -0.5 * (d / sigma) ** 2 - 0.5 * np.log(2 * math.pi * sigma**2)
+    return log_ndtr_diff((d + half) / sigma, (d - half) / sigma) - math.log(2 * half)
+
+
+def log_ndtr_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``log(Phi(a) - Phi(b))`` for ``a > b`` (same shapes), accurate in either tail.
+
+    By symmetry the pair is moved to the lower tail (``a + b <= 0``), where ``log_ndtr``
+    keeps its relative precision; there ``Phi(b) / Phi(a) < 1`` and the difference is
+    ``log_ndtr(a) + log(1 - exp(log_ndtr(b) - log_ndtr(a)))``.
+    """
+    flip = a + b > 0
+    hi = np.where(flip, -b, a)
+    lo = np.where(flip, -a, b)
+    log_hi = log_ndtr(hi)
+    return log_hi + np.log(-np.expm1(log_ndtr(lo) - log_hi))
+
+
+def sighting_log_likelihood(motions: Motions, xy: np.ndarray, tau: np.ndarray, n: np.ndarray,
+                            noise_std: float, cell_size: float = 0.0,
+                            grid_yaw: float = 0.0) -> np.ndarray:
+    """``log p(x | m)`` ``(k, M)`` of ``k`` epochs' mean sightings for every motion, ignoring
+    the view (``range_motion_emissions`` puts the false alarms in).
+
+    The expert is at ``c_m = start_m + tau (end_m - start_m)`` plus an offset uniform over a
+    square of side ``cell_size`` in the grid's axes (turned by ``grid_yaw`` from the map's),
+    one offset for all the epoch's sightings; each sighting adds isotropic noise of std
+    ``noise_std``, so the mean of ``n`` is ``c_m + U(square) + N(0, noise_std^2 / n I)``
+    (``log_box_gaussian``). ``cell_size = 0``: ``log N(x; c_m, noise_std^2 / n I)``.
+
+    Args:
+        xy: ``(k, 2)`` mean sighting positions, metres (map frame).
+        tau: ``(k,)`` their mean normalised times in the epoch.
+        n: ``(k,)`` sightings averaged (``>= 1``).
+    """
+    lead = tau[:, None]
+    dx = xy[:, 0:1] - (motions.start[None, :, 0]
+                       + lead * (motions.end[:, 0] - motions.start[:, 0])[None])
+    dy = xy[:, 1:2] - (motions.start[None, :, 1]
+                       + lead * (motions.end[:, 1] - motions.start[:, 1])[None])
+    if cell_size <= 0:  # the point likelihood, as the paper's results were made
+        var = noise_std**2 / n[:, None]
+        return -0.5 * (dx**2 + dy**2) / var - np.log(2 * math.pi * var)
+    if grid_yaw != 0.0:  # into the grid's axes
+        c, s = math.cos(grid_yaw), math.sin(grid_yaw)
+        dx, dy = c * dx + s * dy, -s * dx + c * dy
+    sigma = noise_std / np.sqrt(n[:, None])
+    half = 0.5 * cell_size
+    return log_box_gaussian_axis(dx, half, sigma) + log_box_gaussian_axis(dy, half, sigma)
+
+
 def range_emissions(
     motions: Motions,
     view_fraction: np.ndarray,
@@ -165,12 +256,20 @@ def range_emissions(
     frames_per_epoch: float,
     unseen: str = "none",
     false_alarm_logpdf: float = -20.0,
+    cell_size: float = 0.0,
+    grid_yaw: float = 0.0,
 ) -> np.ndarray:
     """Range-finder emission per epoch.
 
     Seen (``n >= 1`` sightings, mean position ``x``, mean normalised time ``tau``): for a
-    motion whose path is ever in view, ``log N(x; start + tau (end - start), sigma^2 / n I)``;
-    for one never in view, ``false_alarm_logpdf`` (a sighting it cannot explain).
+    motion whose path is ever in view, the density of ``x`` when the expert is anywhere in a
+    cell-sized square (side ``cell_size``, the grid's axes, turned by ``grid_yaw``) centred
+    on ``c = start + tau (end - start)``, uniformly, and each sighting adds Gaussian noise of
+    std ``noise_std``. The position is one unknown shared by the epoch's sightings, so only
+    the noise averages out: ``x - c ~ U(square) * N(0, noise_std^2 / n I)``
+    (``log_box_gaussian``). ``cell_size = 0`` is the point likelihood of the paper,
+    ``log N(x; c, noise_std^2 / n I)``. A motion never in view scores
+    ``false_alarm_logpdf`` (a sighting it cannot explain).
     Unseen: ``unseen="none"`` (the paper) gives no information; ``"negative"`` gives
     ``log P(no detection | m) = frames_in_view_m * log(1 - p_detect)``, with
     ``frames_in_view_m = frames_per_epoch * view_fraction_m``.
@@ -181,28 +280,32 @@ def range_emissions(
     return motions.scatter(range_motion_emissions(
         motions, view_fraction, n_sightings, sighting_xy, sighting_tau, noise_std=noise_std,
         detect_prob=detect_prob, frames_per_epoch=frames_per_epoch, unseen=unseen,
-        false_alarm_logpdf=false_alarm_logpdf))
+        false_alarm_logpdf=false_alarm_logpdf, cell_size=cell_size, grid_yaw=grid_yaw))
 
 
 def range_motion_emissions(motions: Motions, view_fraction: np.ndarray,
                            n_sightings: np.ndarray, sighting_xy: np.ndarray,
                            sighting_tau: np.ndarray, *, noise_std: float, detect_prob: float,
                            frames_per_epoch: float, unseen: str = "none",
-                           false_alarm_logpdf: float = -20.0) -> np.ndarray:
+                           false_alarm_logpdf: float = -20.0, cell_size: float = 0.0,
+                           grid_yaw: float = 0.0) -> np.ndarray:
     """``range_emissions`` per distinct motion, ``(L, M)``."""
     if unseen not in ("none", "negative"):
         raise ValueError(f"unseen: expected 'none' or 'negative', got {unseen!r}")
+    if not cell_size >= 0:
+        raise ValueError(f"cell_size: expected >= 0, got {cell_size!r}")
     n = np.asarray(n_sightings)
     out_m = np.zeros((len(n), len(view_fraction)))
     visible = view_fraction > 0
     seen = n > 0
     if np.any(seen):
-        tau = np.where(np.isfinite(sighting_tau), sighting_tau, 0.5)[seen]
-        pos = motions.start[None] + tau[:, None, None] * (motions.end - motions.start)[None]
-        var = noise_std**2 / n[seen][:, None]
-        d2 = ((sighting_xy[seen][:, None, :] - pos) ** 2).sum(axis=-1)
-        ll = -0.5 * d2 / var - np.log(2 * math.pi * var)
-        out_m[seen] = np.where(visible[None], ll, false_alarm_logpdf)
+        rows = np.flatnonzero(seen)
+        tau = np.where(np.isfinite(sighting_tau), sighting_tau, 0.5)
+        step = max(1, ROW_BLOCK_ELEMENTS // max(len(visible), 1))
+        for r in np.array_split(rows, range(step, len(rows), step)):
+            ll = sighting_log_likelihood(motions, sighting_xy[r], tau[r], n[r], noise_std,
+                                         cell_size, grid_yaw)
+            out_m[r] = np.where(visible[None], ll, false_alarm_logpdf)
     if unseen == "negative" and np.any(~seen):
         log_miss = frames_per_epoch * view_fraction * math.log1p(-min(detect_prob, 1 - 1e-12))
         out_m[~seen] = log_miss[None]

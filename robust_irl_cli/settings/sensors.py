@@ -95,6 +95,13 @@ class RangeConfig:
     unseen: Literal["none", "negative"] = spec(
         "none", help="learning: an unseen epoch carries no information, or negative information"
     )
+    extent: Literal["cell", "point"] = spec(
+        "cell", help="learning: a sighting's likelihood integrates the expert's position over a "
+        "cell-sized square around its path (cell: a robot that is never on a cell centre; "
+        "noise_std is then the sensor's own noise), or takes it at the point on the path "
+        "between cell centres (point: the paper's, where noise_std must also cover the "
+        "discretisation)"
+    )
     laser_scan: bool = spec(False, help="simulate raw LaserScan messages instead of sightings")
     scan_beams: int = spec(360, help="beams per scan", min=2)
     scan_fov_deg: float = spec(

@@ -225,8 +225,17 @@ def _range_motion_part(domain: Domain, ing: IngestResult, cfg: Config, rows: np.
     return range_motion_emissions(
         motions, in_view_fraction(motions, domain), n, xy, tau,
         noise_std=max(cfg.range.noise_std, 1e-3), detect_prob=cfg.range.detect_prob,
-        frames_per_epoch=frames, unseen=cfg.range.unseen,
+        frames_per_epoch=frames, unseen=cfg.range.unseen, **range_extent(domain, cfg),
     )
+
+
+def range_extent(domain: Domain, cfg: Config) -> dict[str, float]:
+    """The sighting likelihood's square, as ``range_motion_emissions`` keywords: the domain's
+    cell (its side, the grid's yaw) for ``range.extent: cell``, nothing for ``point``."""
+    if cfg.range.extent == "point":
+        return {"cell_size": 0.0, "grid_yaw": 0.0}
+    yaw = float(domain.grid.origin[2]) if domain.grid is not None else 0.0
+    return {"cell_size": float(domain.cell_size), "grid_yaw": yaw}
 
 
 def _covariances(df) -> np.ndarray:
