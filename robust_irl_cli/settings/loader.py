@@ -6,7 +6,9 @@ naming the dotted key. An override's value is read by the key's type in the sche
 string key (``str``, a choice among strings) it is the text after ``=`` verbatim, so
 ``--set 'domain.patrol.map=##X##'`` gives the map text (for ``str | None`` keys, ``null``
 or ``~`` still mean None); for any other key it is parsed as YAML (numbers, booleans,
-lists such as ``[a, b]``). This is the only module of the package that imports yaml.
+lists such as ``[a, b]``). YAML is read by ``safe_yaml.load``: its aliases may stand for at
+most ``safe_yaml.MAX_YAML_NODES`` values (a "billion laughs" file or ``--set`` value is one
+line, not a hang), and messages quote at most ~200 characters of an override.
 """
 
 from __future__ import annotations
@@ -22,17 +24,19 @@ import yaml
 
 from ..errors import ConfigError, escape_key
 from .config import Config
+from .safe_yaml import YAMLBombError, cut
+from .safe_yaml import load as load_yaml
 from .schema import build
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
     """``"a.b=value"`` -> (["a", "b"], parsed value); the value is parsed as YAML."""
     if "=" not in item:
-        raise ConfigError(f"--set {escape_key(item)}: expected key=value")
+        raise ConfigError(f"--set {escape_key(cut(item))}: expected key=value")
     key, raw = item.split("=", 1)
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
-        raise ConfigError(f"--set {escape_key(item)}: empty key")
+        raise ConfigError(f"--set {escape_key(cut(item))}: empty key")
     keys = key.split(".")
     tp = key_type(keys)
     kind = _string_kind(tp)
@@ -41,7 +45,9 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     if kind == "str" or (kind == "optional str" and raw.strip() not in _NULLS):
         return keys, raw
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = load_yaml(raw) if raw.strip() else ""
+    except YAMLBombError as exc:
+        raise ConfigError(f"--set {escape_key(cut(key))}: {exc.problem}") from None
     except yaml.YAMLError:
         value = raw
     return keys, value
@@ -97,8 +103,8 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
             if nxt is None:
                 nxt = node[k] = {}
             if not isinstance(nxt, dict):
-                raise ConfigError(f"--set {escape_key(item)}: "
-                                  f"{escape_key('.'.join(keys[: i + 1]))} is not a section")
+                raise ConfigError(f"--set {escape_key(cut(item))}: "
+                                  f"{escape_key(cut('.'.join(keys[: i + 1])))} is not a section")
             node = nxt
         node[keys[-1]] = value
     return data
@@ -116,7 +122,7 @@ def read_yaml(path: str | Path) -> dict:
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read config ({exc})") from None
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -26,9 +26,14 @@ name in the same order (a later axis of the same name replaces the earlier in it
 seed) and is learned with every method. Or a grid includes others, ``include: [a.yaml,
 b.yaml]``: their points, each grid's results in a folder of its name, one report.
 
+A grid stands for at most :data:`MAX_POINTS` points (its fast subset too, and the grids
+an ``include:`` names together): the count, the product of each block's axis lengths and
+seeds, is checked before any point is made, so ``seeds: 1000000000`` or ten axes of ten
+values is one line, not a machine out of memory.
+
 This module is pure: it validates a mapping read from YAML (``gridfile`` reads the files)
 and expands it to points. Every problem is a ``GridError`` (one line naming the file and
-the key; the CLI exits 2).
+the key, values in it cut short; the CLI exits 2).
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from typing import Any
 from ..errors import UserError
 from ..settings import METHODS
 from ..settings.loader import _MISSING, key_type  # the schema's "no such key" marker
+from ..settings.safe_yaml import cut, short
 
 GRID_KEYS = ("name", "description", "configs", "set", "axes", "seeds", "methods", "fast",
              "point_name")
@@ -57,6 +63,10 @@ _UNSAFE = re.compile(r"[^A-Za-z0-9._=,+-]")
 _FIELD = re.compile(r"\{([^{}]*)\}")
 
 Override = tuple[str, Any]  # (dotted config key, value as YAML gave it: read-only)
+
+MAX_POINTS = 100_000
+"""The most points a grid may have (each is a simulation, an ingest and a learn per method):
+a grid beyond it is refused, saying its count, before it is expanded."""
 
 
 class GridError(UserError):
@@ -105,7 +115,8 @@ class Axis:
         seen = set()
         for label in self.labels:
             if label in seen:
-                raise GridError(f"axis {self.name}: the value {label!r} is given twice")
+                raise GridError(f"axis {short(self.name)}: the value {short(label)} is given "
+                                "twice")
             seen.add(label)
 
 
@@ -116,18 +127,17 @@ class Layer:
 
     set: tuple[Override, ...] = ()
     axes: tuple[Axis, ...] = ()
-    seeds: tuple[int, ...] | None = None
+    seeds: tuple[int, ...] | range | None = None
     methods: tuple[str, ...] | None = None
 
     def __post_init__(self):
-        if self.seeds is not None and (not self.seeds or len(set(self.seeds)) < len(self.seeds)
-                                       or any(s < 0 for s in self.seeds)):
-            raise GridError(f"seeds: expected distinct seeds >= 0, got {list(self.seeds)}")
+        if self.seeds is not None and not _distinct_seeds(self.seeds):
+            raise GridError(f"seeds: expected distinct seeds >= 0, got {short(self.seeds)}")
         if self.methods is not None:
             bad = [m for m in self.methods if m not in METHODS]
             if bad or not self.methods or len(set(self.methods)) < len(self.methods):
                 raise GridError(f"methods: expected distinct methods among "
-                                f"{', '.join(METHODS)}, got {list(self.methods)}")
+                                f"{', '.join(METHODS)}, got {short(list(self.methods))}")
 
 
 @dataclass(frozen=True)
@@ -189,6 +199,7 @@ class Part:
             raise GridError(f"{self.source}: configs: no configs given")
         for fast in (False, True):
             if not fast or self.fast is not None:
+                _check_count(part_count(self, fast), self.source + (": fast" if fast else ""))
                 _check_unique(self, part_points(self, fast))
 
     def layers(self, block: Block, fast: bool) -> list[Layer]:
@@ -208,7 +219,12 @@ class Grid:
     def __post_init__(self):
         names = [p.name for p in self.parts]
         if not names or len(set(names)) < len(names):
-            raise GridError(f"grid {self.name}: its grids need distinct names, got {names}")
+            raise GridError(f"grid {self.name}: its grids need distinct names, got "
+                            f"{short(names)}")
+        for fast in (False, True):
+            with_fast = [p for p in self.parts if p.fast is not None] if fast else self.parts
+            count = sum(part_count(p, fast) for p in with_fast)
+            _check_count(count, f"grid {self.name}" + (": fast" if fast else ""))
 
     def points(self, fast: bool = False) -> list[Point]:
         """Every point, part by part, block by block, axes in order (the first slowest),
@@ -219,6 +235,30 @@ class Grid:
                 raise GridError(f"{part.source}: --fast: the grid has no fast: section")
             out += part_points(part, fast)
         return out
+
+
+def part_count(part: Part, fast: bool) -> int:
+    """How many points ``part_points`` would make, without making them: per block, the
+    product of its axes' lengths times its seeds."""
+    total = 0
+    for index, block in enumerate(part.blocks):
+        layers = part.layers(block, fast)
+        seeds = _last(layers, "seeds", f"{part.source}: configs[{index}]")
+        total += math.prod(len(a.values) for a in merged_axes(layers)) * len(seeds)
+    return total
+
+
+def _check_count(count: int, where: str) -> None:
+    if count > MAX_POINTS:
+        raise GridError(f"{where}: the grid has {count} points (each block's axis values times "
+                        f"its seeds), and the limit is {MAX_POINTS} (sweep.grid.MAX_POINTS): "
+                        "split it into smaller grids, or give fewer seeds or axis values")
+
+
+def _distinct_seeds(seeds) -> bool:
+    if isinstance(seeds, range):  # a count: 0 .. n-1
+        return len(seeds) > 0 and seeds.start >= 0 and seeds.step == 1
+    return bool(seeds) and len(set(seeds)) == len(seeds) and all(s >= 0 for s in seeds)
 
 
 def part_points(part: Part, fast: bool) -> list[Point]:
@@ -268,7 +308,7 @@ def point_name(pattern: str | None, block: str, coords, overrides: dict, seed: i
         if key == "seed":
             return str(seed)
         if key not in overrides:
-            raise GridError(f"{where}: point_name: {{{key}}} is not a key this grid sets "
+            raise GridError(f"{where}: point_name: {{{cut(key)}}} is not a key this grid sets "
                             "(use {block}, {seed} or a key of set: or axes:)")
         return value_label(overrides[key])
 
@@ -287,7 +327,7 @@ def _check_unique(part: Part, points: list[Point]) -> None:
     seen: dict[str, Point] = {}
     for p in points:
         if p.name in seen:
-            raise GridError(f"{part.source}: two points are named {p.name!r} (blocks "
+            raise GridError(f"{part.source}: two points are named {short(p.name)} (blocks "
                             f"{seen[p.name].block} and {p.block}): give the blocks distinct "
                             "names, or point_name more fields")
         seen[p.name] = p
@@ -310,7 +350,7 @@ def parse_part(data: Any, source: str, base: str, folder: str = "") -> Part:
     names = [b.name for b in blocks]
     for i, n in enumerate(names):
         if n in names[:i]:
-            raise GridError(f"{source}: configs[{i}]: a second block named {n!r} (give it "
+            raise GridError(f"{source}: configs[{i}]: a second block named {short(n)} (give it "
                             "name:)")
     fast = data.get("fast")
     pattern = data.get("point_name")
@@ -327,7 +367,7 @@ def parse_part(data: Any, source: str, base: str, folder: str = "") -> Part:
 def parse_name(value: Any, where: str) -> str:
     if not isinstance(value, str) or not _NAME.fullmatch(value):
         raise GridError(f"{where}: expected a name of letters, digits, '_', '.', '+' or '-', "
-                        f"got {value!r}")
+                        f"got {short(value)}")
     return value
 
 
@@ -368,14 +408,14 @@ def _block(data: Any, where: str, base: str) -> Block:
 def _check_keys(data: dict, allowed, where: str, what: str) -> None:
     for key in data:
         if key not in allowed:
-            raise GridError(f"{where}: unknown key {key!r} in {what} (expected one of "
+            raise GridError(f"{where}: unknown key {short(key)} in {what} (expected one of "
                             f"{', '.join(allowed)})")
 
 
 def check_config_key(key: Any, where: str) -> str:
     """``key`` if it names a config key (``section.key``); else a ``GridError``."""
     if not isinstance(key, str) or "." not in key or any(not p for p in key.split(".")):
-        raise GridError(f"{where}: {key!r} is not a config key (section.key, e.g. "
+        raise GridError(f"{where}: {short(key)} is not a config key (section.key, e.g. "
                         "sound.noise_std)")
     if key in RESERVED:
         raise GridError(f"{where}: {key} cannot be set here: {RESERVED[key]}")
@@ -397,7 +437,7 @@ def _axes(data: Any, where: str) -> tuple[Axis, ...]:
         return ()
     if not isinstance(data, dict):
         raise GridError(f"{where}: expected a mapping of axis names to lists of values")
-    return tuple(_axis(name, values, f"{where}: {name}") for name, values in data.items())
+    return tuple(_axis(name, values, f"{where}: {cut(name)}") for name, values in data.items())
 
 
 def _axis(name: Any, values: Any, where: str) -> Axis:
@@ -428,12 +468,13 @@ def _seeds(data: Any, where: str) -> tuple[int, ...]:
     if isinstance(data, int) and not isinstance(data, bool):
         if data < 1:
             raise GridError(f"{where}: expected a count >= 1 or a list of seeds, got {data}")
-        return tuple(range(data))
+        # a count beyond the limit stays a range: the grid's count refuses it, unexpanded
+        return tuple(range(data)) if data <= MAX_POINTS else range(data)
     if isinstance(data, list) and data and all(
             isinstance(s, int) and not isinstance(s, bool) for s in data):
         return tuple(data)
     raise GridError(f"{where}: expected a count (10: seeds 0..9) or a list of integer seeds, "
-                    f"got {data!r}")
+                    f"got {short(data)}")
 
 
 def _methods(data: Any, where: str) -> tuple[str, ...]:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..settings import read_yaml
+from ..settings.safe_yaml import cut
 from .grid import INCLUDE_KEYS, Grid, GridError, Part, _check_keys, parse_name, parse_part
 
 
@@ -34,7 +35,7 @@ def read_grid(path: str | Path) -> tuple[Grid, dict[str, str]]:
     for i, item in enumerate(include):
         sub = Path(os.path.normpath(path.parent / os.path.expanduser(item)))
         if not sub.is_file():
-            raise GridError(f"{path}: include[{i}]: {item}: grid file not found")
+            raise GridError(f"{path}: include[{i}]: {cut(item)}: grid file not found")
         sub_data, sub_text = _read(sub)
         if "include" in sub_data:
             raise GridError(f"{sub}: include: an included grid cannot include others")
