@@ -6,7 +6,8 @@ level) once per session and checks: ``rirl info`` and ``rirl ingest`` read both,
 audio's and the sound level's intensities agree, the room's RT60 is 0.3-0.4 s (median over
 the visited cells), the intensity falls with distance as a power law well below the free
 field's 2, the ventilation floor is positive, nothing clips, there is no ground-truth
-topic and the truth lies beside the log. Skipped without the ``roomsim`` extras.
+topic and the truth lies beside the log. Skipped without the ``roomsim`` extras; the
+committed logs in tests/data/roomsim are checked without them.
 """
 
 from __future__ import annotations
@@ -18,17 +19,16 @@ import sys
 import pytest
 from paths import RIRL, ROOT
 
-pytest.importorskip("pyroomacoustics")
-pytest.importorskip("irsim")
-
-sys.path.insert(0, str(ROOT))
-from benchmarks.roomsim import __main__ as roomsim  # noqa: E402
-
 DATA = ROOT / "tests" / "data" / "roomsim"
 
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
+    pytest.importorskip("pyroomacoustics")
+    pytest.importorskip("irsim")
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.roomsim import __main__ as roomsim
+
     out = tmp_path_factory.mktemp("roomsim")
     args = ["--scene", "hallway", "--seed", "5", "--minutes", "0.67", "--out", str(out),
             "--rays", "500"]
@@ -98,9 +98,13 @@ def test_truth_beside_the_log(rendered):
 
 @pytest.mark.skipif(not DATA.exists(), reason="no committed roomsim logs")
 def test_committed_logs_ingest(tmp_path):
+    """The 12-minute sound-level logs in tests/data/roomsim (hallway and office, seed 1)."""
     for cfg in sorted(DATA.glob("*.yaml")):
         _rirl("ingest", cfg.with_suffix(".mcap").name, "--config", cfg.name, "--out",
               str(tmp_path / cfg.stem), "--cache-dir", str(tmp_path / "cache"), cwd=DATA)
         meta = json.loads((tmp_path / cfg.stem / "meta.json").read_text())
         truth = json.loads((DATA / (cfg.stem.rsplit("-", 1)[0] + ".truth.json")).read_text())
-        assert meta["epochs"] == truth["epochs"]
+        assert meta["epochs"] == truth["epochs"] == 360
+        assert 0.3 <= truth["rt60_s"]["median"] <= 0.4
+        assert truth["distance_law"]["los"]["exponent"] < 1.2
+        assert truth["distance_law"]["floor_ms"] > 0

@@ -67,7 +67,8 @@ def render_seed(scene, domain, room, seed: int, args) -> dict:
     return {"scene": scene.name, "seed": seed, "epochs": epochs,
             "rt60_median_s": round(float(np.median(rt)), 3),
             "rt60_range_s": [round(min(rt), 3), round(max(rt), 3)],
-            "distance_exponent": round(law["exponent"], 3),
+            "distance_exponent_los": round(law["los"]["exponent"], 3),
+            "distance_exponent_all": round(law["all"]["exponent"], 3),
             "floor_dbfs": round(law["floor_dbfs"], 1), "clipped": audio.clipped,
             "logs": {k: v["bytes"] for k, v in logs.items()},
             "cpu_s": round(time.process_time() - t_start, 1)}

@@ -221,7 +221,7 @@ def write_truth(base: Path, scene: Scene, domain: Domain, run: Drive, audio: Aud
                   "clipped_samples": audio.clipped,
                   "floor_ms": float(np.mean(audio.ms_ambient)),
                   "peak_ms": float(np.max(audio.ms))},
-        "distance_law": distance_exponent(f"{base}.truth.npz", domain.geometry.listener),
+        "distance_law": distance_exponent(f"{base}.truth.npz", domain),
         **extra,
     }
     Path(f"{base}.truth.json").write_text(json.dumps(truth, indent=1, default=_plain) + "\n")
@@ -241,14 +241,23 @@ def write_config(path: Path, cfg: dict, header: str) -> None:
     path.write_text(lines + yaml.safe_dump(cfg, sort_keys=False))
 
 
-def distance_exponent(truth_npz: Path | str, listener, min_speed: float = 0.35) -> dict:
+def distance_exponent(truth_npz: Path | str, domain: Domain, min_speed: float = 0.35) -> dict:
     """The power law ``ms - floor ~ r^-n`` fitted (least squares in logs) over the chunks where
-    the patroller drives at cruise speed, ``r`` its distance to the microphone."""
+    the patroller drives at cruise speed, ``r`` its distance to the microphone: over the
+    chunks in line of sight of the microphone (``los``: along the hallway) and over all
+    (``all``: with the chunks the central block occludes)."""
+    from robust_irl_cli.domains.grid import field_of_view
+
     with np.load(truth_npz) as z:
         ms, amb, xy, v = z["chunk_ms"], z["chunk_ms_ambient"], z["chunk_xy"], z["chunk_v"]
-    r = np.linalg.norm(xy - np.asarray(listener, float), axis=1)
+    r = np.linalg.norm(xy - domain.geometry.listener, axis=1)
+    row, col = domain.cell_at(xy)
+    los = field_of_view(domain.grid, 1e9)[row, col]
     keep = (np.abs(v) > min_speed) & (ms > 2 * amb)
-    slope, icpt = np.polyfit(np.log(r[keep]), np.log(ms[keep] - amb[keep]), 1)
-    return {"exponent": float(-slope), "chunks": int(keep.sum()),
-            "r_range": [float(r[keep].min()), float(r[keep].max())],
-            "floor_ms": float(amb.mean()), "floor_dbfs": 10 * math.log10(float(amb.mean()))}
+    out = {"floor_ms": float(amb.mean()), "floor_dbfs": 10 * math.log10(float(amb.mean()))}
+    for name, sel in (("los", keep & los), ("all", keep)):
+        slope, _ = np.polyfit(np.log(r[sel]), np.log(ms[sel] - amb[sel]), 1)
+        out[name] = {"exponent": float(-slope), "chunks": int(sel.sum()),
+                     "r_range": [float(r[sel].min()), float(r[sel].max())]}
+    out["exponent"] = out["los"]["exponent"]
+    return out
