@@ -15,6 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .sound_health import full_scale_counts
+
 # AudioData's typed arrays in wire order: (name, numpy dtype, element size)
 AUDIO_ARRAYS = (("float32_data", "<f4", 4), ("int32_data", "<i4", 4), ("int24_data", "<i4", 4),
                 ("int16_data", "<i2", 2), ("int8_data", "i1", 1), ("uint8_data", "u1", 1))
@@ -184,17 +186,25 @@ def mean_squares(u8: np.ndarray, kind: int, count: int, at: np.ndarray) -> np.nd
     bitwise as :func:`np.dot` gives it. For 8- and 16-bit samples every product and partial
     sum is a multiple of ``scale**-2`` below ``2**53`` of them, so the sum is exact in any
     order and is computed at once in integers; others go through ``np.dot`` row by row."""
+    return audio_levels(u8, kind, count, at)[0]
+
+
+def audio_levels(u8: np.ndarray, kind: int, count: int, at: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mean_squares` ``(m,)`` and each chunk's samples at full scale ``(m,)`` int64
+    (:func:`sound_health.full_scale_counts`), from one read of the samples."""
     name, dtype, size = AUDIO_ARRAYS[kind]
     x = rows(u8, at, count * size, dtype)
+    full = full_scale_counts(x, name)
     if kind in EXACT_SQUARES and count < 2 ** 22:
         offset, scale = EXACT_SQUARES[kind]
         xi = x.astype(np.int64) - offset
         sums = np.einsum("ij,ij->i", xi, xi)
-        return sums.astype(np.float64) / (scale * scale) / count
+        return sums.astype(np.float64) / (scale * scale) / count, full
     out = np.empty(x.shape[0])
     scale = SCALES[kind]
     for i in range(x.shape[0]):
         xf = (x[i].astype(np.float64) - 128.0) / 128.0 if kind == 5 else x[i].astype(
             np.float64) / scale
         out[i] = np.dot(xf, xf) / xf.size
-    return out
+    return out, full

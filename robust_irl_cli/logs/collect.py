@@ -21,7 +21,7 @@ import numpy as np
 
 from ..domains import Domain
 from ..settings import Config
-from . import bulk, ros2
+from . import bulk, ros2, sound_health
 from .frames import SensorFrames
 from .scans import ScanSightings, _extend
 from .tf import batch_frame_ids, frame_id_of
@@ -66,16 +66,18 @@ def _message_type(schema, tname: str) -> tuple[ros2.MessageType | None, str]:
         return None, f"cannot use its definition: {exc}"
 
 
-def _typed_samples(typed: dict) -> np.ndarray | None:
+def _typed_samples(typed: dict) -> tuple[np.ndarray | None, str]:
     """The first non-empty typed array of a decoded mgonzs13 ``AudioData``, scaled to
-    ``[-1, 1]`` (``uint8_data`` is offset binary); None when every array is empty."""
+    ``[-1, 1]`` (``uint8_data`` is offset binary), and its name; ``(None, "")`` when every
+    array is empty."""
     for key, scale in TYPED_AUDIO:
         arr = typed.get(key)
         if arr is not None and len(arr):
-            return np.asarray(arr, dtype=np.float64) / scale
+            return np.asarray(arr, dtype=np.float64) / scale, key
     if typed.get("uint8_data"):
-        return (np.frombuffer(typed["uint8_data"], np.uint8).astype(np.float64) - 128.0) / 128.0
-    return None
+        x = (np.frombuffer(typed["uint8_data"], np.uint8).astype(np.float64) - 128.0) / 128.0
+        return x, "uint8_data"
+    return None, ""
 
 
 def _find(obj, keys: tuple[str, ...]):
@@ -144,8 +146,9 @@ class LogCollector:
         self.roles.pop("", None)
         self.sound_t, self.sound_v = array("q"), array("d")
         self.audio_t, self.audio_v = array("q"), array("d")
-        # ros-drivers' raw chunks: (time, stamped, bytes, mean square)
-        self.raw_audio: list[tuple[int, bool, int, float]] = []
+        self.audio_full = array("q")  # each typed chunk's samples at full scale (sound_health)
+        # ros-drivers' raw chunks: (time, stamped, bytes, mean square, samples at full scale)
+        self.raw_audio: list[tuple[int, bool, int, float, int]] = []
         self.audio_infos: list[dict] = []
         self.range_t, self.range_xy = array("q"), array("d")
         self.scan_t, self.scan_xy = array("q"), array("d")
@@ -343,13 +346,15 @@ class LogCollector:
         else:
             xf = x.astype(np.float64) / dict(TYPED_AUDIO)[name]
         self._add_chunk(stamp if stamp > 0 else None, t, xf, max(channels, 1),
-                        rate or self.cfg.sound.audio_rate_hz)
+                        rate or self.cfg.sound.audio_rate_hz,
+                        sound_health.full_scale_count(xf, name))
 
-    def _add_chunk(self, stamp, t, x, channels, rate):
+    def _add_chunk(self, stamp, t, x, channels, rate, full: int):
         dur = int(round(x.size / channels / rate * 1e9))
         centre = (stamp + dur // 2) if stamp is not None else (t - dur // 2)
         self.audio_t.append(centre)
         self.audio_v.append(self.cfg.sound.audio_reference * float(np.dot(x, x) / x.size))
+        self.audio_full.append(full)
 
     # -- the same handlers for a chunk's messages at once (bitwise the same results) ---------
     def _count_undecodable(self, topic: str, ok: np.ndarray) -> None:
@@ -400,13 +405,14 @@ class LogCollector:
         dur = np.rint(count / np.maximum(d.channels[good], 1) / rate[good] * 1e9).astype(np.int64)
         stamp = d.stamp[good]
         centre = np.where(stamp > 0, stamp + dur // 2, b.log_time[good] - dur // 2)
-        ms = np.empty(good.size)
+        ms, full = np.empty(good.size), np.empty(good.size, np.int64)
         key = kind * 2 ** 33 + count
         for k in np.unique(key).tolist():
             sel = np.flatnonzero(key == k)
-            ms[sel] = bulk.mean_squares(b.u8, k >> 33, k & (2 ** 33 - 1), at[sel])
+            ms[sel], full[sel] = bulk.audio_levels(b.u8, k >> 33, k & (2 ** 33 - 1), at[sel])
         _extend(self.audio_t, centre)
         _extend(self.audio_v, self.cfg.sound.audio_reference * ms)
+        _extend(self.audio_full, full)
 
     def _on_audio(self, mt, topic, t, data):
         if not self._audio_wanted():
@@ -421,11 +427,11 @@ class LogCollector:
             info = _find(msg, ("rate", "sample_rate")) or {}
             rate = int(info.get("rate", info.get("sample_rate", 0)) or self.cfg.sound.audio_rate_hz)
             channels = max(int(info.get("channels", 1) or 1), 1)
-            x = _typed_samples(typed)
+            x, name = _typed_samples(typed)
             if x is None:
                 self.notes.append("empty audio chunk")
                 return
-            self._add_chunk(stamp, t, x, channels, rate)
+            self._add_chunk(stamp, t, x, channels, rate, sound_health.full_scale_count(x, name))
             return
         raw = _find(msg, ("data",))
         if raw is None or not isinstance(raw.get("data"), bytes):
@@ -435,7 +441,9 @@ class LogCollector:
         b = raw["data"]
         x = np.frombuffer(b[: len(b) // 2 * 2], dtype="<i2").astype(np.float64) / 32768.0
         ms = float(np.mean(x * x)) if x.size else float("nan")
-        self.raw_audio.append((stamp if stamp is not None else t, stamp is not None, len(b), ms))
+        full = sound_health.full_scale_count(x, "int16_data")  # S16LE (raw_audio_streams checks)
+        self.raw_audio.append((stamp if stamp is not None else t, stamp is not None, len(b), ms,
+                               full))
 
     # -- results ----------------------------------------------------------------------
     def finish(self) -> None:
@@ -464,8 +472,16 @@ class LogCollector:
         rate = int(info.get("sample_rate", 0)) or self.cfg.sound.audio_rate_hz
         channels = max(int(info.get("channels", 1)), 1)
         times, vals = [], []
-        for t, stamped, nbytes, ms in self.raw_audio:
+        for t, stamped, nbytes, ms, _ in self.raw_audio:
             dur = int(round(nbytes / 2 / channels / rate * 1e9))
             times.append(t + dur // 2 if stamped else t - dur // 2)
             vals.append(self.cfg.sound.audio_reference * ms)
         return np.asarray(times, dtype=np.int64), np.asarray(vals, dtype=np.float64)
+
+    def audio_full_scale(self) -> np.ndarray:
+        """Each audio chunk's samples at full scale ``(n,)`` int64, in the order of the audio
+        stream :func:`stages.ingest` reads (ros-drivers' raw chunks when the audio is raw, as
+        :meth:`raw_audio_streams` gives them; else the typed chunks)."""
+        if self.audio_kind == "raw":
+            return np.asarray([r[4] for r in self.raw_audio], dtype=np.int64)
+        return np.frombuffer(self.audio_full, np.int64)

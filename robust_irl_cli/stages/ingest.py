@@ -19,12 +19,16 @@ Artifacts (in the entry):
   sighting estimates ``p0 + range_tau (p1 - p0)``), and ``true_state, true_action,
   true_next_state`` (state and action indices) when the log has ground truth.
 * ``samples.npz`` (no pickle): ``sound_offsets (N+1,)``, ``sound_tau``, ``sound_intensity``
-  (rows ``sound_offsets[i]:sound_offsets[i+1]`` belong to table row i), and likewise
-  ``range_offsets``, ``range_tau``, ``range_xy (m, 2)``.
+  and ``sound_flags`` (uint8 bits per reading, :mod:`logs.sound_health`: 1 clipped audio
+  chunk, 2 digital silence, 4 non-positive; entries older than the flags have none, and
+  :func:`load_ingest` reads them as all 0) (rows ``sound_offsets[i]:sound_offsets[i+1]``
+  belong to table row i), and likewise ``range_offsets``, ``range_tau``, ``range_xy (m, 2)``.
 * ``meta.json``: sources (path, sha256, size, health), topics used and their counts, what
   was skipped and why, cleaning counts, fits by outcome, the pooled noise estimate, the
   true reward if the log carries one, the domain config, listener, epoch duration, window;
-  per log, ``clock_check``: whether the sound fits the epoch grid (docs/clock.md).
+  per log, ``clock_check``: whether the sound fits the epoch grid (docs/clock.md), and
+  ``sound_health`` (per log and overall): readings, non-positive, clipped and silent chunks,
+  the ambient floor ``n0`` and the noise law they suggest (:mod:`logs.sound_health`).
 * ``manifest.json``: see :mod:`robust_irl_cli.stages.cache`.
 """
 
@@ -44,6 +48,7 @@ from ..domains import build_domain
 from ..errors import UserError
 from ..hashing import sha256_file
 from ..logs import epochs as ep
+from ..logs import sound_health
 from ..logs.collect import LogCollector
 from ..logs.frames import place_source
 from ..logs.mcap_read import scan_log
@@ -175,8 +180,12 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
     grid = _epoch_grid(path, cfg, report, col.gt, d, (st, rt))
     n_epochs = grid.n
 
-    # st is ours (a view of the collector's buffer): clean it in place, then let it go
-    sound = ep.clean_stream(st, sv, grid.t0, grid.d_ns, n_epochs, inplace=True)
+    # st is ours (a view of the collector's buffer): clean it in place, then let it go; audio
+    # chunks' samples at full scale ride along as a second column
+    full = col.audio_full_scale() if source == "audio" else None
+    sound = ep.clean_stream(st, sv if full is None else _with_column(sv, full), grid.t0,
+                            grid.d_ns, n_epochs, inplace=True)
+    sound, full = _split_full_scale(sound, full is not None)
     del st, sv
     col.sound_t = col.sound_v = col.audio_t = col.audio_v = None  # free the raw streams early
     rng = ep.clean_stream(rt, rxy, grid.t0, grid.d_ns, n_epochs)
@@ -192,14 +201,20 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
     for note in frame_notes:  # frames, stamps and sightings left out (logs.frames)
         notes.append(note)
         say(f"{path}: warning: {note}")
+    flags, health = _sound_health(sound, full, n_epochs, source)
+    health_note = sound_health.notable(health)
+    if health_note:  # clipped, non-positive or a floor: said (and in meta.json), never silently
+        say(f"{path}: sound health: {health_note}")
     if col.gt:
         _check_ground_truth(path, cfg, domain, col.gt, rirl_meta)
         table.update(_ground_truth_columns(col.gt, n_epochs))
     df = pd.DataFrame(table)
-    samples = {"sound": (sound, off), "range": (rng, ep.offsets_of(rng.epoch, n_epochs))}
+    samples = {"sound": (sound, off), "sound_flags": flags,
+               "range": (rng, ep.offsets_of(rng.epoch, n_epochs))}
     meta = _log_meta(src, report, col, grid, (source, rsrc), sound, rng, fits, reasons, off,
                      notes)
     meta["clock_check"] = clock.record
+    meta["sound_health"] = health
     meta["frames"] = frames_rec
     say(f"{path}: {n_epochs} epochs, {meta['fits']['ok']} fitted, {sound.counts['kept']} sound "
         f"samples ({source}), {rng.counts['kept']} sightings ({rsrc})"
@@ -389,6 +404,31 @@ def _ground_truth_columns(gt: dict, n_epochs: int) -> dict[str, np.ndarray]:
                            ("true_next_state", "next_state"))}
 
 
+def _with_column(values: np.ndarray, column: np.ndarray) -> np.ndarray:
+    """``values (n,)`` and ``column (n,)`` side by side, ``(n, 2)`` float64."""
+    if column.shape != values.shape:
+        raise RuntimeError(f"{column.size} audio full-scale counts for {values.size} chunks")
+    return np.column_stack([values, column.astype(np.float64)])
+
+
+def _split_full_scale(sound: ep.Stream, audio: bool) -> tuple[ep.Stream, np.ndarray | None]:
+    """A cleaned stream whose second column is each chunk's samples at full scale -> the
+    stream of readings ``(n, 1)`` and those counts ``(n,)`` int64 (``audio`` False: as is)."""
+    if not audio:
+        return sound, None
+    full = sound.values[:, 1].astype(np.int64)
+    return sound._replace(values=np.ascontiguousarray(sound.values[:, :1])), full
+
+
+def _sound_health(sound: ep.Stream, full: np.ndarray | None, n_epochs: int, source: str
+                  ) -> tuple[np.ndarray, dict]:
+    """The kept readings' flags ``(n,)`` uint8 and the log's ``sound_health`` record
+    (:mod:`logs.sound_health`)."""
+    y = sound.values[:, 0]
+    flags = sound_health.sample_flags(y, full)
+    return flags, sound_health.health_record(sound.epoch, y, flags, full, n_epochs, source)
+
+
 def _log_meta(src: dict, report, col: LogCollector, grid: _EpochGrid, sources: tuple[str, str],
               sound: ep.Stream, rng: ep.Stream, fits: list, reasons: Counter, off: np.ndarray,
               notes: list[str]) -> dict:
@@ -444,7 +484,7 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
     cfg = log_map_config(cfg, [s["path"] for s in sources])  # no map named: the logs' /map
     domain = build_domain(cfg.domain)
     frames, metas, all_fits = [], [], []
-    s_tau, s_val, s_n, r_tau, r_xy, r_n = [], [], [], [], [], []
+    s_tau, s_val, s_flags, s_n, r_tau, r_xy, r_n = [], [], [], [], [], [], []
     for i, src in enumerate(sources):
         df, meta, extra = _read_one(i, src, cfg, domain, say, pool, jobs)
         frames.append(df)
@@ -453,6 +493,7 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
         sound, off = extra["sound"]
         s_tau.append(sound.tau)
         s_val.append(sound.values[:, 0])
+        s_flags.append(extra["sound_flags"])
         s_n.append(np.diff(off))
         rng, roff = extra["range"]
         r_tau.append(rng.tau)
@@ -473,7 +514,7 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
     save_npz(
         out / "samples.npz",
         sound_offsets=np.concatenate([[0], np.cumsum(np.concatenate(s_n))]).astype(np.int64),
-        sound_tau=cat(s_tau), sound_intensity=cat(s_val),
+        sound_tau=cat(s_tau), sound_intensity=cat(s_val), sound_flags=cat(s_flags),
         range_offsets=np.concatenate([[0], np.cumsum(np.concatenate(r_n))]).astype(np.int64),
         range_tau=np.concatenate(r_tau), range_xy=np.concatenate(r_xy).reshape(-1, 2),
     )
@@ -481,6 +522,7 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
     meta = {
         "stage": STAGE, "version": code_version(__name__), "rirl_version": __version__,
         "sources": metas,
+        "sound_health": sound_health.overall_record([m["sound_health"] for m in metas]),
         "epochs": len(table),
         "windows": int(table.groupby(["log", "window"]).ngroups) if len(table) else 0,
         "epoch_seconds": durations[0], "window": cfg.ingest.window,
