@@ -13,8 +13,11 @@ Pixels to occupancy follow nav2_map_server's ``map_io.cpp`` exactly (see
 whose centre falls in a cell belongs to it, and a cell is hallway when its free pixels cover
 at least ``free_fraction`` of its area (pixels beyond the image count as unknown). The
 grid keeps the map's origin, yaw included: cell centres are rotated into the map frame,
-and the four headings turn with the image's axes. Cost: ``O(pixels)`` time, and memory of
+and the four headings turn with the image's axes. Cost: ``O(pixels)`` time, numpy over
+strips of :data:`STRIP_PIXELS` pixels (no float or int32 copy of the whole image), memory of
 the image plus one row of cells per pixel row; nothing is quadratic in the number of cells.
+The resampled grid may have at most :data:`MAX_GRID_CELLS` cells (rows x columns, counted
+before resampling); a finer one is refused naming ``domain.cell_size``.
 """
 
 from __future__ import annotations
@@ -25,10 +28,14 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import ConfigError
-from .grid import GridMap, cell_of_point, grid_text, grid_to_map
+from .grid import GridMap, cell_of_point, grid_to_map
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 MODES = ("trinary", "scale", "raw")
+MAX_GRID_CELLS = 1_000_000
+"""The most cells (rows x columns) a map's resampled grid may have: a patrol of a million
+cells is four million states; an 8000 x 8000 pixel map in 0.05 m cells would be 64 million."""
+STRIP_PIXELS = 1 << 20  # pixels converted at a time (float64 temporaries of 8 MiB)
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,6 +83,20 @@ def occupancy_from_image(pixels: np.ndarray, max_value: float, *, mode: str, neg
     (occupied_thresh - free_thresh))``. ``raw``: ``round(255 shade)`` where that is 0..100,
     else ``-1`` (``negate`` does not apply, as in nav2).
     """
+    pixels = np.asarray(pixels)
+    h = pixels.shape[0]
+    out = np.empty(pixels.shape[:2], dtype=np.int8)
+    step = max(1, STRIP_PIXELS // max(1, int(np.prod(pixels.shape[1:]))))
+    for y0 in range(0, h, step):
+        y1 = min(h, y0 + step)
+        out[h - y1:h - y0] = _occupancy_rows(pixels[y0:y1], max_value, mode, negate,
+                                             free_thresh, occupied_thresh)[::-1]
+    return out
+
+
+def _occupancy_rows(pixels: np.ndarray, max_value: float, mode: str, negate: bool,
+                    free_thresh: float, occupied_thresh: float) -> np.ndarray:
+    """:func:`occupancy_from_image` of a strip of rows, in the image's order (top first)."""
     p = np.asarray(pixels, dtype=np.float64)
     if p.ndim == 2:
         p = p[..., None]
@@ -91,7 +112,7 @@ def occupancy_from_image(pixels: np.ndarray, max_value: float, *, mode: str, neg
     if mode == "raw":
         value = np.floor(shade * 255.0 + 0.5)  # std::round, on non-negative values
         out = np.where((value >= FREE) & (value <= OCCUPIED), value, UNKNOWN)
-        return out.astype(np.int8)[::-1].copy()
+        return out.astype(np.int8)
     occ = shade if negate else 1.0 - shade
     out = np.full(occ.shape, UNKNOWN, dtype=np.float64)
     if mode == "scale":
@@ -100,7 +121,7 @@ def occupancy_from_image(pixels: np.ndarray, max_value: float, *, mode: str, neg
     out = np.where(occupied_thresh < occ, OCCUPIED, out)
     if mode == "scale" and alpha is not None:
         out = np.where(alpha != max_value, UNKNOWN, out)
-    return out.astype(np.int8)[::-1].copy()
+    return out.astype(np.int8)
 
 
 def _run_starts(index: np.ndarray) -> np.ndarray:
@@ -117,11 +138,25 @@ def free_fractions(occ: OccupancyGrid, cell_size: float, free_occupancy: int = 0
         raise ConfigError(f"domain.cell_size: {cell_size:g} m is finer than the map's "
                           f"resolution ({res:g} m per pixel); use cells of at least one pixel")
     h, w = occ.data.shape
-    free = ((occ.data >= FREE) & (occ.data <= free_occupancy)).astype(np.int32)
+    if not h or not w:
+        raise ConfigError(f"the map is empty ({w} x {h} cells)")
     col_of = np.floor((np.arange(w) + 0.5) * res / cell_size).astype(np.int64)
     row_of = np.floor((np.arange(h) + 0.5) * res / cell_size).astype(np.int64)
-    counts = np.add.reduceat(free, _run_starts(col_of), axis=1)
-    counts = np.add.reduceat(counts, _run_starts(row_of), axis=0)
+    rows, cols = int(row_of[-1]) + 1, int(col_of[-1]) + 1
+    if rows * cols > MAX_GRID_CELLS:
+        raise ConfigError(f"domain.cell_size: {cell_size:g} m cells make the map's "
+                          f"{w} x {h} pixels a grid of {cols} x {rows} cells ({rows * cols}), "
+                          f"more than the {MAX_GRID_CELLS} a patrol map may have "
+                          "(domains.occupancy.MAX_GRID_CELLS): give larger cells "
+                          "(domain.cell_size)")
+    col_starts = _run_starts(col_of)
+    by_row = np.empty((h, col_starts.size), dtype=np.int32)
+    step = max(1, STRIP_PIXELS // w)
+    for y0 in range(0, h, step):  # the free mask a strip at a time
+        strip = occ.data[y0:y0 + step]
+        free = (strip >= FREE) & (strip <= free_occupancy)
+        by_row[y0:y0 + step] = np.add.reduceat(free, col_starts, axis=1, dtype=np.int32)
+    counts = np.add.reduceat(by_row, _run_starts(row_of), axis=0)
     return (counts * (res / cell_size) ** 2)[::-1]
 
 
@@ -177,8 +212,17 @@ def metric_grid(occ: OccupancyGrid, cell_size: float, *, free_fraction: float,
         hide, g = (hide[0] + 1, hide[1] + 1), (g[0] + 1, g[1] + 1)
         x, y = grid_to_map(np.array([-cell_size, -cell_size]), origin)
         origin = (float(x), float(y), origin[2])
-    text = grid_text(walkable, hide, g)
-    return GridMap(walkable, hide, g, tuple(text.splitlines()), origin)
+    return GridMap(walkable, hide, g, ascii_rows(walkable, hide, g), origin)
+
+
+def ascii_rows(walkable: np.ndarray, hide: tuple[int, int], goal: tuple[int, int]
+               ) -> tuple[str, ...]:
+    """``grid.grid_text``'s rows ('#' wall, '.' hallway, 'H', 'G'), made as one byte array
+    (a string per row, not per cell)."""
+    chars = np.where(walkable, ord("."), ord("#")).astype(np.uint8)
+    chars[hide], chars[goal] = ord("H"), ord("G")
+    lines = np.concatenate([chars, np.full((chars.shape[0], 1), ord("\n"), np.uint8)], axis=1)
+    return tuple(lines.tobytes().decode("ascii").splitlines())
 
 
 def grid_occupancy(grid: GridMap, cell_size: float, frame_id: str = "map") -> OccupancyGrid:

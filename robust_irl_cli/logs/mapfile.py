@@ -9,7 +9,14 @@ the map frame, yaw in radians), ``negate`` (0 / 1 or a boolean), ``occupied_thre
 other keys are ignored, as map_server does. The image is read with Pillow: 8- or 16-bit
 PGM, PNG (grey, grey + alpha, RGB, RGBA, palette), or anything else Pillow reads as those.
 Pixels become occupancy values exactly as nav2_map_server's ``map_io.cpp`` makes them
-(``domains.occupancy.occupancy_from_image``).
+(``domains.occupancy.occupancy_from_image``). Numbers are read as map_server's YAML 1.2
+parser reads them: ``25e-2`` is 0.25 (YAML 1.1, PyYAML's, would make it a string).
+
+Bounded work: an image may have at most :data:`MAX_MAP_PIXELS` pixels, checked from its
+header before it is decoded (a 168 KB PNG can stand for 400 million); within the budget it
+is decoded once by Pillow (1 byte a pixel for grey, 2 for 16-bit, 4 for colour) and
+converted strip by strip into the int8 occupancy (1 byte a pixel), never as float copies
+of the whole image. The YAML is read by ``settings.safe_yaml`` (aliases bounded).
 
 :func:`resolve_map_file` replaces ``map_file``, ``hiding_spot`` and ``goal`` by the
 resampled grid as an ASCII ``map`` and its ``map_origin``: everything downstream (cache keys,
@@ -22,6 +29,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
+import threading
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +40,17 @@ import numpy as np
 from ..domains.occupancy import MODES, OccupancyGrid, metric_grid, occupancy_from_image
 from ..errors import ConfigError
 from ..settings import Config
+from ..settings.safe_yaml import load as load_yaml
+from ..settings.safe_yaml import short
 
 KEY = "domain.patrol.map_file"
 REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
 SIXTEEN_BIT = ("I;16", "I;16B", "I;16L", "I;16N", "I")
+MAX_MAP_PIXELS = 64 * 1024 * 1024
+"""The most pixels (width x height) a map image may have: 64 Mpx, a 400 m square building at
+5 cm a pixel; decoded, at most 256 MiB (RGBA) plus the 64 MiB occupancy."""
+STRIP_ROWS_PIXELS = 1 << 20  # pixels converted from Pillow's image at a time
+_YAML12_FLOAT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
 
 
 def read_map_yaml(path: str | Path) -> dict[str, Any]:
@@ -45,7 +62,7 @@ def read_map_yaml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     where = f"{KEY}: {path}"
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = load_yaml(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{where}: map file not found") from None
     except IsADirectoryError:
@@ -66,21 +83,23 @@ def read_map_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def _number(value: Any, key: str, where: str) -> float:
+    if isinstance(value, str) and _YAML12_FLOAT.fullmatch(value.strip()):
+        value = float(value)  # 25e-2: a number to YAML 1.2 (map_server's yaml-cpp)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{where}: {key} must be a finite number, got {value!r}")
+        raise ConfigError(f"{where}: {key} must be a finite number, got {short(value)}")
     return float(value)
 
 
 def _checked_params(data: dict, path: Path, where: str) -> dict[str, Any]:
     image = data["image"]
     if not isinstance(image, str) or not image.strip():
-        raise ConfigError(f"{where}: image must name the map's image file, got {image!r}")
+        raise ConfigError(f"{where}: image must name the map's image file, got {short(image)}")
     resolution = _number(data["resolution"], "resolution", where)
     if resolution <= 0:
         raise ConfigError(f"{where}: resolution must be > 0 metres per pixel, got {resolution:g}")
     origin = data["origin"]
     if not isinstance(origin, list) or len(origin) != 3:
-        raise ConfigError(f"{where}: origin must be [x, y, yaw], got {origin!r}")
+        raise ConfigError(f"{where}: origin must be [x, y, yaw], got {short(origin)}")
     origin = tuple(_number(v, "origin", where) for v in origin)
     occ_t = _number(data["occupied_thresh"], "occupied_thresh", where)
     free_t = _number(data["free_thresh"], "free_thresh", where)
@@ -89,10 +108,10 @@ def _checked_params(data: dict, path: Path, where: str) -> dict[str, Any]:
                           f"free_thresh {free_t:g}, occupied_thresh {occ_t:g}")
     negate = data["negate"]
     if negate not in (0, 1) or isinstance(negate, float):
-        raise ConfigError(f"{where}: negate must be 0 or 1 (or a boolean), got {negate!r}")
+        raise ConfigError(f"{where}: negate must be 0 or 1 (or a boolean), got {short(negate)}")
     mode = data.get("mode", "trinary")
     if mode not in MODES:
-        raise ConfigError(f"{where}: mode must be one of {', '.join(MODES)}, got {mode!r}")
+        raise ConfigError(f"{where}: mode must be one of {', '.join(MODES)}, got {short(mode)}")
     image_path = Path(image)
     if not image_path.is_absolute():
         image_path = path.parent / image_path
@@ -101,16 +120,42 @@ def _checked_params(data: dict, path: Path, where: str) -> dict[str, Any]:
             "mode": mode}
 
 
-def read_image(path: Path, where: str) -> tuple[np.ndarray, float]:
-    """``(pixels, max_value)``: ``(height, width)`` or ``(height, width, C)`` channels (grey,
-    grey + alpha, RGB or RGBA; first row the top) and a full channel's value (255 or
-    65535)."""
+_PIL_LIMIT = threading.Lock()  # Pillow's own pixel limit is lifted while a header is read
+
+
+def _open_image(path: Path):
+    """``Image.open(path)`` (lazy: the header only) with Pillow's decompression-bomb check
+    left to :func:`image_occupancy`'s own budget, which is lower and names the size."""
+    from PIL import Image
+
+    with _PIL_LIMIT:
+        limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                return Image.open(path)
+        finally:
+            Image.MAX_IMAGE_PIXELS = limit
+
+
+def image_occupancy(path: Path, where: str, params: dict[str, Any]) -> np.ndarray:
+    """The occupancy ``(height, width)`` int8 (message order) of the image at ``path``, with
+    ``params`` (``read_map_yaml``'s): its size checked against :data:`MAX_MAP_PIXELS` before
+    it is decoded, then converted :data:`STRIP_ROWS_PIXELS` pixels at a time."""
     from PIL import Image, UnidentifiedImageError
 
     try:
-        with Image.open(path) as im:
+        with _open_image(path) as im:
+            w, h = im.size
+            if w * h > MAX_MAP_PIXELS:
+                raise ConfigError(f"{where}: image {path} is {w} x {h} pixels ({w * h}), more "
+                                  f"than the {MAX_MAP_PIXELS} pixels a map may have "
+                                  "(logs.mapfile.MAX_MAP_PIXELS): crop it or save it at a "
+                                  "coarser resolution")
+            if not w or not h:
+                raise ConfigError(f"{where}: image {path} is empty")
             im.load()
-            return _pixels(im, where)
+            return _strips(im, where, params)
     except FileNotFoundError:
         raise ConfigError(f"{where}: image {path} not found") from None
     except IsADirectoryError:
@@ -119,8 +164,25 @@ def read_image(path: Path, where: str) -> tuple[np.ndarray, float]:
         raise ConfigError(f"{where}: image {path} is not an image Pillow can read") from None
     except Image.DecompressionBombError as exc:
         raise ConfigError(f"{where}: image {path} is too large to read safely ({exc})") from None
+    except MemoryError:
+        raise ConfigError(f"{where}: image {path} is too large to read in this machine's "
+                          "memory") from None
     except (OSError, ValueError, SyntaxError) as exc:  # truncated or damaged images
         raise ConfigError(f"{where}: cannot read image {path} ({exc})") from None
+
+
+def _strips(im, where: str, params: dict[str, Any]) -> np.ndarray:
+    """``occupancy_from_image`` of a decoded Pillow image, a strip of rows at a time."""
+    w, h = im.size
+    out = np.empty((h, w), dtype=np.int8)
+    step = max(1, STRIP_ROWS_PIXELS // w)
+    for y0 in range(0, h, step):
+        y1 = min(h, y0 + step)
+        pixels, max_value = _pixels(im.crop((0, y0, w, y1)), where)
+        out[h - y1:h - y0] = occupancy_from_image(
+            pixels, max_value, mode=params["mode"], negate=params["negate"],
+            free_thresh=params["free_thresh"], occupied_thresh=params["occupied_thresh"])
+    return out
 
 
 def _pixels(im, where: str) -> tuple[np.ndarray, float]:
@@ -148,12 +210,7 @@ def read_map_file(path: str | Path) -> OccupancyGrid:
     """A map_server YAML and its image as an ``OccupancyGrid`` (frame ``map``)."""
     params = read_map_yaml(path)
     where = f"{KEY}: {Path(path)}"
-    pixels, max_value = read_image(params["image"], where)
-    if pixels.shape[0] == 0 or pixels.shape[1] == 0:
-        raise ConfigError(f"{where}: image {params['image']} is empty")
-    data = occupancy_from_image(pixels, max_value, mode=params["mode"], negate=params["negate"],
-                                free_thresh=params["free_thresh"],
-                                occupied_thresh=params["occupied_thresh"])
+    data = image_occupancy(params["image"], where, params)
     return OccupancyGrid(data, params["resolution"], params["origin"], "map")
 
 

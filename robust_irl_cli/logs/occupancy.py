@@ -10,11 +10,12 @@
   ``hiding_spot`` and ``goal`` in metres), the domain is the log's ``/map``, resampled and
   resolved into an ASCII map as a map file is (``mapfile.resolve_map_file``).
 
-A map that changes during the log is refused: the model's hallway is fixed, and a map that
-is still growing (SLAM running while logging) is not the building's. Republishing the same
-map (same pixels, resolution, origin and frame; the stamps may differ) is fine. The fix the
-error suggests: save the finished map with nav2's ``map_saver_cli`` and name it in
-``domain.patrol.map_file``.
+A map with no cells (0 x 0), or whose origin or resolution is not a finite number (NaN, inf),
+is refused naming the field. A map that changes during the log is refused: the model's
+hallway is fixed, and a map that is still growing (SLAM running while logging) is not the
+building's. Republishing the same map (same pixels, resolution, origin and frame; the stamps
+may differ) is fine. The fix the error suggests: save the finished map with nav2's
+``map_saver_cli`` and name it in ``domain.patrol.map_file``.
 """
 
 from __future__ import annotations
@@ -140,15 +141,29 @@ def domain_occupancy(domain, frame_id: str = "map") -> OccupancyGrid | None:
 
 # ------------------------------------------------------------------------------ reading
 
+class NonFiniteField(ValueError):
+    """A field of a message that must be a finite number is NaN or infinite."""
+
+
+def finite(value, field: str) -> float:
+    """``value`` as a float; ``NonFiniteField`` naming ``field`` when NaN or infinite."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise NonFiniteField(f"{field} is {v!r}, not a finite number")
+    return v
+
+
 def decode_occupancy_grid(msg: dict) -> OccupancyGrid:
-    """An ``OccupancyGrid`` from a decoded message (``ros2.MessageType.decode``)."""
+    """An ``OccupancyGrid`` from a decoded message (``ros2.MessageType.decode``). Raises
+    ``ValueError`` (``NonFiniteField`` naming the field for a NaN or infinite origin)."""
     info = msg["info"]
     w, h = int(info["width"]), int(info["height"])
     data = np.asarray(msg["data"], dtype=np.int8)
     if data.size != w * h:
         raise ValueError(f"{data.size} cells for a {w} x {h} map")
     pos, q = info["origin"]["position"], info["origin"]["orientation"]
-    qx, qy, qz, qw = (float(q[k]) for k in ("x", "y", "z", "w"))
+    x, y = (finite(pos[k], f"info.origin.position.{k}") for k in ("x", "y"))
+    qx, qy, qz, qw = (finite(q[k], f"info.origin.orientation.{k}") for k in ("x", "y", "z", "w"))
     norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if norm == 0.0:
         qx = qy = qz = 0.0
@@ -161,8 +176,8 @@ def decode_occupancy_grid(msg: dict) -> OccupancyGrid:
     resolution = float(str(np.float32(info["resolution"])))
     if not resolution > 0 or not math.isfinite(resolution):
         raise ValueError(f"resolution {resolution!r} is not a positive number")
-    return OccupancyGrid(data.reshape(h, w).copy(), resolution,
-                         (float(pos["x"]), float(pos["y"]), yaw), str(msg["header"]["frame_id"]))
+    return OccupancyGrid(data.reshape(h, w).copy(), resolution, (x, y, yaw),
+                         str(msg["header"]["frame_id"]))
 
 
 class _MapReader:
@@ -199,6 +214,9 @@ class _MapReader:
             return
         try:
             occ = decode_occupancy_grid(mt.decode(payload))
+        except NonFiniteField as exc:
+            self.problem = f"the {self.topic} message's {exc}"
+            return
         except (ValueError, KeyError, TypeError) as exc:
             self.problem = f"a {self.topic} message does not decode ({exc})"
             return
@@ -216,6 +234,9 @@ def read_map_topic(path: str | Path, topic: str = MAP_TOPIC) -> OccupancyGrid | 
     scan_log(path, reader.on_channel)
     if reader.problem:
         raise UserError(f"{path}: {reader.problem}")
+    if reader.first is not None and not reader.first.data.size:
+        h, w = reader.first.data.shape
+        raise UserError(f"{path}: the map on {topic} is empty ({w} x {h} cells)")
     if reader.changed_at is not None:
         t0, t1 = reader.first_time / NS, reader.changed_at / NS
         raise UserError(
