@@ -28,7 +28,7 @@ from ..errors import UserError
 from ..sensors.frames import IN_VIEW, PLACE_NAMES, Rigid, sighting_places
 from ..settings import Config
 from . import ros2
-from .tf import moving_edges, transforms_of
+from .tf import NonFiniteTransform, moving_edges, transform_of
 
 MAP, EMPTY = 0, 1  # FrameIds' fixed indices
 NS = 1_000_000_000
@@ -71,6 +71,7 @@ class SensorFrames:
         self.lags = {"range": array("q"), "scan": array("q")}  # per message, ns
         self.messages: Counter = Counter()  # (role, frame index) -> messages
         self.static: dict[str, StaticTransform] = {}
+        self.non_finite: dict[str, str] = {}  # child frame -> the first non-finite field
         self.bad_transforms = 0
 
     def point(self, frame: str, z: float, stamp: int | None, t: int) -> None:
@@ -102,14 +103,24 @@ class SensorFrames:
 
     def tf_static_handler(self, mt: ros2.MessageType, on_bad):
         """The handler of ``/tf_static`` messages; ``on_bad()`` counts one that does not
-        decode."""
+        decode. A transform with a NaN or infinite field is kept out, and noted (in
+        ``non_finite``, by child frame) to say why its frame is not placed; the message's
+        other transforms are used."""
         def handle(t, pt, data):
             try:
-                found = transforms_of(mt.decode(bytes(data)))
+                found = mt.decode(bytes(data))["transforms"]
             except (ros2.DecodeError, ValueError, KeyError, TypeError):
                 on_bad()
                 return
-            for parent, child, _stamp, rigid in found:
+            for i, ts in enumerate(found):
+                try:
+                    parent, child, _stamp, rigid = transform_of(ts, i)
+                except NonFiniteTransform as exc:
+                    self.non_finite.setdefault(exc.child, str(exc))
+                    continue
+                except (ValueError, KeyError, TypeError):
+                    on_bad()
+                    return
                 self._add_static(parent, child, rigid)
 
         return handle
@@ -226,8 +237,10 @@ def _moving_path(frame: str, static: dict[str, StaticTransform], cfg: Config,
 
 
 def refusal(path: str, cfg: Config, role: str, frame: str, root: str,
-            static: dict[str, StaticTransform]) -> UserError:
-    """The one-line error for a frame no static transform places in the map frame."""
+            static: dict[str, StaticTransform],
+            non_finite: dict[str, str] | None = None) -> UserError:
+    """The one-line error for a frame no static transform places in the map frame
+    (``non_finite``: the ``/tf_static`` transforms left out as not finite, by child)."""
     map_frame = cfg.frames.map_frame
     what = f"the {ROLE_WORDS[role]} on {getattr(cfg.topics, role)} are in frame {frame!r}"
     example = (f"frames.static: {{{frame}: {{parent: {map_frame}, x: ..., y: ..., z: ..., "
@@ -241,7 +254,10 @@ def refusal(path: str, cfg: Config, role: str, frame: str, root: str,
             f"{path}: {what}, which reaches the map frame {map_frame!r} only through the moving "
             f"{cfg.topics.tf} ({links}): the learner's sensor does not move, so its pose must be "
             f"static: publish it on {cfg.topics.tf_static}, or give it in the config ({example})")
-    if not static:
+    bad = (non_finite or {}).get(root or frame) or (non_finite or {}).get(frame)
+    if bad:
+        why = f"its transform on {cfg.topics.tf_static} is left out: {bad}"
+    elif not static:
         why = f"the log has no transforms on {cfg.topics.tf_static}"
     elif root and root != frame:
         why = f"its static chain ends at {root!r}, which nothing places in {map_frame!r}"
@@ -290,7 +306,7 @@ def _frame_placements(path: str, cfg: Config, role: str, sf: SensorFrames
             continue
         placement, root = resolve(name, sf.static, cfg)
         if placement is None:
-            raise refusal(path, cfg, role, name, root, sf.static)
+            raise refusal(path, cfg, role, name, root, sf.static, sf.non_finite)
         places[f] = placement
         x, y, yaw = placement.transform.planar()
         record[name] = {"messages": n, "placed_by": placement.describe(),

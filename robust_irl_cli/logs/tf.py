@@ -71,19 +71,41 @@ def sensor_chain_message(cfg: Config, domain: Domain, stamp: int) -> bytes:
                               (stamp, BASE_FRAME, cfg.simulate.sensor_frame, mount)])
 
 
+class NonFiniteTransform(ValueError):
+    """A TransformStamped whose translation or rotation holds a NaN or an infinity; the
+    message names the field (``transforms[0].transform.translation.x``) and the child."""
+
+    def __init__(self, message: str, child: str):
+        super().__init__(message)
+        self.child = child
+
+
+def transform_of(ts: dict, index: int = 0) -> tuple[str, str, int, Rigid]:
+    """``(parent, child, stamp_ns, transform)`` of one decoded TransformStamped (``index``:
+    its place in the message, for errors). Raises ``NonFiniteTransform`` naming the first
+    field that is not a finite number, ``ValueError`` for a zero quaternion."""
+    tr = ts["transform"]
+    child = str(ts["child_frame_id"])
+    values = []
+    for part, keys in (("translation", "xyz"), ("rotation", "xyzw")):
+        for k in keys:
+            v = float(tr[part][k])
+            if not math.isfinite(v):
+                raise NonFiniteTransform(
+                    f"transforms[{index}].transform.{part}.{k} of {child!r} is {v!r}, not a "
+                    "finite number", child)
+            values.append(v)
+    stamp = ts["header"]["stamp"]
+    rigid = Rigid(np.array(values[3:], dtype=np.float64), np.array(values[:3], dtype=np.float64))
+    return (str(ts["header"]["frame_id"]), child,
+            int(stamp["sec"]) * 1_000_000_000 + int(stamp["nanosec"]), rigid)
+
+
 def transforms_of(msg: dict) -> list[tuple[str, str, int, Rigid]]:
     """``(parent, child, stamp_ns, transform)`` of each TransformStamped of a decoded TFMessage.
-    Raises ``ValueError`` for a transform that is not one (non-finite, a zero quaternion)."""
-    out = []
-    for ts in msg["transforms"]:
-        tr = ts["transform"]
-        t, q = tr["translation"], tr["rotation"]
-        stamp = ts["header"]["stamp"]
-        rigid = Rigid(np.array([q["x"], q["y"], q["z"], q["w"]], dtype=np.float64),
-                      np.array([t["x"], t["y"], t["z"]], dtype=np.float64))
-        out.append((str(ts["header"]["frame_id"]), str(ts["child_frame_id"]),
-                    int(stamp["sec"]) * 1_000_000_000 + int(stamp["nanosec"]), rigid))
-    return out
+    Raises ``ValueError`` for a transform that is not one (``NonFiniteTransform`` for a NaN
+    or infinite field, naming it; a zero quaternion)."""
+    return [transform_of(ts, i) for i, ts in enumerate(msg["transforms"])]
 
 
 def frame_id_of(payload) -> str:

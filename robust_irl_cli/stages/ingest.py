@@ -153,6 +153,12 @@ def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserErr
     why = "".join(f"; {s['topic']} skipped: {s['reason']}" for s in col.skipped
                   if s["topic"] in (t.sound, t.audio))
     damage = _damage_note(report)
+    wanted = cfg.ingest.sound_source
+    if wanted in ("intensity", "audio"):  # the one topic asked for is the one absent
+        topic = (f"the sound topic {t.sound} (std_msgs/msg/Float32)" if wanted == "intensity"
+                 else f"the raw audio topic {t.audio}")
+        return UserError(f"{path}: ingest.sound_source is {wanted} but {topic} is absent or "
+                         f"unusable{why}; the log has: {listing}{damage}")
     return UserError(
         f"{path}: the sound topic {t.sound} (std_msgs/msg/Float32) is absent, and so is raw audio "
         f"on {t.audio}{why}; the log has: {listing}{damage}"
