@@ -49,6 +49,10 @@ sound:                    # microphone at the listener: k / r^2 + Gaussian noise
   calibrate: false        # learn k_move, k_turn, k_stop and the noise with the reward
   calibrate_tol: 0.0001
   calibrate_max_rounds: 50
+  model: ideal            # ideal: k / r^2 + additive noise; room: floor, reverberation, walls, learned
+  noise_law: auto         # room model: power (log-normal) | additive | auto
+  exponent: null          # room model: distance exponent; null: learned in [1, 3]
+  wall_transmission: null # room model: power share through one wall; null: learned
 range:                    # range finder at the listener
   enabled: true
   rate_hz: 5.0            # sightings (or scans) per second

@@ -133,6 +133,8 @@ class CalibrationResult(NamedTuple):
         screen_factors: ``(F,)`` those factors.
         scale_on_edge: the best screened factor lay on the search's edge (the truth may
             lie beyond it).
+        room: the room's sound model (``sensors.sound_room.RoomSound``) when the room was
+            calibrated (``irl.calibrate_room``), else None.
     """
 
     gains: np.ndarray
@@ -149,6 +151,7 @@ class CalibrationResult(NamedTuple):
     screen: np.ndarray | None = None
     screen_factors: np.ndarray | None = None
     scale_on_edge: bool = False
+    room: object = None
 
 
 def calibrate_gains(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray,

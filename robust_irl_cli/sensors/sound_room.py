@@ -3,29 +3,44 @@
 A sample ``y_ij`` of epoch ``i`` (a chunk's mean square, or a sound-level node's intensity)
 under the motion ``u`` of kind ``m`` (move, turn, stop) has the mean power::
 
-    mu_ij(u) = g_m (w_ij(u) / d_ij(u)^alpha + rho) + n0,
+    mu_ij(u) = g_m (w^n_ij(u) / d_ij(u)^alpha + rho v^n_ij(u)) + n0,
     d_ij(u)^2 = a_u tau_ij^2 + b_u tau_ij + c_u            (sound.motion_curve)
 
 with ``g_m`` the kind's gain, ``alpha`` the distance exponent (2 in free field),
-``w_ij(u) = wall^(walls crossed)`` the direct path's transmission through the map's walls,
-``rho`` the diffuse reverberant share (proportional to the source's power, nearly uniform
-in the room) and ``n0 >= 0`` the ambient floor. Two noise laws:
+``n_ij(u)`` the walls of the map that the straight line to the listener crosses, ``w`` the
+direct path's transmission per wall, ``rho`` the diffuse reverberant share (proportional
+to the source's power, nearly uniform in the listener's room), ``v`` its transmission per
+wall (a hallway behind a wall is another room: its reverberant field reaches the listener
+weakened) and ``n0 >= 0`` the ambient floor. On a room-acoustics rendering of the hallway
+ring (``benchmarks/roomsim``), fitting the chunks' log power at their true positions, the
+reverberant share behind the central block was the term that mattered: with ``v`` free the
+fit found ``alpha = 1.94``, ``v = 0.001``, ``w = 1`` (rms 0.56 in log units), against
+``alpha = 1.19`` with one uniform ``rho`` (rms 0.77). Two noise laws:
 
 - ``power`` (a mean square: its spread grows with its level): ``log y_ij = log mu_ij(u) +
   delta_i + e_ij``, in log units;
 - ``additive`` (the simulator's Float32 intensity, which may be negative):
   ``y_ij = mu_ij(u) + delta_i + e_ij``, in intensity units;
 
-with ``e_ij ~ N(0, s^2)`` the scatter inside an epoch and ``delta_i ~ N(0, tau^2)`` the
-model's error shared by an epoch's samples (a hallway that does not fall as ``1/d^2``, an
-occluder the map lacks, the robot's own dynamics). Integrating ``delta_i`` out, an epoch's
-residuals ``r (n,)`` are ``N(0, s^2 I + tau^2 1 1^T)``, whose log-density (matrix
-determinant lemma and Sherman-Morrison, ``q = tau^2 / s^2``) is::
+(the additive law's residual ``delta_i + beta_i c_ij + e_ij`` likewise), with
+``e_ij ~ N(0, s^2)`` the scatter inside an epoch, ``delta_i ~ N(0, tau^2)`` the model's error
+shared by an epoch's samples (a hallway that does not fall as ``1/d^2``, an occluder the map
+lacks) and ``beta_i ~ N(0, kappa^2)`` a trend across the epoch (``c_ij = tau_ij - mean_j
+tau_ij``): a robot that speeds up, slows down or turns through the epoch is louder at one
+end, which a curve of constant power reads as a motion towards or away from the listener.
+Integrating both out, an epoch's residuals ``r (n,)`` are ``N(0, s^2 I + tau^2 1 1^T +
+kappa^2 c c^T)``; as ``1 . c = 0`` the three parts are orthogonal and the log-density is::
 
-    -1/2 [n log(2 pi s^2) + log(1 + n q) + (sum r^2 - q (sum r)^2 / (1 + n q)) / s^2]
+    -1/2 [n log 2 pi + (n - 2) log s^2 + log T + log K + A / s^2 + B / T + C / K]
+    T = s^2 + n tau^2,  K = s^2 + kappa^2 S_cc,  S_cc = sum c^2,
+    B = (sum r)^2 / n,  C = (sum c r)^2 / S_cc,  A = sum r^2 - B - C
 
-so however many samples an epoch has, its evidence about the motion is bounded by the
-model's error ``tau``, not ``s / sqrt(n)``. The power law's density of ``y`` adds the
+(``n - 1`` and no ``K`` term when ``S_cc = 0``). However many samples an epoch has, its
+evidence about the motion is bounded by ``tau`` and ``kappa``, not ``s / sqrt(n)``. On a
+room-acoustics log of a robot that accelerates (benchmarks/roomsim), the within-epoch shape
+under iid noise alone made sound worse than no sound (the most probable cell right in 61%
+of epochs fused against 58% by range alone, 29% by sound alone); discounting the shape
+gave 75% fused and 50% by sound alone. The power law's density of ``y`` adds the
 Jacobian ``-sum_j log y_j`` (the same for every motion). Non-positive samples cannot be a
 power: under the power law they are left out (``SoundSamples.valid``), and said by ingest.
 With ``rho = n0 = tau = 0``, ``alpha = 2``, no walls and the additive law this is the ideal
@@ -57,8 +72,11 @@ class RoomSound:
         reverb: ``rho >= 0``, the diffuse share.
         exponent: ``alpha`` in [1, 3].
         wall: the direct path's transmission per wall crossed, in (0, 1].
+        reverb_wall: the reverberant share's transmission per wall crossed, in (0, 1].
         noise: ``s > 0``, the within-epoch scatter (log units under ``power``).
         epoch_noise: ``tau >= 0``, the model's error per epoch (same units).
+        trend_noise: ``kappa >= 0``, the spread of a trend across the epoch (same units per
+            epoch length).
         law: ``"power"`` or ``"additive"``.
     """
 
@@ -67,8 +85,10 @@ class RoomSound:
     reverb: float = 0.0
     exponent: float = 2.0
     wall: float = 1.0
+    reverb_wall: float = 1.0
     noise: float = 1.0
     epoch_noise: float = 0.0
+    trend_noise: float = 0.0
     law: Literal["power", "additive"] = "power"
 
     def __post_init__(self) -> None:
@@ -80,8 +100,10 @@ class RoomSound:
             "reverb": math.isfinite(self.reverb) and self.reverb >= 0,
             "exponent": 1.0 <= self.exponent <= 3.0,
             "wall": 0.0 < self.wall <= 1.0,
+            "reverb_wall": 0.0 < self.reverb_wall <= 1.0,
             "noise": math.isfinite(self.noise) and self.noise > 0,
             "epoch_noise": math.isfinite(self.epoch_noise) and self.epoch_noise >= 0,
+            "trend_noise": math.isfinite(self.trend_noise) and self.trend_noise >= 0,
             "law": self.law in LAWS,
         }
         bad = [k for k, ok in checks.items() if not ok]
@@ -108,6 +130,7 @@ class SoundSamples(NamedTuple):
         valid: ``(L, N)`` bool, the samples that enter the likelihood.
         count: ``(L,)`` valid samples per epoch (0: the epoch carries no sound).
         log_jacobian: ``(L,)`` ``-sum_j log y_ij`` over the valid samples (power law), else 0.
+        law: the noise law the samples are read under.
     """
 
     tau: np.ndarray
@@ -115,6 +138,7 @@ class SoundSamples(NamedTuple):
     valid: np.ndarray
     count: np.ndarray
     log_jacobian: np.ndarray
+    law: str = "power"
 
 
 def pad_samples(taus: Sequence[np.ndarray], values: Sequence[np.ndarray], law: str,
@@ -139,7 +163,7 @@ def pad_samples(taus: Sequence[np.ndarray], values: Sequence[np.ndarray], law: s
     count = valid.sum(axis=1)
     jac = -np.where(valid, np.log(np.where(valid, y, 1.0)), 0.0).sum(axis=1) \
         if law == "power" else np.zeros(l_count)
-    return SoundSamples(tau, y, valid, count, jac)
+    return SoundSamples(tau, y, valid, count, jac, law)
 
 
 class RoomPaths(NamedTuple):
@@ -191,69 +215,174 @@ def room_paths(curves: np.ndarray, kind: np.ndarray, walls: np.ndarray | None = 
     return RoomPaths(curves, np.asarray(kind, dtype=np.int64), np.asarray(walls, np.int64))
 
 
-def epoch_log_density(sum_r: np.ndarray, sum_r2: np.ndarray, n: np.ndarray, noise: float,
-                      epoch_noise: float) -> np.ndarray:
-    """``log N(r; 0, s^2 I + tau^2 1 1^T)`` from an epoch's ``sum r``, ``sum r^2`` and ``n``
-    (any matching shapes; module docstring). ``n = 0`` gives 0."""
-    s2 = noise * noise
-    q = (epoch_noise * epoch_noise) / s2
-    one_nq = 1.0 + n * q
-    quad = (sum_r2 - q * sum_r * sum_r / one_nq) / s2
-    out = -0.5 * (n * (LOG_2PI + math.log(s2)) + np.log(one_nq) + quad)
-    return np.where(n > 0, out, 0.0)
+class EpochSums(NamedTuple):
+    """An epoch's residual sums (any matching shapes).
+
+    Attributes:
+        n: valid samples.
+        s1: ``sum r``.
+        s2: ``sum r^2``.
+        scr: ``sum c r`` (``c``: the samples' times less their mean).
+        scc: ``sum c^2``.
+    """
+
+    n: np.ndarray
+    s1: np.ndarray
+    s2: np.ndarray
+    scr: np.ndarray
+    scc: np.ndarray
 
 
-def pair_residual_sums(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
-                       epochs: np.ndarray, motions: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(sum_j r_pj, sum_j r_pj^2, feasible_p)``, each ``(P,)``, of the residuals of epoch
-    ``epochs[p]``'s samples under motion ``motions[p]`` (``log y - log mu`` under the power
-    law, ``y - mu`` under the additive one). Infeasible: ``d^2 <= 0`` or ``mu <= 0`` at a
-    valid sample."""
-    tau, y, valid = samples.tau[epochs], samples.y[epochs], samples.valid[epochs]
+def epoch_parts(sums: EpochSums, noise: float, epoch_noise: float, trend_noise: float):
+    """``(A, B, C, T, K, m)`` of the module docstring's density (``m``: the dimensions of
+    variance ``s^2``)."""
+    n = np.asarray(sums.n, dtype=np.float64)
+    has_trend = sums.scc > 0
+    scc = np.where(has_trend, sums.scc, 1.0)
+    b = sums.s1 * sums.s1 / np.maximum(n, 1.0)
+    c = np.where(has_trend, sums.scr * sums.scr / scc, 0.0)
+    a = sums.s2 - b - c
+    t = noise * noise + n * epoch_noise * epoch_noise
+    k = noise * noise + trend_noise * trend_noise * np.where(has_trend, sums.scc, 0.0)
+    m = n - 1 - has_trend
+    return a, b, c, t, k, m
+
+
+def epoch_log_density(sums: EpochSums, noise: float, epoch_noise: float,
+                      trend_noise: float = 0.0) -> np.ndarray:
+    """``log N(r; 0, s^2 I + tau^2 1 1^T + kappa^2 c c^T)`` from an epoch's ``EpochSums``
+    (module docstring). ``n = 0`` gives 0."""
+    a, b, c, t, k, m = epoch_parts(sums, noise, epoch_noise, trend_noise)
+    has_trend = sums.scc > 0
+    out = -0.5 * (sums.n * LOG_2PI + m * math.log(noise * noise) + np.log(t) + a / noise**2
+                  + b / t + np.where(has_trend, np.log(k) + c / k, 0.0))
+    return np.where(sums.n > 0, out, 0.0)
+
+
+class PairGeometry(NamedTuple):
+    """P (epoch, motion) pairs' samples and paths, gathered once and reused at any room.
+
+    Attributes:
+        log_d2: ``(P, N)`` ``log d^2`` at each sample (0 where not valid).
+        walls: ``(P, N)`` float, walls crossed at each sample.
+        z: ``(P, N)`` the samples as the law reads them: ``log y`` (power) or ``y``
+            (additive); 0 where not valid.
+        valid: ``(P, N)`` bool.
+        kind: ``(P,)`` the motion's kind.
+        feasible: ``(P,)`` ``d^2 > 0`` at every valid sample.
+        count: ``(P,)`` valid samples.
+        log_jacobian: ``(P,)`` the epoch's ``-sum log y`` (power law), else 0.
+        centred: ``(P, N)`` ``c``: the valid samples' times less their mean (0 elsewhere).
+        scc: ``(P,)`` ``sum c^2``.
+    """
+
+    log_d2: np.ndarray
+    walls: np.ndarray
+    z: np.ndarray
+    valid: np.ndarray
+    kind: np.ndarray
+    feasible: np.ndarray
+    count: np.ndarray
+    log_jacobian: np.ndarray
+    centred: np.ndarray
+    scc: np.ndarray
+
+
+def pair_geometry(samples: SoundSamples, paths: RoomPaths, epochs: np.ndarray,
+                  motions: np.ndarray) -> PairGeometry:
+    """``PairGeometry`` of the pairs ``(epochs[p], motions[p])``."""
+    tau, valid = samples.tau[epochs], samples.valid[epochs]
     c = paths.curves[motions]
     d2 = (c[:, 0, None] * tau + c[:, 1, None]) * tau + c[:, 2, None]
+    ok = valid & (d2 > 0)
+    feasible = ~np.any(valid & ~ok, axis=1)
     k_count = paths.walls.shape[1]
     point = np.minimum((tau * k_count).astype(np.int64), k_count - 1)
-    walls = np.take_along_axis(paths.walls[motions], point, axis=1)
-    gains = np.asarray(room.gains)[paths.kind[motions]]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        direct = room.wall ** walls * np.where(d2 > 0, d2, np.inf) ** (-0.5 * room.exponent)
-        mu = gains[:, None] * (direct + room.reverb) + room.floor
-        if room.law == "power":
-            r = np.log(y) - np.log(mu)
-        else:
-            r = y - mu
-    feasible = ~np.any(valid & ~((d2 > 0) & (mu > 0) & np.isfinite(r)), axis=1)
-    r = np.where(valid, r, 0.0)
-    r = np.where(np.isfinite(r), r, 0.0)
-    return r.sum(axis=1), (r * r).sum(axis=1), feasible
+    walls = np.take_along_axis(paths.walls[motions], point, axis=1).astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_d2 = np.where(ok, np.log(np.where(ok, d2, 1.0)), 0.0)
+    y = samples.y[epochs]
+    z = np.where(valid, np.log(np.where(valid, y, 1.0)) if samples.law == "power" else y, 0.0)
+    count = samples.count[epochs]
+    mean_tau = np.where(valid, tau, 0.0).sum(axis=1) / np.maximum(count, 1)
+    centred = np.where(valid, tau - mean_tau[:, None], 0.0)
+    return PairGeometry(log_d2, np.where(valid, walls, 0.0), z, valid, paths.kind[motions],
+                        feasible, count, samples.log_jacobian[epochs], centred,
+                        (centred * centred).sum(axis=1))
+
+
+def pair_mean(geom: PairGeometry, room: RoomSound
+              ) -> tuple[np.ndarray, np.ndarray | float, np.ndarray]:
+    """``(direct, reverb, mu)``, each ``(P, N)`` (``reverb`` a float without walls' effect):
+    the direct path's ``w^n / d^alpha``, the reverberant ``rho v^n`` and the mean power
+    ``g (direct + reverb) + n0`` at each sample."""
+    log_direct = -0.5 * room.exponent * geom.log_d2
+    if room.wall != 1.0:
+        log_direct = log_direct + math.log(room.wall) * geom.walls
+    direct = np.exp(log_direct)
+    reverb = (room.reverb * np.exp(math.log(room.reverb_wall) * geom.walls)
+              if room.reverb_wall != 1.0 else room.reverb)
+    gains = np.asarray(room.gains)[geom.kind]
+    return direct, reverb, gains[:, None] * (direct + reverb) + room.floor
+
+
+def pair_residuals(geom: PairGeometry, mu: np.ndarray, law: str) -> np.ndarray:
+    """``(P, N)`` residuals ``log y - log mu`` (power) or ``y - mu`` (additive), 0 where
+    not valid."""
+    if law == "power":
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = geom.z - np.log(mu)
+    else:
+        r = geom.z - mu
+    return np.where(geom.valid, r, 0.0)
+
+
+def geometry_log_likelihood(geom: PairGeometry, room: RoomSound) -> np.ndarray:
+    """``log p(y_i | u)`` ``(P,)`` of the pairs: the epoch's density with its model error
+    integrated out (module docstring), ``-inf`` where the motion is infeasible, 0 for an
+    epoch without valid samples."""
+    mu = pair_mean(geom, room)[2]
+    r = pair_residuals(geom, mu, room.law)
+    n = geom.count
+    sums = EpochSums(n, r.sum(axis=1), (r * r).sum(axis=1), (geom.centred * r).sum(axis=1),
+                     geom.scc)
+    out = epoch_log_density(sums, room.noise, room.epoch_noise,
+                            room.trend_noise) + geom.log_jacobian
+    good = geom.feasible & np.isfinite(out)
+    return np.where(good | (n == 0), np.where(n == 0, 0.0, out), -np.inf)
 
 
 def pair_log_likelihood(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
                         epochs: np.ndarray, motions: np.ndarray) -> np.ndarray:
-    """``log p(y_i | u)`` ``(P,)`` for the pairs ``(epochs[p], motions[p])``: the epoch's
-    density with its model error integrated out (module docstring), ``-inf`` where the
-    motion is infeasible, 0 for an epoch without valid samples."""
-    sum_r, sum_r2, feasible = pair_residual_sums(samples, paths, room, epochs, motions)
-    n = samples.count[epochs]
-    out = epoch_log_density(sum_r, sum_r2, n, room.noise, room.epoch_noise)
-    out = out + samples.log_jacobian[epochs]
-    return np.where(feasible | (n == 0), out, -np.inf)
+    """``geometry_log_likelihood`` of the pairs ``(epochs[p], motions[p])``."""
+    return geometry_log_likelihood(pair_geometry(samples, paths, epochs, motions), room)
 
 
-def room_log_likelihood(samples: SoundSamples, paths: RoomPaths, room: RoomSound
-                        ) -> np.ndarray:
-    """``log p(y_i | u)`` ``(L, M)`` for every epoch and motion, a block of epochs at a
-    time (at most ``BLOCK_ENTRIES`` pair-samples)."""
+def dense_blocks(samples: SoundSamples, paths: RoomPaths) -> list[tuple[int, int]]:
+    """The epoch blocks ``[(lo, hi)]`` of the dense evaluation (at most ``BLOCK_ENTRIES``
+    pair-samples each)."""
     l_count, n_max = samples.y.shape
+    per = max(1, BLOCK_ENTRIES // max(1, len(paths.kind) * max(n_max, 1)))
+    return [(lo, min(l_count, lo + per)) for lo in range(0, l_count, per)]
+
+
+def block_geometry(samples: SoundSamples, paths: RoomPaths, lo: int, hi: int
+                   ) -> PairGeometry:
+    """``PairGeometry`` of every motion for the epochs ``lo..hi - 1`` (epoch-major)."""
     m_count = len(paths.kind)
-    out = np.zeros((l_count, m_count))
-    per = max(1, BLOCK_ENTRIES // max(1, m_count * max(n_max, 1)))
-    for lo in range(0, l_count, per):
-        hi = min(l_count, lo + per)
-        epochs = np.repeat(np.arange(lo, hi), m_count)
-        motions = np.tile(np.arange(m_count), hi - lo)
-        out[lo:hi] = pair_log_likelihood(samples, paths, room, epochs, motions).reshape(
-            hi - lo, m_count)
+    return pair_geometry(samples, paths, np.repeat(np.arange(lo, hi), m_count),
+                         np.tile(np.arange(m_count), hi - lo))
+
+
+def room_log_likelihood(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
+                        geometries: Sequence[PairGeometry] | None = None) -> np.ndarray:
+    """``log p(y_i | u)`` ``(L, M)`` for every epoch and motion, block by block
+    (``dense_blocks``); ``geometries``: those blocks' ``block_geometry``, made once by a
+    caller that evaluates many rooms (else made here)."""
+    m_count = len(paths.kind)
+    out = np.zeros((samples.y.shape[0], m_count))
+    for b, (lo, hi) in enumerate(dense_blocks(samples, paths)):
+        geom = geometries[b] if geometries is not None else block_geometry(samples, paths,
+                                                                           lo, hi)
+        out[lo:hi] = geometry_log_likelihood(geom, room).reshape(hi - lo, m_count)
     return out

@@ -5,7 +5,7 @@ Given the pairwise posterior summed per motion, ``xi_i(u) = P(motion u at epoch 
 the M-step maximises the expected complete-data log-likelihood of the sound::
 
     Qbar(phi) = sum_i sum_u xi_i(u) log p(y_i | u; phi),
-    phi = (g_move, g_turn, g_stop, n0, rho, alpha, wall, s, tau)
+    phi = (g_move, g_turn, g_stop, n0, rho, alpha, w, v, s, tau, kappa)
 
 over the parameters named free. ``Qbar`` has no closed form once the floor, the
 reverberation and the epoch's model error enter; it is a smooth function of a few
@@ -25,13 +25,25 @@ from typing import NamedTuple
 import numpy as np
 import scipy.optimize
 
-from .sound_room import LOG_2PI, RoomPaths, RoomSound, SoundSamples
+from .sound_room import (
+    EpochSums,
+    PairGeometry,
+    RoomPaths,
+    RoomSound,
+    SoundSamples,
+    epoch_log_density,
+    epoch_parts,
+    pair_geometry,
+    pair_mean,
+    pair_residuals,
+)
 
-PAIR_MIN = 1e-4
+PAIR_MIN = 1e-3
 KINDS = 3
 # what the calibration learns by default: everything but the walls' transmission when the
 # map has no walls between any path and the listener (callers drop "wall" then)
-FREE = ("gains", "floor", "reverb", "exponent", "wall", "noise", "epoch_noise")
+FREE = ("gains", "floor", "reverb", "exponent", "wall", "reverb_wall", "noise", "epoch_noise",
+        "trend_noise")
 
 
 class RoomStep(NamedTuple):
@@ -67,13 +79,14 @@ def _layout(room: RoomSound, free: tuple[str, ...], free_gains: np.ndarray,
     big = 40.0
     spec = {"floor": (math.log(1e-9 * scale), math.log(10 * scale)),
             "reverb": (math.log(1e-9), math.log(10.0)), "exponent": (1.0, 3.0),
-            "wall": (math.log(1e-3), 0.0), "noise": (-big, big), "epoch_noise": (-big, big)}
+            "wall": (math.log(1e-3), 0.0), "reverb_wall": (math.log(1e-4), 0.0),
+            "noise": (-big, big), "epoch_noise": (-big, big), "trend_noise": (-big, big)}
     names, bounds = [], []
     if "gains" in free:
         for m in np.nonzero(free_gains)[0]:
             names.append(f"gain{m}")
             bounds.append((-big, big))
-    for name in ("floor", "reverb", "exponent", "wall", "noise", "epoch_noise"):
+    for name in FREE[1:]:
         if name in free:
             names.append(name)
             bounds.append(spec[name])
@@ -103,8 +116,9 @@ def _unpack(x: np.ndarray, room: RoomSound, layout: _Layout) -> RoomSound:
             values[name] = float(v)
         else:
             values[name] = math.exp(v)
-    if "wall" in values:
-        values["wall"] = min(values["wall"], 1.0)
+    for name in ("wall", "reverb_wall"):
+        if name in values:
+            values[name] = min(values[name], 1.0)
     return replace(room, gains=tuple(gains), **values)
 
 
@@ -120,95 +134,60 @@ def posterior_pairs(posterior: np.ndarray, count: np.ndarray
     return epochs, motions, weights, dropped
 
 
-class PairData(NamedTuple):
-    """The pairs' samples and geometry, gathered once per M-step.
-
-    Attributes:
-        d2: ``(P, N)`` squared distances (1 where padded).
-        walls: ``(P, N)`` walls crossed.
-        y: ``(P, N)`` the samples (1 where padded).
-        valid: ``(P, N)`` bool.
-        kind: ``(P,)`` the motion's kind.
-        weights: ``(P,)`` posterior mass of the pair.
-    """
-
-    d2: np.ndarray
-    walls: np.ndarray
-    y: np.ndarray
-    valid: np.ndarray
-    kind: np.ndarray
-    weights: np.ndarray
-
-
-def gather_pairs(samples: SoundSamples, paths: RoomPaths, epochs: np.ndarray,
-                 motions: np.ndarray, weights: np.ndarray) -> PairData:
-    """``PairData`` of the pairs ``(epochs[p], motions[p])`` with posterior ``weights``;
-    pairs infeasible for their motion (``d^2 <= 0`` at a valid sample) are left out."""
-    tau, valid = samples.tau[epochs], samples.valid[epochs]
-    c = paths.curves[motions]
-    d2 = (c[:, 0, None] * tau + c[:, 1, None]) * tau + c[:, 2, None]
-    keep = ~np.any(valid & ~(d2 > 0), axis=1)
-    k_count = paths.walls.shape[1]
-    point = np.minimum((tau * k_count).astype(np.int64), k_count - 1)
-    walls = np.take_along_axis(paths.walls[motions], point, axis=1)
-    y = np.where(valid, samples.y[epochs], 1.0)
-    d2 = np.where(valid, d2, 1.0)
-    return PairData(d2[keep], walls[keep], y[keep], valid[keep],
-                    paths.kind[motions][keep], weights[keep])
-
-
-def expected_log_likelihood(data: PairData, room: RoomSound
+def expected_log_likelihood(geom: PairGeometry, weights: np.ndarray, room: RoomSound
                             ) -> tuple[float, dict[str, np.ndarray]]:
     """``Qbar = sum_p w_p log p(y_p | u_p)`` (without the power law's Jacobian, which no
-    parameter moves) and its gradient by parameter name (``gains`` ``(3,)``, ``floor``,
-    ``reverb``, ``exponent``, ``wall``, ``noise``, ``epoch_noise``).
+    parameter moves) over feasible pairs, and its gradient by parameter name (``gains``
+    ``(3,)``, ``floor``, ``reverb``, ``exponent``, ``wall``, ``reverb_wall``, ``noise``,
+    ``epoch_noise``, ``trend_noise``).
 
-    With ``A = sum r^2 - (sum r)^2 / n``, ``B = (sum r)^2 / n`` and ``T = s^2 + n tau^2``,
-    an epoch's density is ``-1/2 [n log 2 pi + (n - 1) log s^2 + log T + A / s^2 + B / T]``
-    (the within-epoch spread about the epoch's mean residual, and that mean with variance
-    ``T / n``), so ``d/dr_j = -(r_j - rbar) / s^2 - rbar / T`` with ``rbar = sum r / n``.
+    With ``sound_room.epoch_parts``' ``A, B, C, T, K`` and ``rbar = sum r / n``,
+    ``g = sum c r / S_cc``: ``d log p / d r_j = -(r_j - rbar - g c_j) / s^2 - rbar / T
+    - g c_j / K``; the variances' derivatives follow from the density's three orthogonal
+    parts (``sound_room``'s module docstring).
     """
-    n = data.valid.sum(axis=1).astype(np.float64)
-    g = np.asarray(room.gains)[data.kind]
-    trans = room.wall ** data.walls
-    inv_d = data.d2 ** (-0.5 * room.exponent)
-    direct = trans * inv_d
-    mu = g[:, None] * (direct + room.reverb) + room.floor
-    power = room.law == "power"
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.where(data.valid, np.log(data.y) - np.log(mu) if power else data.y - mu, 0.0)
-    s2, v = room.noise ** 2, room.epoch_noise ** 2
-    s1 = r.sum(axis=1)
-    rbar = s1 / np.maximum(n, 1.0)
-    a = (r * r).sum(axis=1) - s1 * rbar
-    b = s1 * rbar
-    t = s2 + n * v
-    ll = -0.5 * (n * LOG_2PI + (n - 1) * math.log(s2) + np.log(t) + a / s2 + b / t)
-    w = data.weights
+    n = geom.count.astype(np.float64)
+    direct, reverb, mu = pair_mean(geom, room)
+    r = pair_residuals(geom, mu, room.law)
+    sums = EpochSums(n, r.sum(axis=1), (r * r).sum(axis=1), (geom.centred * r).sum(axis=1),
+                     geom.scc)
+    ll = epoch_log_density(sums, room.noise, room.epoch_noise, room.trend_noise)
+    w = weights
     value = float(w @ ll)
-    dl_dr = -(r - rbar[:, None]) / s2 - (rbar / t)[:, None]
-    dl_dmu = np.where(data.valid, -dl_dr / mu if power else -dl_dr, 0.0) * w[:, None]
-    grad_g = ((direct + room.reverb) * dl_dmu).sum(axis=1)
+    a, b, c, t, k, m = epoch_parts(sums, room.noise, room.epoch_noise, room.trend_noise)
+    s2 = room.noise ** 2
+    trend = geom.scc > 0
+    rbar = sums.s1 / np.maximum(n, 1.0)
+    slope = np.where(trend, sums.scr / np.where(trend, geom.scc, 1.0), 0.0)
+    dl_dr = (-(r - rbar[:, None] - slope[:, None] * geom.centred) / s2 - (rbar / t)[:, None]
+             - (slope / k)[:, None] * geom.centred)
+    scale = -w[:, None] / mu if room.law == "power" else -w[:, None]
+    dl_dmu = np.where(geom.valid, dl_dr * scale, 0.0)
+    g = np.asarray(room.gains)[geom.kind]
     weighted_g = g[:, None] * dl_dmu
+    d_s2 = -0.5 * (m / s2 + 1 / t + np.where(trend, 1 / k - c / k**2, 0.0) - a / s2**2
+                   - b / t**2)
     grads = {
-        "gains": np.bincount(data.kind, weights=grad_g, minlength=KINDS),
+        "gains": np.bincount(geom.kind, weights=((direct + reverb) * dl_dmu).sum(axis=1),
+                             minlength=KINDS),
         "floor": np.array(dl_dmu.sum()),
-        "reverb": np.array(weighted_g.sum()),
-        "exponent": np.array((weighted_g * direct * -0.5 * np.log(data.d2)).sum()),
-        "wall": np.array((weighted_g * data.walls * direct / room.wall).sum()),
-        "noise": np.array(w @ (-0.5 * ((n - 1) / s2 + 1 / t - a / s2**2 - b / t**2))
-                          * 2 * room.noise),
-        "epoch_noise": np.array(w @ (-0.5 * (n / t - n * b / t**2))
-                                * 2 * room.epoch_noise),
+        "reverb": np.array((weighted_g * reverb).sum() / room.reverb),
+        "exponent": np.array((weighted_g * direct * -0.5 * geom.log_d2).sum()),
+        "wall": np.array((weighted_g * geom.walls * direct / room.wall).sum()),
+        "reverb_wall": np.array((weighted_g * geom.walls * reverb).sum() / room.reverb_wall),
+        "noise": np.array(w @ d_s2 * 2 * room.noise),
+        "epoch_noise": np.array(w @ (-0.5 * (n / t - n * b / t**2)) * 2 * room.epoch_noise),
+        "trend_noise": np.array(w @ np.where(trend, -0.5 * (geom.scc / k - geom.scc * c / k**2),
+                                             0.0) * 2 * room.trend_noise),
     }
     return value, grads
 
 
-def _objective(x: np.ndarray, data: PairData, room: RoomSound, layout: _Layout,
-               total: float) -> tuple[float, np.ndarray]:
+def _objective(x: np.ndarray, geom: PairGeometry, weights: np.ndarray, room: RoomSound,
+               layout: _Layout, total: float) -> tuple[float, np.ndarray]:
     """``-Qbar / total`` and its gradient in the optimiser's coordinates."""
     new = _unpack(x, room, layout)
-    value, grads = expected_log_likelihood(data, new)
+    value, grads = expected_log_likelihood(geom, weights, new)
     if not math.isfinite(value):
         return 1e300, np.zeros_like(x)
     out = np.empty_like(x)
@@ -223,10 +202,16 @@ def _objective(x: np.ndarray, data: PairData, room: RoomSound, layout: _Layout,
     return -value / total, -out / total
 
 
+# the room's shapes the first M-step also starts from (reverberant share, exponent): Qbar
+# is not concave in them, and a first posterior far from the truth pulls the share to 0
+SHAPE_STARTS = tuple((rho, alpha) for rho in (1e-3, 1e-2, 0.1, 0.5) for alpha in (1.3, 2.0))
+
+
 def room_m_step(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
                 posterior: np.ndarray, free: tuple[str, ...] = FREE,
-                min_mass: float = 2.0) -> RoomStep:
-    """Maximise ``Qbar`` (module docstring) over the ``free`` parameters, from ``room``.
+                min_mass: float = 2.0, shape_starts: tuple = ()) -> RoomStep:
+    """Maximise ``Qbar`` (module docstring) over the ``free`` parameters, from ``room`` and
+    from ``room`` with each ``(reverb, exponent)`` of ``shape_starts`` (the best wins).
 
     Args:
         samples: ``SoundSamples`` ``(L, N)``.
@@ -236,23 +221,31 @@ def room_m_step(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
             only with ``min_mass`` epochs of posterior mass.
     """
     epochs, motions, weights, dropped = posterior_pairs(posterior, samples.count)
-    data = gather_pairs(samples, paths, epochs, motions, weights)
-    mass = np.bincount(data.kind, weights=data.weights, minlength=KINDS)
+    geom = pair_geometry(samples, paths, epochs, motions)
+    keep = geom.feasible
+    geom = PairGeometry(*(x[keep] for x in geom))
+    weights = weights[keep]
+    mass = np.bincount(geom.kind, weights=weights, minlength=KINDS)
     free_gains = mass >= min_mass
     scale = float(np.median(samples.y[samples.valid])) if samples.valid.any() else 1.0
     layout = _layout(room, free, free_gains, abs(scale) or 1.0)
-    total = float(data.weights.sum())
+    total = float(weights.sum())
     if not layout.names or total <= 0:
         return RoomStep(room, mass, free_gains & ("gains" in free), np.zeros(2), dropped)
-    x0 = _pack(room, layout)
-    before = _objective(x0, data, room, layout, total)[0]
-    opt = scipy.optimize.minimize(_objective, x0, args=(data, room, layout, total), jac=True,
-                                  method="L-BFGS-B", bounds=layout.bounds,
-                                  options={"maxiter": 500})
-    after = float(opt.fun)
-    new = _unpack(opt.x, room, layout) if after < before else room
-    return RoomStep(new, mass, free_gains & ("gains" in free),
-                    np.array([-before, -min(after, before)]), dropped)
+    args = (geom, weights, room, layout, total)
+    before = _objective(_pack(room, layout), *args)[0]
+    best_x, best = None, before
+    starts = [room] + [replace(room, reverb=r, exponent=a if "exponent" in free else
+                               room.exponent) for r, a in shape_starts if "reverb" in free]
+    for start in starts:
+        opt = scipy.optimize.minimize(_objective, _pack(start, layout), args=args, jac=True,
+                                      method="L-BFGS-B", bounds=layout.bounds,
+                                      options={"maxiter": 500})
+        if float(opt.fun) < best:
+            best_x, best = opt.x, float(opt.fun)
+    new = _unpack(best_x, room, layout) if best_x is not None else room
+    return RoomStep(new, mass, free_gains & ("gains" in free), np.array([-before, -best]),
+                    dropped)
 
 
 def noise_start(samples: SoundSamples, law: str) -> float:

@@ -71,6 +71,26 @@ class SoundConfig:
         "this (relative) in a step", min_exclusive=0,
     )
     calibrate_max_rounds: int = spec(50, help="calibration: gain steps at most", min=1)
+    model: Literal["ideal", "room"] = spec(
+        "ideal", help="learning's sound model: ideal (k / r^2 plus additive noise, the "
+        "paper's) or room (power in a real room: a floor, a reverberant share, a distance "
+        "exponent, walls on the line of sight and each epoch's model error, all learned with "
+        "the reward; implies calibrate). Use room for a real robot's or a room simulator's log",
+    )
+    noise_law: Literal["auto", "power", "additive"] = spec(
+        "auto", help="room model: power (log-normal: a mean square, its spread grows with its "
+        "level) or additive (Gaussian of fixed std); auto: power unless some samples are "
+        "non-positive, which no power can be",
+    )
+    exponent: float | None = spec(
+        None, help="room model: the distance exponent (2 in free field); empty: learned "
+        "in [1, 3]", min=1, max=3,
+    )
+    wall_transmission: float | None = spec(
+        None, help="room model: the direct sound's power share that passes one wall of the map; "
+        "empty: learned (where walls lie between a path and the listener)", min_exclusive=0,
+        max=1,
+    )
 
 
 @dataclass(frozen=True)

@@ -53,10 +53,119 @@ def emission_model(domain: Domain, ing: IngestResult, cfg: Config, observation: 
     return SoundEmissionModel(stats, other, motions.kind, motions.index, windows)
 
 
-def calibrate(domain: Domain, ing: IngestResult, cfg: Config, model: SoundEmissionModel,
+def calibrates(cfg: Config, observation: str | None = None) -> bool:
+    """Whether learning calibrates the sound: ``sound.calibrate``, or the room model (whose
+    floor, reverberation and noise exist only as learned), with a sound observation."""
+    observation = observation or cfg.learn.observation
+    return (cfg.sound.calibrate or cfg.sound.model == "room") and observation in ("sound",
+                                                                                 "fused")
+
+
+def sound_model(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
+                rows: np.ndarray, windows: int, range_part):
+    """The calibration's emission model: the room's (``sound.model: room``) or the ideal
+    model's sufficient statistics (``emission_model``)."""
+    if cfg.sound.model == "room":
+        return room_emission_model(domain, ing, cfg, observation, rows, windows, range_part)
+    return emission_model(domain, ing, cfg, observation, rows, windows, range_part)
+
+
+def noise_law(cfg: Config, values: list[np.ndarray]) -> str:
+    """``sound.noise_law``, with ``auto`` resolved: power unless a finite sample is <= 0."""
+    if cfg.sound.noise_law != "auto":
+        return cfg.sound.noise_law
+    y = np.concatenate(values) if values else np.zeros(0)
+    y = y[np.isfinite(y)]
+    return "additive" if np.any(y <= 0) else "power"
+
+
+def motion_walls(domain: Domain, motions: Motions, listener: np.ndarray,
+                 points: int = 8) -> np.ndarray:
+    """``(M, points)`` walls between the listener and each motion's path at
+    ``tau = (k + 0.5) / points`` (zeros without a map)."""
+    from ..sensors.sound_room import walls_crossed
+
+    if domain.grid is None:
+        return np.zeros((len(motions.kind), points), dtype=np.int64)
+    tau = (np.arange(points) + 0.5) / points
+    path = motions.start[:, None] + tau[None, :, None] * (motions.end - motions.start)[:, None]
+    return walls_crossed(domain.grid.opaque(), domain.cell_at, path, listener,
+                         domain.cell_size)
+
+
+def room_emission_model(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
+                        rows: np.ndarray, windows: int, range_part):
+    """The room model's padded samples, the motions' paths with their walls, and the other
+    sensors' per-motion log-emissions for the epochs ``rows``."""
+    from ..irl.calibrate_room import RoomEmissionModel
+    from ..sensors.sound_room import pad_samples, room_paths
+
+    motions: Motions = support_motions(domain)
+    listener = np.asarray(ing.meta.get("listener", domain.geometry.listener), dtype=float)
+    samples = [ing.sound(int(r)) for r in rows]
+    flags = [ing.sound_flags(int(r)) for r in rows] if hasattr(ing, "sound_flags") else None
+    law = noise_law(cfg, [s[1] for s in samples])
+    padded = pad_samples([s[0] for s in samples], [s[1] for s in samples], law, flags)
+    paths = room_paths(motion_curve(motions.start, motions.end, listener), motions.kind,
+                       motion_walls(domain, motions, listener))
+    other = (range_part(motions) if observation == "fused"
+             else np.zeros((len(rows), len(motions.kind))))
+    return RoomEmissionModel(padded, paths, other, motions.index, windows)
+
+
+def _calibrate_room(domain: Domain, cfg: Config, model, fit_options: FitOptions):
+    from ..irl.calibrate_room import RoomCalibrationOptions, calibrate_room, room_start
+    from ..sensors.sound_room_fit import FREE
+
+    s = cfg.sound
+    walls = bool(model.paths.walls.any())
+    free = tuple(n for n in FREE if not (n == "exponent" and s.exponent is not None)
+                 and not (n == "wall" and (s.wall_transmission is not None or not walls))
+                 and not (n == "reverb_wall" and not walls))
+    law = "power" if np.any(model.samples.log_jacobian) else "additive"
+    start = room_start(model.samples, configured_gains(cfg), law, None, s.exponent,
+                       s.wall_transmission if model.paths.walls.any() else 1.0)
+    options = RoomCalibrationOptions(max_rounds=s.calibrate_max_rounds, tol=s.calibrate_tol,
+                                     free=free)
+    return calibrate_room(domain.mdp, model, start, fit_options, options)
+
+
+def calibrated_emissions(model, result: CalibrationResult):
+    """The emissions at the calibration's end: the room's, or the gains' and noise's."""
+    if result.room is not None:
+        return model.log_emissions(result.room)
+    return model.log_emissions(result.gains, result.sigma)
+
+
+def recorded_emissions(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
+                       rows: np.ndarray, windows: int, range_part, result: dict):
+    """The log-emissions ``(W, L, nnz)`` a learn result learned from, at its calibrated
+    sound (``result.json``'s ``sound_calibration``: the room, or the gains and noise), or
+    None when it did not calibrate (the config's emissions are then the right ones)."""
+    from ..sensors.sound_room import RoomSound
+
+    cal = result.get("sound_calibration") or {}
+    if not cal.get("calibrated") or observation not in ("sound", "fused"):
+        return None
+    if cal.get("room"):
+        room = dict(cal["room"])
+        room["gains"] = tuple(room["gains"])
+        model = room_emission_model(domain, ing, cfg, observation, rows, windows, range_part)
+        return model.log_emissions(RoomSound(**room))
+    model = emission_model(domain, ing, cfg, observation, rows, windows, range_part)
+    gains = np.array([result["sound_gains"][m.gain_key] for m in Motion])
+    return model.log_emissions(gains, float(cal["noise_std"]))
+
+
+def calibrate(domain: Domain, ing: IngestResult, cfg: Config, model,
               fit_options: FitOptions) -> Calibration:
-    """``irl.calibrate.calibrate_gains`` from the config's gains and the ingest's pooled
-    noise estimate."""
+    """``irl.calibrate_room.calibrate_room`` for the room model, else
+    ``irl.calibrate.calibrate_gains`` from the config's gains and the ingest's pooled noise
+    estimate."""
+    if not isinstance(model, SoundEmissionModel):
+        t0 = time.perf_counter()
+        result = _calibrate_room(domain, cfg, model, fit_options)
+        return Calibration(result, time.perf_counter() - t0)
     sigma = float(ing.meta.get("pooled_noise_std", math.nan))
     if not math.isfinite(sigma) or sigma <= 0:
         raise UserError(f"{ing.path}: no sound noise estimate (no epoch could be fitted); "
@@ -91,5 +200,7 @@ def gains_record(cfg: Config, calibration: Calibration | None) -> dict:
             "scale_on_edge": bool(c.scale_on_edge),
             "scales_searched": ([float(np.min(c.screen_factors)), float(np.max(c.screen_factors))]
                                 if c.screen_factors is not None else None),
+            "model": "room" if c.room is not None else "ideal",
+            **({"room": c.room.as_dict()} if c.room is not None else {}),
         },
     }

@@ -18,7 +18,7 @@ from ..core.mdp import TabularMDP
 from ..domains import Domain, build_domain
 from ..settings import Config, load_config
 from .cache import Cache
-from .calibration import gains_record
+from .calibration import calibrates, gains_record
 from .learn import calibrated_learning_data, learning_data, resolve_input
 
 
@@ -67,7 +67,7 @@ def learning_inputs(path: str | Path | list, config: str | Path | Config, *,
     cfg = domain_from_ingest(cfg, ing.meta)
     domain = build_domain(cfg.domain)
     observation = observation or cfg.learn.observation
-    if cfg.sound.calibrate and observation in ("sound", "fused"):  # as rirl learn does
+    if calibrates(cfg, observation):  # as rirl learn does
         data, run = calibrated_learning_data(domain, ing, _observing(cfg, observation))
         data = data._replace(info={**data.info, **gains_record(cfg, run)})
     else:

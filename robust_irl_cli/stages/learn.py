@@ -49,9 +49,11 @@ from .cache import Cache, stage_key
 from .calibration import (
     Calibration,
     calibrate,
+    calibrated_emissions,
+    calibrates,
     configured_gains,
-    emission_model,
     gains_record,
+    sound_model,
 )
 from .ingest import IngestResult, ingest_logs, load_ingest
 from .source import code_version
@@ -169,11 +171,11 @@ def calibrated_learning_data(domain: Domain, ing: IngestResult, cfg: Config,
     full, _, _ = _full_windows(ing, cfg, epochs)
     rows = np.concatenate(full)
     observation = cfg.learn.observation
-    model = emission_model(domain, ing, cfg, observation, rows, len(full),
-                           lambda motions: _range_motion_part(domain, ing, cfg, rows, motions))
+    model = sound_model(domain, ing, cfg, observation, rows, len(full),
+                        lambda motions: _range_motion_part(domain, ing, cfg, rows, motions))
     run = calibrate(domain, ing, cfg, model, fit_options(cfg))
     data = learning_data(domain, ing, cfg, observation, epochs,
-                         log_emissions=model.log_emissions(run.result.gains, run.result.sigma))
+                         log_emissions=calibrated_emissions(model, run.result))
     return data, run
 
 
@@ -347,9 +349,10 @@ class _Inputs:
     def __init__(self, domain: Domain, ing: IngestResult, cfg: Config, epochs: int | None,
                  say: Callable[[str], None]):
         self.domain, self.ing, self.cfg, self.epochs = domain, ing, cfg, epochs
-        self.calibrating = cfg.sound.calibrate and cfg.learn.observation in ("sound", "fused")
-        if cfg.sound.calibrate and not self.calibrating:
-            say(f"learn: warning: sound.calibrate is ignored: learn.observation is "
+        self.calibrating = calibrates(cfg)
+        if (cfg.sound.calibrate or cfg.sound.model == "room") and not self.calibrating:
+            key = "sound.calibrate" if cfg.sound.calibrate else "sound.model=room"
+            say(f"learn: warning: {key} is ignored: learn.observation is "
                 f"{cfg.learn.observation}, which reads no sound")
         self._plain: tuple[LearningData, None] | None = None
         self._calibrated: tuple[LearningData, Calibration] | None = None

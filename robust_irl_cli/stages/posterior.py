@@ -99,8 +99,10 @@ def position_posterior(learn_entry: str | Path, max_epochs: int = 400) -> Positi
                                "learn": part["learn"] | {"methods": ["robust"]}})
     model = learned_model(entry)
     domain = model.domain
-    data = learning_data(domain, load_ingest(ingest_dir), cfg,
-                         part["learn"].get("observation", "fused"))
+    ing = load_ingest(ingest_dir)
+    observation = part["learn"].get("observation", "fused")
+    data = learning_data(domain, ing, cfg, observation,
+                         log_emissions=_learned_emissions(entry, domain, ing, cfg, observation))
     post = smooth(domain.mdp, model.soft, data.log_emissions, model.initial,
                   transition_counts=False)
     state_probs = post.marginals.sum(axis=-1).reshape(-1, domain.mdp.num_states)  # (T, S)
@@ -118,6 +120,21 @@ def position_posterior(learn_entry: str | Path, max_epochs: int = 400) -> Positi
     return PositionPosterior(probs[:shown], true_place[:shown], labels, domain.name,
                              model.method, shown, probs.shape[0], probs.mean(axis=0),
                              visits_policy)
+
+
+def _learned_emissions(entry: Path, domain, ing, cfg, observation: str):
+    """The emissions the entry learned from: at its calibrated sound when it calibrated
+    (``calibration.recorded_emissions``), else None (the config's)."""
+    import json
+
+    from .calibration import recorded_emissions
+    from .learn import _full_windows, _range_motion_part
+
+    result = json.loads((entry / "result.json").read_text())
+    full, _, _ = _full_windows(ing, cfg, None)
+    rows = np.concatenate(full)
+    return recorded_emissions(domain, ing, cfg, observation, rows, len(full),
+                              lambda m: _range_motion_part(domain, ing, cfg, rows, m), result)
 
 
 def _cell_ids(domain) -> np.ndarray:

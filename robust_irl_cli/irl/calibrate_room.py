@@ -1,0 +1,233 @@
+"""Robust-IRL with the room's sound model learned alongside the reward (docs/design.md,
+"Loudness is power"; the sound model is ``sensors.sound_room``).
+
+The objective is the fit's, with the room's parameters ``phi`` (gains, floor, reverberant
+share, distance exponent, walls' transmission, the two noise levels) in the emissions::
+
+    J(theta, p0, phi) = sum_w log P(o^w | theta, p0, phi) - W l2/2 |theta|^2.
+
+As in ``irl.calibrate``, two steps alternate, neither lowering J: the reward step
+(``robust_irl`` at the current emissions, warm-started) and the sound step, a generalised
+EM step in ``phi`` at the reward step's pairwise posterior (``sensors.sound_room_fit``). The
+sound step maximises the expected complete-data log-likelihood over the pairs that carry
+posterior mass; a step that would lower J (through the few pairs left out) is refused,
+and the alternation ends there. The gains' scale is searched first over decades
+(``irl.scale_search``) at the room's other starting values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..core.mdp import TabularMDP
+from ..core.planning import soft_backup
+from ..inference.motion_form import MotionLogEmissions
+from ..inference.smoothing import log_likelihood
+from ..sensors.sound_room import (
+    RoomPaths,
+    RoomSound,
+    SoundSamples,
+    block_geometry,
+    dense_blocks,
+    room_log_likelihood,
+)
+from ..sensors.sound_room_fit import FREE, SHAPE_STARTS, room_m_step
+from .calibrate import CalibrationResult, fit_motion_posterior, fit_objective
+from .fit import robust_irl
+from .options import FitOptions
+from .scale_search import ScaleSearch, search_scale
+
+
+@dataclass(frozen=True)
+class RoomCalibrationOptions:
+    """Options of ``calibrate_room``.
+
+    Attributes:
+        max_rounds: sound steps at most.
+        tol: stop when no parameter moves by more than this (relative; the exponent and
+            the walls' transmission absolute).
+        min_mass: epochs of posterior mass a kind needs for its gain to be learned.
+        free: the parameters learned (``sound_room_fit.FREE``'s names).
+        starts: basins of the scale search the alternation runs from.
+    """
+
+    max_rounds: int = 50
+    tol: float = 1e-4
+    min_mass: float = 2.0
+    free: tuple[str, ...] = FREE
+    starts: int = 2
+
+    def __post_init__(self) -> None:
+        if self.max_rounds < 1 or not self.tol > 0 or not self.min_mass >= 0:
+            raise ValueError("max_rounds must be >= 1, tol > 0, min_mass >= 0")
+        unknown = set(self.free) - set(FREE)
+        if unknown or self.starts < 1:
+            raise ValueError(f"free: unknown {sorted(unknown)}; starts must be >= 1")
+
+
+class RoomEmissionModel(NamedTuple):
+    """What the emissions are made of, per epoch row (windows laid end to end, ``W * L``
+    rows) and distinct motion.
+
+    Attributes:
+        samples: ``SoundSamples`` ``(W * L, N)``.
+        paths: ``RoomPaths`` of the M motions.
+        other: ``(W * L, M)`` the other sensors' log-emissions (zeros for sound alone).
+        index: ``(nnz,)`` the motion of each support entry.
+        windows: W.
+        geometries: the dense evaluation's blocks gathered once (``with_geometry``), or
+            None (gathered at each evaluation).
+    """
+
+    samples: SoundSamples
+    paths: RoomPaths
+    other: np.ndarray
+    index: np.ndarray
+    windows: int
+    geometries: tuple | None = None
+
+    def log_emissions(self, room: RoomSound) -> MotionLogEmissions:
+        """``(W, L, nnz)`` log-emissions under ``room``, per motion."""
+        per_motion = room_log_likelihood(self.samples, self.paths, room,
+                                         self.geometries) + self.other
+        return MotionLogEmissions(per_motion.reshape(self.windows, -1, len(self.paths.kind)),
+                                  self.index)
+
+    def motion_posterior(self, xi: np.ndarray) -> np.ndarray:
+        """Pairwise posteriors ``(W', L, nnz)`` summed per motion: ``(W' * L, M)``."""
+        nnz, m_count = len(self.index), len(self.paths.kind)
+        to_motion = sp.csr_array((np.ones(nnz), (np.arange(nnz), self.index)),
+                                 shape=(nnz, m_count))
+        return np.asarray(to_motion.T @ xi.reshape(-1, nnz).T).T
+
+
+# the dense blocks' gathered geometry is kept when it takes at most this much memory
+GEOMETRY_BYTES = 2**29
+
+
+def with_geometry(model: RoomEmissionModel, budget: int = GEOMETRY_BYTES) -> RoomEmissionModel:
+    """``model`` with its dense blocks' ``PairGeometry`` gathered once, when they fit in
+    ``budget`` bytes (four float64 arrays and a bool per pair-sample); the same numbers
+    either way, computed once instead of at every evaluation."""
+    l_count, n_max = model.samples.y.shape
+    if l_count * len(model.paths.kind) * n_max * 33 > budget:
+        return model
+    blocks = dense_blocks(model.samples, model.paths)
+    return model._replace(geometries=tuple(block_geometry(model.samples, model.paths, lo, hi)
+                                           for lo, hi in blocks))
+
+
+def calibrate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
+                   fit_options: FitOptions, options: RoomCalibrationOptions | None = None,
+                   callback: Callable[[int, RoomSound], None] | None = None,
+                   ) -> CalibrationResult:
+    """Maximise ``J`` over the reward, the start distribution and the room: the gains'
+    scale searched (``scale_search``), then the alternation from the best of each basin;
+    the best final J wins. ``CalibrationResult.room`` holds the room."""
+    options = options or RoomCalibrationOptions()
+    if fit_options.estep != "exact":
+        raise ValueError("calibrating the sound needs the exact E-step (estep='exact')")
+    model = with_geometry(model)
+    search = room_scale_search(mdp, model, room, options.starts)
+    runs = [alternate_room(mdp, model, room.scaled(c), fit_options, options, callback)
+            ._replace(start_scale=c, screen=search.scores, screen_factors=search.factors,
+                      scale_on_edge=search.on_edge)
+            for c in sorted(search.starts)]
+    return max(runs, key=lambda r: r.objective[-1])
+
+
+def room_scale_search(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
+                      basins: int) -> ScaleSearch:
+    """``search_scale`` of ``sum_w log P(o^w)`` at the room with its gains times ``c``,
+    under the uniform policy."""
+    length = model.samples.count.shape[0] // model.windows
+    uniform = soft_backup(mdp, np.zeros(mdp.num_features), length).policy
+
+    def score(c: float) -> float:
+        return float(np.sum(log_likelihood(mdp, uniform, model.log_emissions(room.scaled(c)))))
+
+    return search_scale(score, basins=basins)
+
+
+def _moved(old: RoomSound, new: RoomSound, tol: float) -> bool:
+    """Whether any parameter moved by more than ``tol`` (relative; exponent and wall
+    absolute)."""
+    rel = np.array([*old.gains, old.floor, old.reverb, old.noise, old.epoch_noise,
+                    old.trend_noise])
+    now = np.array([*new.gains, new.floor, new.reverb, new.noise, new.epoch_noise,
+                    new.trend_noise])
+    if np.any(np.abs(now - rel) > tol * np.maximum(np.abs(rel), 1e-300)):
+        return True
+    return any(abs(getattr(new, k) - getattr(old, k)) > tol
+               for k in ("exponent", "wall", "reverb_wall"))
+
+
+def alternate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
+                   fit_options: FitOptions, options: RoomCalibrationOptions,
+                   callback: Callable[[int, RoomSound], None] | None = None,
+                   ) -> CalibrationResult:
+    """The alternation of the reward step and the sound step from ``room``, until a sound
+    step moves nothing by more than ``options.tol``, would lower J, or
+    ``options.max_rounds`` were taken; it ends with a reward step at the last room."""
+    trace, objective = [room], []
+    theta, converged, rounds, step = None, False, 0, None
+    options_now = fit_options
+    while True:
+        log_e = model.log_emissions(room)
+        fit = robust_irl(mdp, log_e, options_now, theta0=theta)
+        theta, options_now = fit.theta, replace(fit_options, restarts=0)
+        objective.append(float(fit.objective[-1]))
+        if converged or rounds == options.max_rounds:
+            break
+        posterior = fit_motion_posterior(mdp, model.motion_posterior, fit, log_e)
+        step = room_m_step(model.samples, model.paths, room, posterior, options.free,
+                           options.min_mass, SHAPE_STARTS if rounds == 0 else ())
+        rounds += 1
+        after = fit_objective(mdp, model.log_emissions(step.room), fit, fit_options.l2)
+        if not after >= objective[-1] - 1e-9 * max(1.0, abs(objective[-1])):
+            converged = True  # the step would lower J: keep the room, end with a fit
+            objective.append(objective[-1])
+            trace.append(room)
+            continue
+        converged = not _moved(room, step.room, options.tol)
+        room = step.room
+        objective.append(after)
+        trace.append(room)
+        if callback is not None:
+            callback(rounds, room)
+    updated = step.updated if step is not None else np.zeros(3, dtype=bool)
+    mass = step.mass if step is not None else np.zeros(3)
+    return CalibrationResult(np.array(room.gains), float(room.noise), fit, updated, mass,
+                             np.array(objective), np.array([r.gains for r in trace]),
+                             np.array([r.noise for r in trace]), rounds, converged,
+                             room=room)
+
+
+def room_start(samples: SoundSamples, gains: np.ndarray, law: str, floor: float | None,
+               exponent: float | None, wall: float | None) -> RoomSound:
+    """The room the calibration starts from: the configured ``gains``, the floor given or
+    ``sound_room_fit.floor_start``'s, a reverberant share of 1% of the gain (``rho =
+    0.01``: a direct path at 10 m), the exponent and the walls' transmission given or 2 and
+    0.5, the within-epoch scatter from successive differences and the epoch's model error
+    and its trend as large (all in the law's units)."""
+    from ..sensors.sound_room_fit import floor_start, noise_start
+
+    s = noise_start(samples, law)
+    return RoomSound(tuple(float(g) for g in gains),
+                     floor=floor_start(samples) if floor is None else float(floor),
+                     reverb=0.01, exponent=2.0 if exponent is None else float(exponent),
+                     wall=0.5 if wall is None else float(wall), noise=s, epoch_noise=s,
+                     trend_noise=s, law=law)
+
+
+def epoch_noise_share(room: RoomSound, samples_per_epoch: float) -> float:
+    """The share of an epoch mean's variance that is the model's error:
+    ``tau^2 / (tau^2 + s^2 / n)``; near 1, sound is worth about one reading per epoch."""
+    v, s2 = room.epoch_noise ** 2, room.noise ** 2
+    return v / (v + s2 / max(samples_per_epoch, 1.0)) if v + s2 > 0 else math.nan
