@@ -168,7 +168,8 @@ def resample(occ: OccupancyGrid, cell_size: float, free_fraction: float,
 
 
 def _locate(xy, shape, cell_size, origin, key: str) -> tuple[int, int]:
-    row, col = cell_of_point(np.asarray(xy, dtype=np.float64), shape, cell_size, origin)
+    with np.errstate(all="ignore"):  # a point 1e300 m away: outside, not a numpy warning
+        row, col = cell_of_point(np.asarray(xy, dtype=np.float64), shape, cell_size, origin)
     r, c = int(row), int(col)
     if not (0 <= r < shape[0] and 0 <= c < shape[1]):
         raise ConfigError(f"{key}: ({xy[0]:g}, {xy[1]:g}) lies outside the map")

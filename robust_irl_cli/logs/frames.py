@@ -199,8 +199,12 @@ def resolve(frame: str, static: dict[str, StaticTransform], cfg: Config
         links, end = _walk(frame, map_frame, parents)
         if end == map_frame:
             rigid = Rigid.identity()
-            for _child, _parent, r, _via in reversed(links):
-                rigid = rigid.compose(r)
+            try:
+                for _child, _parent, r, _via in reversed(links):
+                    rigid = rigid.compose(r)
+            except ValueError as exc:  # finite links whose product overflows (1e300 m)
+                raise UserError(f"the static transforms that place {frame!r} in {map_frame!r} "
+                                f"do not compose to a finite transform ({exc})") from None
             chain = tuple([map_frame] + [lk[0] for lk in reversed(links)])
             return Placement(frame, rigid, chain, tuple(lk[3] for lk in reversed(links))), ""
         root = root or end

@@ -95,6 +95,9 @@ def transform_of(ts: dict, index: int = 0) -> tuple[str, str, int, Rigid]:
                     f"transforms[{index}].transform.{part}.{k} of {child!r} is {v!r}, not a "
                     "finite number", child)
             values.append(v)
+    if max(abs(v) for v in values[3:]) > 1e100:  # finite, but its norm would overflow
+        raise NonFiniteTransform(f"transforms[{index}].transform.rotation of {child!r} is too "
+                                 "large to normalise, not a finite number", child)
     stamp = ts["header"]["stamp"]
     rigid = Rigid(np.array(values[3:], dtype=np.float64), np.array(values[:3], dtype=np.float64))
     return (str(ts["header"]["frame_id"]), child,
