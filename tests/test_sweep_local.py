@@ -54,9 +54,9 @@ def test_the_local_cluster_listens_on_127_0_0_1_only():
         sockets = set(_listening([me, *me.children(recursive=True)])) - before
         assert len(sockets) >= 1 + 2 * 2, sockets  # the scheduler, 2 workers, 2 nannies
         assert {ip for ip, _ in sockets} == {"127.0.0.1"}, sockets
-        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        assert cluster.scheduler_address.startswith("tls://127.0.0.1:")
         workers = cluster.scheduler_info["workers"]
-        assert len(workers) == 2 and all(w.startswith("tcp://127.0.0.1:") for w in workers)
+        assert len(workers) == 2 and all(w.startswith("tls://127.0.0.1:") for w in workers)
         assert {info["nthreads"] for info in workers.values()} == {1}
 
 
@@ -84,7 +84,7 @@ def test_a_failing_point_is_listed_with_its_error_and_the_others_are_reported(fa
     failed = [r for r in record["records"] if r["status"] == "failed"]
     assert {r["block"] for r in failed} == {"short"}
     for r in failed:
-        assert r["stage"] == "learn" and r["worker"].startswith("tcp://127.0.0.1:")
+        assert r["stage"] == "learn" and r["worker"].startswith("tls://127.0.0.1:")
         assert "no complete window of 100 epochs" in r["error"]
         assert f"sweep: failed {r['name']} (learn): UserError" in res.stderr  # even with -q
     assert "Traceback" not in res.stderr

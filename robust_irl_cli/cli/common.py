@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 from typer.core import TyperCommand, TyperGroup
 
-from ..errors import UserError
+from ..errors import UserError, one_line, os_error_message
 from ..settings import Config, load_config
 
 ConfigArg = Annotated[  # a required positional CONFIG (rirl domain, until it takes --config)
@@ -38,8 +38,20 @@ SetOption = Annotated[
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout "
                                           "(NaN and infinity as null).")]
+
+
+def at_least(low: int, flag: str):
+    """A typer callback: an option's value below ``low`` is one line and exit 2, as other bad
+    input is (``min=`` would print click's boxed usage error instead)."""
+    def check(value: int | None) -> int | None:
+        if value is not None and value < low:
+            fail(f"{flag}: expected a whole number >= {low}, got {value}")
+        return value
+    return check
+
+
 JobsOption = Annotated[
-    int, typer.Option("--jobs", "-j", min=1, metavar="N",
+    int, typer.Option("--jobs", "-j", metavar="N", callback=at_least(1, "--jobs"),
                       help="Worker processes (the results do not depend on it).")
 ]
 CONTEXT = {"help_option_names": ["-h", "--help"]}
@@ -79,18 +91,23 @@ def pick_config(positional: Path | None, option: Path | None, required: bool = T
 
 
 def fail(message: str) -> None:
-    """Print one line on stderr and exit 2."""
-    typer.echo(f"rirl: error: {message}", err=True)
+    """Print one line on stderr and exit 2: the message's control characters escaped and
+    very long values cut (``errors.one_line``), so no input can forge or bury a line."""
+    typer.echo(f"rirl: error: {one_line(message)}", err=True)
     raise typer.Exit(2)
 
 
 @contextmanager
 def user_errors():
-    """Inside a command: a ``UserError`` becomes one line on stderr and exit code 2."""
+    """Inside a command: a ``UserError`` becomes one line on stderr and exit code 2, and so
+    does an ``OSError`` (a path that cannot be made, written or read: the path and the
+    system's reason, e.g. ``/dev/null/x: Not a directory``)."""
     try:
         yield
     except UserError as exc:
         fail(str(exc))
+    except OSError as exc:
+        fail(os_error_message(exc))
 
 
 def load(config: Path, overrides: list[str] | None) -> Config:
@@ -131,11 +148,17 @@ def print_json(obj: Any) -> None:
 
 
 def run_cli(app: typer.Typer) -> None:
-    """Run the app, turning any ``UserError`` that escapes a command into exit code 2."""
+    """Run the app, turning any ``UserError`` (or ``OSError`` of a path) that escapes a
+    command into one line and exit code 2."""
     try:
         app()
     except UserError as exc:
-        typer.echo(f"rirl: error: {exc}", err=True)
+        typer.echo(f"rirl: error: {one_line(exc)}", err=True)
+        sys.exit(2)
+    except OSError as exc:  # of a path, outside a command's user_errors: the same one line
+        if exc.filename is None:
+            raise
+        typer.echo(f"rirl: error: {one_line(os_error_message(exc))}", err=True)
         sys.exit(2)
 
 

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from ..errors import one_line
 from .common import FormatOption, JsonOption, QuietOption, check_format, print_json, user_errors
 
 
@@ -34,17 +35,17 @@ def report(
         check_format(fmt)
         summary = write_report(results, out, fmt)
     if not quiet:
-        for f in summary["skipped"]:
-            typer.echo(f"report: skipped {f}", err=True)
+        for f in summary["skipped"]:  # file names and messages: escaped (errors.one_line)
+            typer.echo(one_line(f"report: skipped {f}"), err=True)
         for w in summary["warnings"]:
-            typer.echo(f"report: warning: {w}", err=True)
+            typer.echo(one_line(f"report: warning: {w}"), err=True)
         if summary["duplicates"]:
             typer.echo(f"report: {summary['duplicates']} results repeat a point already counted "
                        "(same domain, observation, E-step, method, noise and log seed); "
                        "counted once", err=True)
         runs = f", {summary['attack_runs']} attack runs" if summary["attack_runs"] else ""
-        typer.echo(f"report: {summary['results']} results{runs}, {len(summary['plots'])} plots "
-                   f"in {out}", err=True)
+        typer.echo(one_line(f"report: {summary['results']} results{runs}, "
+                            f"{len(summary['plots'])} plots in {out}"), err=True)
     tables = summary["tables"]
     if json_:
         print_json({"results": summary["results"], "attack_runs": summary["attack_runs"],

@@ -9,11 +9,13 @@ from typing import Annotated
 
 import typer
 
+from ..errors import one_line
 from .common import (
     CacheDirOption,
     FormatOption,
     JsonOption,
     QuietOption,
+    at_least,
     check_format,
     print_json,
     user_errors,
@@ -28,14 +30,15 @@ def sweep(
                                          show_default=False)],
     scheduler: Annotated[str | None, typer.Option(
         "--scheduler", metavar="local|ADDRESS", show_default="$DASK_SCHEDULER_ADDRESS, else local",
-        help="local: a cluster of --jobs worker processes on this machine (127.0.0.1 only); "
-        "or a running scheduler's address, e.g. tcp://10.0.0.5:8786 or tls://...")] = None,
+        help="local: a cluster of --jobs worker processes on this machine (127.0.0.1 only, "
+        "TLS with credentials made for this run); or a running scheduler's address, e.g. "
+        "tcp://10.0.0.5:8786 or tls://...")] = None,
     scheduler_file: Annotated[Path | None, typer.Option(
         "--scheduler-file", metavar="PATH", show_default=False,
         help="Connect to the scheduler a Dask scheduler file names (dask-jobqueue, dask "
         "scheduler --scheduler-file).")] = None,
     jobs: Annotated[int | None, typer.Option(
-        "--jobs", "-j", min=1, metavar="N", show_default="1 (local)",
+        "--jobs", "-j", metavar="N", show_default="1 (local)", callback=at_least(1, "--jobs"),
         help="Local: worker processes. Remote: wait until N workers joined. The results do "
         "not depend on it.")] = None,
     out: Annotated[Path | None, typer.Option(
@@ -46,7 +49,7 @@ def sweep(
                                        "section).")] = False,
     fmt: FormatOption = "png",
     retries: Annotated[int, typer.Option(
-        "--retries", min=0, metavar="N",
+        "--retries", metavar="N", callback=at_least(0, "--retries"),
         help="Run a failing point again up to N times before listing it as failed.")] = 2,
     tls_ca_file: Annotated[Path | None, typer.Option(
         "--tls-ca-file", metavar="PATH", show_default=False,
@@ -73,13 +76,15 @@ def sweep(
 
     def say(msg: str) -> None:
         if not quiet:
-            typer.echo(f"sweep: {msg}", err=True)
+            typer.echo(one_line(f"sweep: {msg}"), err=True)
 
     with user_errors():
         check_format(fmt)
         spec, texts = read_grid(grid)
         points = spec.points(fast)
         tls = engine.Tls.from_options(tls_ca_file, tls_cert, tls_key)
+        if scheduler_file is not None:  # checked before anything is planned or written
+            engine.scheduler_file_address(str(scheduler_file))
         where = scheduler or engine.default_scheduler()
         folder = out or Path("runs") / (spec.name + ("-fast" if fast else ""))
         options = SweepOptions(
@@ -125,17 +130,17 @@ def _command(grid, scheduler, scheduler_file, jobs, out, cache_dir, fast, fmt, r
 def _print(record: dict, json_: bool, quiet: bool) -> None:
     """The summary on stderr (failed points even with -q), the ILE table or JSON on stdout."""
     failed = [r for r in record["records"] if r["status"] == "failed"]
+    say = lambda line: typer.echo(one_line(line), err=True)  # escaped and cut
     if not quiet:
-        typer.echo(f"sweep: {record['points']} points: {record['computed']} computed, "
-                   f"{record['cache_hits']} all cache hits, {record['failed']} failed, in "
-                   f"{record['seconds']:.1f} s on {record['cluster']}", err=True)
+        say(f"sweep: {record['points']} points: {record['computed']} computed, "
+            f"{record['cache_hits']} all cache hits, {record['failed']} failed, in "
+            f"{record['seconds']:.1f} s on {record['cluster']}")
         warned = [r for r in record["records"] if r.get("warnings") or r.get("notes")]
         if warned:
-            typer.echo(f"sweep: warnings in {len(warned)} points (first: {warned[0]['name']}: "
-                       f"{(warned[0]['warnings'] + warned[0]['notes'])[0]}); sweep.json lists "
-                       "them", err=True)
+            say(f"sweep: warnings in {len(warned)} points (first: {warned[0]['name']}: "
+                f"{(warned[0]['warnings'] + warned[0]['notes'])[0]}); sweep.json lists them")
     for r in failed:
-        typer.echo(f"sweep: failed {r['name']} ({r['stage']}): {r['error']}", err=True)
+        say(f"sweep: failed {r['name']} ({r['stage']}): {r['error']}")
     summary = record.pop("summary")
     if json_:
         print_json(record)

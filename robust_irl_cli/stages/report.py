@@ -21,10 +21,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..errors import UserError
+from ..errors import UserError, escape_controls
 from ..plots.labels import NoiseLabel, result_noise
 from .attack import RUN_KIND
 from .learn import RESULT_KIND
+from .model_check import check_table
 from .theta_table import theta_table
 from .theta_table import to_markdown as theta_markdown
 
@@ -243,14 +244,14 @@ def to_markdown(table: pd.DataFrame, no_truth: pd.Series | None = None,
     def cell(v, missing: str) -> str:
         if isinstance(v, float):
             return missing if not math.isfinite(v) else f"{v:.4g}"
-        return str(v)
+        return md_cell(v)
 
     n = len(table)
     flags = [False] * n if no_truth is None else list(no_truth)
     one_seed = (table["n_seeds"] == 1).tolist() if "n_seeds" in table else [False] * n
     approx = [False] * n if estimated_noise is None else list(estimated_noise)
     noise_at = list(table.columns).index("noise") if "noise" in table else -1
-    head = "| " + " | ".join(table.columns) + " |"
+    head = "| " + " | ".join(md_cell(c) for c in table.columns) + " |"
     rule = "|" + "|".join("---" for _ in table.columns) + "|"
     body = []
     for row, flag, single, est in zip(table.itertuples(index=False), flags, one_seed, approx):
@@ -260,6 +261,23 @@ def to_markdown(table: pd.DataFrame, no_truth: pd.Series | None = None,
             cells[noise_at] = NoiseLabel(float(row[noise_at]), True).text()
         body.append("| " + " | ".join(cells) + " |")
     return "\n".join([head, rule, *body]) + "\n"
+
+
+def md_cell(value) -> str:
+    """``value`` as the text of one Markdown table cell: newlines and other control
+    characters escaped (``errors.escape_controls``), ``|`` as ``\\|``, so that no label
+    can end its row or add a column."""
+    return escape_controls(value).replace("|", "\\|")
+
+
+def md_safe(table: pd.DataFrame) -> pd.DataFrame:
+    """A copy of ``table`` whose string cells are ``md_cell``'s (for the theta table's own
+    Markdown writer)."""
+    safe = table.copy()
+    for col in safe.columns:
+        if not pd.api.types.is_numeric_dtype(safe[col]):
+            safe[col] = [md_cell(v) if isinstance(v, str) else v for v in safe[col]]
+    return safe
 
 
 def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
@@ -339,8 +357,14 @@ def _learn_outputs(results: list[dict], frame: pd.DataFrame, out: Path,
     tables = write_tables(frame, out)
     thetas = theta_table(results)
     thetas.to_csv(out / "theta_table.csv", index=False, float_format="%.6g", lineterminator="\n")
-    (out / "theta_table.md").write_text(theta_markdown(thetas))
+    (out / "theta_table.md").write_text(theta_markdown(md_safe(thetas)))
     tables["theta"] = thetas
+    checks = check_table(results)  # does the sound model explain each log? (model_check)
+    if len(checks):
+        checks.to_csv(out / "model_check_table.csv", index=False, float_format="%.6g",
+                      lineterminator="\n")
+        (out / "model_check_table.md").write_text(to_markdown(checks))
+        tables["model_check"] = checks
     ile, plots = tables["ile"], []
     for domain in sorted(frame["domain"].unique()):
         slug = _slug(domain)

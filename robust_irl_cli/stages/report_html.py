@@ -4,25 +4,32 @@ Self-contained: the figures are embedded as ``data:`` URIs (PNG and SVG; a PDF f
 linked, relative to the page, since browsers do not draw PDF in ``<img>``), the styles
 are inline, and nothing is fetched from the network, so the page works when the folder is
 copied or opened from disk. It shows the tables (ILE, EVD, policy agreement, success
-rates, the learned weights), the figures, and links to each result's ``result.json``
-(relative to the page). From a sweep (``context``) it also shows the command, the
-cluster, the grid files and each point with its worker and status, linking the point's
-results file. The same inputs give the same bytes (no dates; PNG figures are
-byte-stable).
+rates, the learned weights), the figures, and links to each result's ``result.json``.
+From a sweep (``context``) it also shows the command, the cluster, the grid files and each
+point with its worker and status, linking the point's results file. The same inputs give
+the same bytes (no dates; PNG figures are byte-stable).
+
+Every link is a relative path inside the report's folder (``href``): what a result or a
+point names elsewhere (a cache entry's ``result.json``, a sweep's ``results/NAME.json``)
+is copied into ``results/`` first (``copy_in``: never through a symlink), or not linked.
 """
 
 from __future__ import annotations
 
 import base64
 import html
+import json
 import math
 import os
-from pathlib import Path
+import tempfile
+from pathlib import Path, PurePosixPath
+from urllib.parse import quote
 
 PAGE = "index.html"
 TABLES = (("ile", "ILE (mean and 95% interval over seeds)"), ("evd", "EVD"),
           ("agreement", "Policy agreement"), ("success", "Penetration success rates"),
-          ("theta", "Learned weights"))
+          ("theta", "Learned weights"),
+          ("model_check", "Model check: sound readings inside their 95% predictive band"))
 _MIME = {".png": "image/png", ".svg": "image/svg+xml"}
 _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; background: #fff; }
@@ -48,7 +55,7 @@ def write_index(out: Path, summary: dict, results: list[dict], context: dict | N
     body += _tables(summary.get("tables") or {})
     body.append(_figures(out, summary.get("plots") or []))
     if context and context.get("points"):
-        body.append(_points(context["points"]))
+        body.append(_points(out, context["points"]))
     elif results:
         body.append(_results(out, results))
     page = ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
@@ -61,6 +68,49 @@ def write_index(out: Path, summary: dict, results: list[dict], context: dict | N
 
 def _e(text) -> str:
     return html.escape(str(text), quote=True)
+
+
+def href(rel: str) -> str:
+    """A link to ``rel``, a relative POSIX path inside the page's folder, percent-quoted
+    (``urllib.parse.quote``, but ``= , +``: a ``:`` cannot start a scheme such as
+    ``javascript:``, nor ``?`` or ``#`` a query). A ``ValueError`` for a path that is
+    empty, absolute, has a backslash, or an empty, ``.`` or ``..`` part: it could leave the
+    folder."""
+    parts = rel.split("/")
+    if not rel or "\\" in rel or rel.startswith("/") or any(p in ("", ".", "..") for p in parts):
+        raise ValueError(f"not a relative path inside the report: {rel!r}")
+    return quote(rel, safe="/=,+")  # sub-delimiters a path may hold (point names have them)
+
+
+def copy_in(out: Path, source: str | Path, rel: str) -> str | None:
+    """Copy the file ``source`` to ``out/rel`` (written whole, beside its place, then renamed
+    in) and return its ``href``; None, and nothing written, when ``rel`` is not a path inside
+    ``out`` (``href``), ``source`` is not a file, or a folder on the way is a symlink (never
+    written through)."""
+    try:
+        link = href(rel)
+    except ValueError:
+        return None
+    source, parts = Path(source), PurePosixPath(rel).parts
+    if not source.is_file():
+        return None
+    folder = Path(out)
+    for part in parts[:-1]:
+        folder = folder / part
+        if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+            return None
+    data = source.read_bytes()
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{parts[-1]}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(name, 0o644)
+        os.replace(name, folder / parts[-1])  # replaces a symlink there, never follows it
+    except BaseException:
+        Path(name).unlink(missing_ok=True)
+        raise
+    return link
 
 
 def _counts(summary: dict) -> str:
@@ -113,8 +163,9 @@ def _tables(tables: dict) -> list[str]:
             if name == "theta":  # one row per result and feature: long
                 table = (f"<details><summary>{len(tables[name])} rows</summary>\n{table}\n"
                          "</details>")
+            csv = f"{name}_table.csv"
             out.append(f"<h2 id=\"{name}\">{_e(heading)}</h2>\n"
-                       f"<p><a href=\"{name}_table.csv\">{name}_table.csv</a></p>\n" + table)
+                       f"<p><a href=\"{_e(href(csv))}\">{_e(csv)}</a></p>\n" + table)
     return out
 
 
@@ -125,9 +176,11 @@ def _figures(out: Path, plots: list[str]) -> str:
     for plot in plots:
         path = Path(plot)
         mime = _MIME.get(path.suffix.lower())
-        if mime is None:
-            rel = os.path.relpath(path, out)
-            items.append(f"<p><a href=\"{_e(rel)}\">{_e(path.name)}</a></p>")
+        if mime is None:  # a PDF: linked when it is in the report's folder
+            inside = path.parent.resolve() == Path(out).resolve()
+            link = f"<a href=\"{_e(href(path.name))}\">{_e(path.name)}</a>" if inside \
+                else _e(path.name)
+            items.append(f"<p>{link}</p>")
             continue
         data = base64.b64encode(path.read_bytes()).decode("ascii")
         items.append(f"<figure><img src=\"data:{mime};base64,{data}\" alt=\"{_e(path.stem)}\">"
@@ -135,14 +188,19 @@ def _figures(out: Path, plots: list[str]) -> str:
     return "<h2 id=\"figures\">Figures</h2>\n" + "\n".join(items)
 
 
-def _points(points: list[dict]) -> str:
+def _points(out: Path, points: list[dict]) -> str:
+    """The sweep's points; a point that is done links the copy in the report of its results
+    file (``result_file``, copied to ``result``, its path relative to the sweep's folder:
+    ``[GRID/]results/NAME.json``)."""
     head = ("<tr><th>point</th><th>status</th><th>worker</th><th>cache hit</th>"
             "<th>seconds</th><th>results</th></tr>")
     rows = []
     for p in points:
         ok = p.get("status") == "done"
-        link = (f"<a href=\"{_e(p['link'])}\">{_e(os.path.basename(p['link']))}</a>"
-                if ok and p.get("link") else _e(p.get("error", "")))
+        url = copy_in(out, p["result_file"], p["result"]) \
+            if ok and p.get("result_file") and p.get("result") else None
+        link = (f"<a href=\"{_e(url)}\">{_e(PurePosixPath(p['result']).name)}</a>" if url
+                else _e(p.get("error", "") if not ok else "-"))
         name = f"{p['grid']}/{p['name']}" if p.get("grid") else p["name"]
         status = _e(p.get("status", "")) if ok else \
             f"<span class=\"failed\">failed ({_e(p.get('stage', ''))})</span>"
@@ -159,15 +217,30 @@ def _results(out: Path, results: list[dict]) -> str:
     head = ("<tr><th>domain</th><th>method</th><th>observation</th><th>noise</th>"
             "<th>ILE</th><th>result</th></tr>")
     rows = []
-    for r in results:
-        entry = r.get("entry")
-        link = "-"
-        if entry and (Path(entry) / "result.json").is_file():
-            rel = os.path.relpath(Path(entry) / "result.json", out)
-            link = f"<a href=\"{_e(rel)}\">result.json</a>"
+    for i, r in enumerate(results, 1):
+        url = _result_copy(out, r.get("entry"), f"results/{i}/result.json")
+        link = f"<a href=\"{_e(url)}\">result.json</a>" if url else "-"
         rows.append(f"<tr><td>{_e(r.get('domain', ''))}</td><td>{_e(r.get('method', ''))}</td>"
                     f"<td>{_e(r.get('observation', ''))}</td>"
                     f"<td>{_e(result_noise(r).text())}</td>"
                     f"<td>{_e(r.get('ile', '-'))}</td><td>{link}</td></tr>")
     return (f"<h2 id=\"results\">Results ({len(results)})</h2>\n<table>\n{head}\n"
             + "\n".join(rows) + "\n</table>")
+
+
+def _result_copy(out: Path, entry: str | None, rel: str) -> str | None:
+    """The ``href`` of a copy in the report of the ``result.json`` of the cache entry
+    ``entry`` (what ``rirl learn --json`` names), when that file is a learn result; None
+    otherwise (not copied, not linked)."""
+    from .learn import RESULT_KIND
+
+    if not entry:
+        return None
+    source = Path(entry) / "result.json"
+    try:
+        obj = json.loads(source.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    if not isinstance(obj, dict) or obj.get("kind") != RESULT_KIND:
+        return None
+    return copy_in(out, source, rel)

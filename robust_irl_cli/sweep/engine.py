@@ -2,7 +2,11 @@
 
 - ``connect``: a ``LocalCluster`` of ``jobs`` worker processes (one thread each) listening
   on 127.0.0.1 only (the scheduler's HTTP endpoints too: health, metrics; the bokeh
-  dashboard is off and rirl does not install bokeh), the workers' dashboards off; or an
+  dashboard is off and rirl does not install bokeh), the workers' dashboards off. Its
+  scheduler and workers speak TLS with credentials made for the run
+  (``Security.temporary()``, held in memory), so that only this process's client and
+  workers connect: another local user cannot submit code to run as you. The workers'
+  scratch is a private (0700) folder under the run's own folder. Or an
   existing scheduler by address (``tcp://`` or
   ``tls://``), or by a scheduler file (dask-jobqueue, ``dask scheduler
   --scheduler-file``). TLS: ``Tls`` paths build ``distributed.Security``; without them the
@@ -15,7 +19,10 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import shutil
+import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -70,14 +77,15 @@ def default_scheduler() -> str:
 
 @contextmanager
 def connect(scheduler: str, jobs: int | None, scheduler_file: str | None = None,
-            tls: Tls | None = None, say: Callable[[str], None] = lambda m: None
-            ) -> Iterator[tuple[object, str]]:
-    """A ``distributed.Client`` and a description of its cluster (closed on exit)."""
+            tls: Tls | None = None, say: Callable[[str], None] = lambda m: None,
+            scratch: str | Path | None = None) -> Iterator[tuple[object, str]]:
+    """A ``distributed.Client`` and a description of its cluster (closed on exit); a local
+    cluster's workers keep their scratch under ``scratch`` (the run's folder)."""
     if scheduler_file is None and scheduler == LOCAL:
         if tls is not None:
             raise UserError("--tls-*: TLS is for a remote scheduler; the local cluster "
-                            "listens on 127.0.0.1 only")
-        with local_cluster(jobs or 1) as cluster:
+                            "makes its own credentials, for this run only")
+        with local_cluster(jobs or 1, scratch=scratch) as cluster:
             from distributed import Client
 
             with Client(cluster) as client:
@@ -98,23 +106,56 @@ def connect(scheduler: str, jobs: int | None, scheduler_file: str | None = None,
 
 
 @contextmanager
-def local_cluster(jobs: int):
+def local_cluster(jobs: int, scratch: str | Path | None = None):
     """A ``LocalCluster`` of ``jobs`` processes, one thread each, on 127.0.0.1 only, without
     dashboards and without a memory limit (a point's peak is the learn stage's, which the
-    README measures; a per-worker share of RAM would kill large maps that fit)."""
+    README measures; a per-worker share of RAM would kill large maps that fit).
+
+    It speaks TLS only, with a certificate and key made for it (``Security.temporary()``:
+    in memory, never written), which its scheduler requires of every peer: a client (or a
+    worker) without them is refused, ``tcp://`` or ``tls://``. ``Client(cluster)`` takes
+    them from the cluster. The workers' scratch (``local_directory``) is a private 0700
+    folder made under ``scratch`` (the run's folder; else the system's temporary folder),
+    removed on exit."""
     from distributed import LocalCluster
 
+    security = _run_security()
+    with _private_folder(scratch) as local_directory:
+        try:
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", scheduler_port=0, protocol="tls://",
+                                   security=security, local_directory=local_directory,
+                                   dashboard_address=None, worker_dashboard_address=None,
+                                   memory_limit=0, silence_logs=logging.CRITICAL)
+        except (OSError, RuntimeError) as exc:
+            raise UserError(f"cannot start a local Dask cluster: {exc}") from None
+        try:
+            yield cluster
+        finally:
+            cluster.close()
+
+
+def _run_security():
+    """Credentials for one local cluster (``distributed.Security.temporary``)."""
+    from distributed import Security
+
     try:
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", scheduler_port=0, dashboard_address=None,
-                               worker_dashboard_address=None, memory_limit=0,
-                               silence_logs=logging.CRITICAL)
-    except (OSError, RuntimeError) as exc:
-        raise UserError(f"cannot start a local Dask cluster: {exc}") from None
+        return Security.temporary()
+    except ImportError:
+        raise UserError("the local Dask cluster needs the cryptography package for its TLS "
+                        "credentials: pip install cryptography") from None
+
+
+@contextmanager
+def _private_folder(root: str | Path | None) -> Iterator[str]:
+    """A new folder only its owner can enter (0700), under ``root``, removed on exit."""
+    if root is not None:
+        Path(root).mkdir(parents=True, exist_ok=True)
+    folder = tempfile.mkdtemp(prefix=".dask-scratch-", dir=root)
     try:
-        yield cluster
+        yield folder
     finally:
-        cluster.close()
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _remote_client(scheduler: str, scheduler_file: str | None, tls: Tls | None):
@@ -124,17 +165,39 @@ def _remote_client(scheduler: str, scheduler_file: str | None, tls: Tls | None):
     if tls is not None and scheduler_file is None and not scheduler.startswith("tls://"):
         raise UserError(f"--tls-*: the scheduler address must start with tls://, got "
                         f"{scheduler}")
-    if scheduler_file is not None and not Path(scheduler_file).is_file():
-        raise UserError(f"--scheduler-file {scheduler_file}: no such file (does the "
-                        "scheduler run?)")
+    if scheduler_file is not None:
+        scheduler = scheduler_file_address(scheduler_file)
     where = scheduler_file or scheduler
     try:
-        if scheduler_file is not None:
-            return Client(scheduler_file=scheduler_file, security=security)
         return Client(scheduler, security=security)
-    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+    except (OSError, TimeoutError, ValueError, TypeError, AssertionError) as exc:
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UserError(f"cannot reach the Dask scheduler at {where}: {text}") from None
+
+
+def scheduler_file_address(path: str) -> str:
+    """The scheduler address a Dask scheduler file holds (JSON, ``{"address":
+    "tcp://host:port", ...}``, as ``dask scheduler --scheduler-file`` and dask-jobqueue write
+    it); a ``UserError`` naming the file for one that is missing, empty, not JSON, or not a
+    scheduler's."""
+    flag = f"--scheduler-file {path}"
+    if not Path(path).is_file():
+        raise UserError(f"{flag}: no such file (does the scheduler run?)")
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{flag}: cannot read it ({exc})") from None
+    if not text.strip():
+        raise UserError(f"{flag}: the file is empty (is the scheduler still starting?)")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{flag}: not JSON ({exc}): not a Dask scheduler file") from None
+    address = data.get("address") if isinstance(data, dict) else None
+    if not isinstance(address, str) or "://" not in address:
+        raise UserError(f"{flag}: no scheduler address in it (a Dask scheduler file holds "
+                        "{\"address\": \"tcp://host:port\", ...})")
+    return address
 
 
 def run_tasks(client, plan: Plan, retries: int,

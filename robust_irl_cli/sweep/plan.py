@@ -18,7 +18,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import ConfigError
+from ..errors import ConfigError, cut
 from ..settings import Config, config_from_mapping, read_yaml
 from ..settings.schema import to_mapping
 from ..stages.cache import canonical_json
@@ -126,10 +126,53 @@ def log_name(cfg: Config, seed: int) -> str:
     return f"{label}-seed{int(seed)}-{digest}.mcap"
 
 
+NAME_MAX = 255  # bytes in one path component (Linux, macOS; most file systems)
+PATH_MAX = 4096  # bytes in a whole path, its terminating NUL included (Linux)
+# what the temporaries written first add to a file's name: ``.<name>.<8 random>.tmp``
+# (records.write_json) and ``.<name>.<8 random>.part`` (logs.simulate.write_log)
+JSON_TEMPORARY = len("..12345678.tmp")
+LOG_TEMPORARY = len("..12345678.part")
+
+
+def check_path(path: str | Path, temporary: int, what: str) -> None:
+    """A ``GridError`` (naming ``what``) unless the file ``path`` and the temporary written
+    beside it first (``temporary`` more bytes in its name) fit the file system: every
+    component within ``NAME_MAX`` bytes, the whole within ``PATH_MAX``. A sweep checks its
+    paths when it is planned, not when a point's work is done and its results cannot be
+    written."""
+    path = os.path.abspath(path)
+    parts = Path(path).parts
+    for i, part in enumerate(parts):
+        size = len(os.fsencode(part)) + (temporary if i == len(parts) - 1 else 0)
+        if size > NAME_MAX:
+            extra = f" with its temporary's {temporary}" if i == len(parts) - 1 else ""
+            raise GridError(f"{what}: the name {cut(part, 80)!r} is too long for the file "
+                            f"system: {size} bytes{extra}, over {NAME_MAX} (NAME_MAX)")
+    size = len(os.fsencode(path)) + temporary + 1
+    if size > PATH_MAX:
+        raise GridError(f"{what}: the path {cut(path, 80)!r} is too long for the file system: "
+                        f"{size} bytes with its temporary's {temporary}, over {PATH_MAX} "
+                        "(PATH_MAX)")
+
+
+def check_results_paths(point: Point, out: str | Path, source: str) -> None:
+    """The point's results file (``OUT[/FOLDER]/results/NAME.json``) and its copy in the
+    report (``OUT/report[/FOLDER]/results/NAME.json``) fit the file system."""
+    from .records import results_path
+
+    what = f"{source}: point {cut(point.name, 80)}"
+    out = Path(out)
+    check_path(results_path(out, point), JSON_TEMPORARY, f"{what}: its results file")
+    check_path(results_path(out / "report", point), JSON_TEMPORARY,
+               f"{what}: its results' copy in the report")
+
+
 def make_plan(points: list[Point], sources: dict[str, str], logs: str | Path,
-              cache: str | Path, token: str) -> Plan:
+              cache: str | Path, token: str, out: str | Path | None = None) -> Plan:
     """The plan for ``points`` (``sources``: each point's grid file by folder, for messages),
-    logs under ``logs``, the cache at ``cache``; ``token`` makes this run's Dask keys its own."""
+    logs under ``logs``, the cache at ``cache``; ``token`` makes this run's Dask keys its own.
+    Every log's path, and with ``out`` (the sweep's folder) every point's results paths, are
+    checked to fit the file system (``check_path``) before anything runs."""
     from ..stages.ingest import config_part as ingest_part
 
     loader = ConfigLoader()
@@ -137,8 +180,12 @@ def make_plan(points: list[Point], sources: dict[str, str], logs: str | Path,
     preps: dict[str, PrepTask] = {}
     tasks = []
     for point in points:
-        cfg = loader.load(point, sources.get(point.folder, "grid"))
+        source = sources.get(point.folder, "grid")
+        cfg = loader.load(point, source)
         log = os.path.join(logs, log_name(cfg, point.seed))
+        check_path(log, LOG_TEMPORARY, f"{source}: point {cut(point.name, 80)}: its log")
+        if out is not None:
+            check_results_paths(point, out, source)
         what = canonical_json({"log": log, "ingest": ingest_part(cfg)})
         prep = f"prep-{hashlib.sha256(what.encode()).hexdigest()[:16]}-{token}"
         if prep not in preps:

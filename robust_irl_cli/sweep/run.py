@@ -59,7 +59,8 @@ def run_sweep(grid: Grid, points: list[Point], texts: dict[str, str], options: S
     start = time.monotonic()
     out = Path(os.path.abspath(options.out))
     sources = {part.folder: part.source for part in grid.parts}
-    plan = make_plan(points, sources, out / "logs", options.cache, uuid.uuid4().hex[:8])
+    plan = make_plan(points, sources, out / "logs", options.cache, uuid.uuid4().hex[:8],
+                     out=out)
     records.prepare(out, grid)  # after the plan: a bad point's config leaves nothing behind
     order = {t.key: i for i, t in enumerate(plan.tasks)}
     done: dict[str, dict] = {}
@@ -77,7 +78,7 @@ def run_sweep(grid: Grid, points: list[Point], texts: dict[str, str], options: S
             progress.update(len(done), f"{failed} failed" if failed else "")
 
     with engine.connect(options.scheduler, options.jobs, options.scheduler_file, options.tls,
-                        say) as (client, cluster):
+                        say, scratch=out) as (client, cluster):
         say(f"{len(points)} points ({len(plan.preps)} logs) on {cluster}")
         engine.run_tasks(client, plan, options.retries, on_done)
     rows = [done[k] for k in sorted(done, key=order.__getitem__)]
@@ -102,7 +103,9 @@ def _report(out: Path, rows: list[dict], options: SweepOptions, grid: Grid,
     context = {
         "title": f"rirl sweep: {grid.name}" + (" (fast)" if options.fast else ""),
         "command": options.command, "cluster": cluster, "grid_files": texts,
-        "points": [{**r, "link": os.path.relpath(out / r["result"], report)
-                    if r["status"] == "done" else None} for r in rows],
+        # a point's results file, which the page links in its copy at the same relative path
+        # under report/ (never outside it)
+        "points": [{**r, "result_file": str(out / r["result"])} if r["status"] == "done"
+                   else r for r in rows],
     }
     return write_report([out / r["result"] for r in ok], report, options.fmt, context=context)
