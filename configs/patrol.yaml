@@ -20,7 +20,7 @@ domain:
       #.###########.#
       #.............H
       ###############
-    view_range: 5.0       # metres from H, in line of sight
+    view_range: null      # metres from H, in line of sight; null: the LaserScans' range_max, else 5.0
 
 learn:
   methods: [robust, mlt]  # what rirl run learns with (also: viterbi, oracle)

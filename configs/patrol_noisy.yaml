@@ -23,7 +23,7 @@ domain:
       #.###########.#
       #.............H
       ###############
-    view_range: 5.0       # metres from H, in line of sight
+    view_range: null      # metres from H, in line of sight; null: the LaserScans' range_max, else 5.0
 
 learn:
   methods: [robust, mlt, oracle]  # what rirl run learns with (also: viterbi)

@@ -8,8 +8,9 @@ down, left on the map; a map placed with a yaw turns them with it). Actions: for
 centre lies in the zone's rectangle, map frame). State ``s = 4 j + h`` for the j-th
 hallway cell in row-major order and heading h (0 N, 1 E, 2 S, 3 W). The learner listens
 and looks from its hiding spot 'H'; its range finder sees the hallway cells within
-``view_range`` metres in line of sight. Positions are metres in the map frame: the grid's
-cell centres placed by ``domain.patrol.map_origin``.
+``view_range`` metres in line of sight (unset: :data:`DEFAULT_VIEW_RANGE`; ``rirl ingest``
+sets it from the LaserScans' ``range_max``, see :func:`view_range_of`). Positions are metres
+in the map frame: the grid's cell centres placed by ``domain.patrol.map_origin``.
 
 A ``map_file`` or a log's ``/map`` is not read here (this layer reads no files): it is
 first resolved into the ASCII map it stands for (``robust_irl_cli.logs.mapfile``,
@@ -37,6 +38,15 @@ FORWARD, LEFT, RIGHT, STOP = 0, 1, 2, 3
 HEADINGS = "NESW"
 STEP = np.array([(-1, 0), (0, 1), (1, 0), (0, -1)])  # (d_row, d_col) for N, E, S, W
 ANGLE = np.array([np.pi / 2, 0.0, -np.pi / 2, np.pi])
+DEFAULT_VIEW_RANGE = 5.0  # metres: an unset domain.patrol.view_range without scans to follow
+
+
+def view_range_of(cfg: DomainConfig) -> float:
+    """The view range the patrol domain of ``cfg`` is built with: ``domain.patrol.view_range``,
+    or :data:`DEFAULT_VIEW_RANGE` when unset (a config without an ingest: the simulator, the
+    sweep, ``rirl domain``; ingest and learning set it from the scans' ``range_max`` first)."""
+    vr = cfg.patrol.view_range
+    return DEFAULT_VIEW_RANGE if vr is None else float(vr)
 
 
 def patrol_grid(cfg: DomainConfig) -> GridMap:
@@ -93,7 +103,7 @@ def build_patrol(cfg: DomainConfig) -> Domain:
         ACTIONS,
         feature_names,
     )
-    seen = field_of_view(grid, cfg.patrol.view_range / cfg.cell_size)
+    seen = field_of_view(grid, view_range_of(cfg) / cfg.cell_size)
     yaw = grid.origin[2]
     geometry = Geometry(
         positions=centres[j],

@@ -100,6 +100,7 @@ class Scans(NamedTuple):
     angle_increment: np.ndarray
     count: np.ndarray  # beams, int64
     at: np.ndarray  # byte offset of the ranges (float32) in the chunk
+    range_max: np.ndarray  # float64 (float32 values): the scanner's longest valid range
 
 
 def _header(b: Batch, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,7 +133,7 @@ def laser_scans(b: Batch) -> Scans:
     count = _field(b.u8, at + 28, ok, "<u4").astype(np.int64)
     ok &= pos + 32 + 4 * count <= n
     return Scans(ok, stamp, floats[:, 0].astype(np.float64), floats[:, 2].astype(np.float64),
-                 count, at + 32)
+                 count, at + 32, floats[:, 6].astype(np.float64))
 
 
 class Audio(NamedTuple):

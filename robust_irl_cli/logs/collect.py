@@ -312,13 +312,15 @@ class LogCollector:
         if self.scans.disabled:
             return
         try:
-            stamp, angle_min, angle_inc, ranges = ros2.decode_laser_scan_fast(data)
+            f = ros2.decode_laser_scan_fields(data)
             name = frame_id_of(data)
         except ros2.DecodeError:
             self.undecodable[topic] += 1
             return
+        stamp = f.stamp_ns
         frame = self.frames.scan(name, stamp if stamp > 0 else None, t)
-        self.scans.add_raw(stamp if stamp > 0 else t, ranges, angle_min, angle_inc, frame)
+        self.scans.add_raw(stamp if stamp > 0 else t, f.ranges, f.angle_min, f.angle_increment,
+                           frame, f.range_max)
 
     def _on_audio_info(self, mt, topic, t, data):
         msg = self._decode(mt, topic, data)
@@ -384,7 +386,7 @@ class LogCollector:
         names, index = batch_frame_ids(b, ok)
         frame = self.frames.scans(names, index[ok], d.stamp[ok], b.log_time[ok])
         self.scans.add_batch(b.u8, t[ok], d.count[ok], d.at[ok], d.angle_min[ok],
-                             d.angle_increment[ok], frame)
+                             d.angle_increment[ok], frame, d.range_max[ok])
 
     def _on_audio_batch(self, topic: str, b: bulk.Batch) -> None:
         if not self._audio_wanted():

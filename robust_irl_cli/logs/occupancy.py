@@ -280,8 +280,20 @@ def log_map_config(cfg: Config, paths: Sequence[str | Path], topic: str = MAP_TO
 
 def domain_from_ingest(cfg: Config, meta: dict[str, Any]) -> Config:
     """For ``rirl learn``: a config that names no map takes the map its ingest resolved from
-    the log (``meta["domain"]``, the ingest's ``meta.json``); any other config comes back
-    unchanged. The ingest's cell size must be the config's."""
+    the log (``meta["domain"]``, the ingest's ``meta.json``), and a patrol config that leaves
+    ``domain.patrol.view_range`` unset takes the view range the ingest filtered the sightings
+    with (``meta["view_range"]``: the scanner's ``range_max``, or the default); a config that
+    sets both comes back unchanged. The ingest's cell size must be the config's."""
+    cfg = _map_from_ingest(cfg, meta)
+    d = cfg.domain
+    if d.kind != "patrol" or d.patrol is None or d.patrol.view_range is not None:
+        return cfg
+    metres = (meta.get("view_range") or {}).get("metres")  # older entries: none (the default)
+    return cfg if metres is None else replace_patrol(cfg, view_range=float(metres))
+
+
+def _map_from_ingest(cfg: Config, meta: dict[str, Any]) -> Config:
+    """:func:`domain_from_ingest`'s map: the one the ingest resolved from the logs' ``/map``."""
     if not names_no_map(cfg):
         return cfg
     domain = meta.get("domain") or {}

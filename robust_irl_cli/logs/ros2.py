@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -448,9 +449,25 @@ _SCAN_HEAD = struct.Struct("<iII")
 _SCAN_FLOATS = struct.Struct("<7f")
 
 
+class LaserScanFields(NamedTuple):
+    """The fields of a LaserScan the ingest reads (:func:`decode_laser_scan_fields`)."""
+
+    stamp_ns: int
+    angle_min: float
+    angle_increment: float
+    range_max: float  # the scanner's longest valid range (metres, a float32 value)
+    ranges: np.ndarray  # float32, a view of the payload
+
+
 def decode_laser_scan_fast(payload) -> tuple[int, float, float, np.ndarray]:
     """``(stamp_ns, angle_min, angle_increment, ranges)`` of a little-endian LaserScan payload
     (the layout of ``DEFINITIONS[LASER_SCAN]``, checked with :func:`same_layout`)."""
+    f = decode_laser_scan_fields(payload)
+    return f.stamp_ns, f.angle_min, f.angle_increment, f.ranges
+
+
+def decode_laser_scan_fields(payload) -> LaserScanFields:
+    """:func:`decode_laser_scan_fast`'s fields and the scan's ``range_max``."""
     if len(payload) < 16 or payload[0] != 0 or payload[1] != 1:
         raise DecodeError("not a little-endian CDR LaserScan")
     try:
@@ -466,7 +483,7 @@ def decode_laser_scan_fast(payload) -> tuple[int, float, float, np.ndarray]:
         ranges = np.frombuffer(payload, dtype="<f4", count=count, offset=pos)
     except struct.error as exc:
         raise DecodeError(f"payload does not match LaserScan: {exc}") from None
-    return sec * 1_000_000_000 + nsec, floats[0], floats[2], ranges
+    return LaserScanFields(sec * 1_000_000_000 + nsec, floats[0], floats[2], floats[6], ranges)
 
 
 _AUDIO_ARRAYS = (("float32_data", "<f4", 4), ("int32_data", "<i4", 4), ("int24_data", "<i4", 4),

@@ -7,14 +7,16 @@ accepted scans, so the sightings do not depend on how the scans arrived. Each sc
 its frame (an index of :class:`frames.FrameIds`): a scan in the map frame (or an empty one) is
 taken from a scanner at the listener facing ``range.scan_yaw_deg``; a scan in another frame
 gives sightings in that frame (scanner at its origin facing x), which :mod:`frames` carries
-into the map frame afterwards; every sighting's frame is recorded beside it.
+into the map frame afterwards; every sighting's frame is recorded beside it. The scans'
+``range_max`` values are counted (:meth:`~ScanSightings.range_max_used`): the learner's view
+range follows the scanner's unless the config sets it (``stages.ingest``).
 """
 
 from __future__ import annotations
 
 import math
 from array import array
-from collections import deque
+from collections import Counter, deque
 
 import numpy as np
 
@@ -64,6 +66,8 @@ class ScanSightings:
         self.out_frame = out_frame if out_frame is not None else array("q")  # per sighting
         self.scans = 0
         self.mismatched = 0
+        self.range_max: Counter = Counter()  # scans by their range_max (finite, > 0), metres
+        self.range_max_invalid = 0  # scans whose range_max is not finite or not positive
         self.disabled = False
         # blocks (t (m,), ranges (m, n), angle_min (m,), angle_increment (m,), frame (m,)) not
         # yet compared
@@ -76,12 +80,15 @@ class ScanSightings:
                            max_cluster_gap=self.r.scan_cluster_gap, body_radius=self.r.body_radius)
 
     def add(self, t: int, msg: dict, frame: int = MAP) -> None:
+        rmax = msg.get("range_max")
         self.add_raw(t, msg["ranges"], float(msg["angle_min"]), float(msg["angle_increment"]),
-                     frame)
+                     frame, None if rmax is None else float(rmax))
 
     def add_raw(self, t: int, ranges, angle_min: float, angle_inc: float,
-                frame: int = MAP) -> None:
+                frame: int = MAP, range_max: float | None = None) -> None:
         self.scans += 1
+        if range_max is not None:
+            self._count_range_max(np.array([range_max], dtype=np.float64))
         if self.background is None:
             self.buffer.append((t, np.asarray(ranges, dtype=np.float64), angle_min, angle_inc,
                                 frame))
@@ -97,19 +104,23 @@ class ScanSightings:
 
     def add_batch(self, u8: np.ndarray, t: np.ndarray, count: np.ndarray, at: np.ndarray,
                   angle_min: np.ndarray, angle_inc: np.ndarray,
-                  frame: np.ndarray | None = None) -> None:
+                  frame: np.ndarray | None = None, range_max: np.ndarray | None = None) -> None:
         """Scans ``(k,)`` whose ``count[i]`` float32 ranges lie at byte ``at[i]`` of ``u8``,
-        taken at ``t`` (ns) in frames ``frame`` ``(k,)`` (None: the map frame); the same as
-        :meth:`add_raw` of each in turn."""
+        taken at ``t`` (ns) in frames ``frame`` ``(k,)`` (None: the map frame) by a scanner
+        of ``range_max`` ``(k,)`` (None: not known); the same as :meth:`add_raw` of each in
+        turn."""
         i, k = 0, t.size
         frame = np.zeros(k, np.int64) if frame is None else np.asarray(frame, dtype=np.int64)
         while i < k and self.background is None:  # the background's scans: one by one
             self.add_raw(int(t[i]), rows(u8, at[i:i + 1], 4 * int(count[i]), "<f4")[0],
-                         float(angle_min[i]), float(angle_inc[i]), int(frame[i]))
+                         float(angle_min[i]), float(angle_inc[i]), int(frame[i]),
+                         None if range_max is None else float(range_max[i]))
             i += 1
         if i == k:
             return
         self.scans += k - i
+        if range_max is not None:
+            self._count_range_max(np.asarray(range_max[i:], dtype=np.float64))
         n = self.background.size
         same = i + np.flatnonzero(count[i:] == n)
         self.mismatched += (k - i) - same.size
@@ -117,6 +128,32 @@ class ScanSightings:
             self._add_block(t[same].astype(np.int64), rows(u8, at[same], 4 * n, "<f4"),
                             angle_min[same].astype(np.float64), angle_inc[same].astype(np.float64),
                             frame[same])
+
+    def _count_range_max(self, values: np.ndarray) -> None:
+        """Count the scans' ``range_max`` ``(k,)``: each finite positive value, and the rest."""
+        good = np.isfinite(values) & (values > 0)
+        self.range_max_invalid += int(values.size - np.count_nonzero(good))
+        found, n = np.unique(values[good], return_counts=True)
+        for v, c in zip(found.tolist(), n.tolist()):
+            self.range_max[v] += c
+
+    def range_max_used(self) -> float | None:
+        """The scanner's ``range_max`` the view range follows: the largest finite positive
+        value of the scans read (None: no scan carried one)."""
+        return max(self.range_max) if self.range_max else None
+
+    def range_max_note(self) -> str:
+        """What a user should know about the scans' ``range_max``: that it varies (the view
+        range follows the largest), or that some scans carry none usable ("" if neither)."""
+        parts = []
+        if len(self.range_max) > 1:
+            seen = ", ".join(f"{v:g} m in {n} scans" for v, n in sorted(self.range_max.items()))
+            parts.append(f"the LaserScans' range_max varies ({seen}); the view range follows "
+                         f"the largest, {self.range_max_used():g} m")
+        if self.range_max_invalid:
+            parts.append(f"{self.range_max_invalid} LaserScans have a range_max that is not a "
+                         "positive number")
+        return "; ".join(parts)
 
     def _add_block(self, t, ranges, angle_min, angle_inc, frame) -> None:
         """Queue scans for comparison; every ``BATCH`` of them are compared at once."""

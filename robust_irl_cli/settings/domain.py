@@ -86,8 +86,11 @@ class PatrolConfig:
         "adds the feature `in_zone:<name>` (1 while the patroller's cell centre is inside), "
         "which `domain.reward` can weigh",
     )
-    view_range: float = spec(
-        5.0, help="range finder reach in metres from the hiding spot", min_exclusive=0
+    view_range: float | None = spec(
+        None, help="range finder reach in metres from the hiding spot; empty: the `range_max` "
+        "of the LaserScans `rirl ingest` reads (recorded in its meta.json, which learning "
+        "uses), else 5.0. A value set here is used as is; ingest warns when it disagrees with "
+        "the scanner's `range_max`", min_exclusive=0,
     )
 
     @property

@@ -28,12 +28,18 @@ Artifacts (in the entry):
   true reward if the log carries one, the domain config, listener, epoch duration, window;
   per log, ``clock_check``: whether the sound fits the epoch grid (docs/clock.md), and
   ``sound_health`` (per log and overall): readings, non-positive, clipped and silent chunks,
-  the ambient floor ``n0`` and the noise law they suggest (:mod:`logs.sound_health`).
+  the ambient floor ``n0`` and the noise law they suggest (:mod:`logs.sound_health`);
+  ``view_range`` (patrol): the learner's view range in metres and its ``source``
+  (``config``: ``domain.patrol.view_range``; ``scan range_max``: the LaserScans', when the
+  config leaves it unset; ``default``: 5 m, no scans), with the scans' ``range_max`` values
+  seen; ``domain`` holds it too, so that learning builds the domain the sightings were
+  filtered with (:func:`logs.occupancy.domain_from_ingest`).
 * ``manifest.json``: see :mod:`robust_irl_cli.stages.cache`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -45,12 +51,14 @@ import pandas as pd
 
 from .. import __version__
 from ..domains import build_domain
+from ..domains.patrol import DEFAULT_VIEW_RANGE, view_range_of
 from ..errors import UserError
 from ..hashing import sha256_file
 from ..logs import epochs as ep
 from ..logs import sound_health
 from ..logs.collect import LogCollector
 from ..logs.frames import place_source
+from ..logs.mapfile import replace_patrol
 from ..logs.mcap_read import scan_log
 from ..sensors.sound import pooled_noise_std
 from ..settings import Config
@@ -165,12 +173,12 @@ def _missing_sound(path: str, cfg: Config, report, col: LogCollector) -> UserErr
     )
 
 
-def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
+def _read_one(index: int, src: dict, cfg: Config, views: _ViewRange, say, pool=None,
               jobs=1) -> tuple[pd.DataFrame, dict, dict]:
     """One log -> its rows of the epochs table, its ``meta["sources"]`` entry, and its
     fits and cleaned streams (``{"fits", "sound": (stream, offsets), "range": (...)}``)."""
     path = src["path"]
-    col = LogCollector(cfg, domain, pool, jobs)
+    col = LogCollector(cfg, views.base, pool, jobs)
     report = scan_log(path, col.on_channel)
     col.finish()
     if report.problems():
@@ -182,7 +190,10 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
 
     source, st, sv = _sound_stream(path, cfg, report, col)
     rsrc, rt, rxy = _range_stream(path, cfg, col)
-    rt, rxy, frame_notes, frames_rec = place_source(path, cfg, domain, col, rsrc, rt, rxy, d)
+    domain, view_notes = views.domain_for(path, col, rsrc)  # the scans' range_max, unless set
+    rt, rxy, frame_notes, frames_rec = _place(path, cfg, (domain, views.metres()), col, rsrc,
+                                              (rt, rxy), d)
+    frame_notes = view_notes + frame_notes
     grid = _epoch_grid(path, cfg, report, col.gt, d, (st, rt))
     n_epochs = grid.n
 
@@ -226,6 +237,140 @@ def _read_one(index: int, src: dict, cfg: Config, domain, say, pool=None,
         f"samples ({source}), {rng.counts['kept']} sightings ({rsrc})"
         + (f", ground truth for {len(col.gt)}" if col.gt else ""))
     return df, meta, {"fits": fits, **samples}
+
+
+# ------------------------------------------------------------------------------ view range
+
+def _f32(x: float) -> float:
+    """A float32 message field as the number it was written as (5.6, not 5.599999904...)."""
+    return float(f"{x:.7g}")
+
+
+class _ViewRange:
+    """The learner's view range for one ingest and the domain built with it: the config's
+    ``domain.patrol.view_range`` when set (one warning if a log's scanner disagrees), else
+    the ``range_max`` of each log's LaserScans, else ``DEFAULT_VIEW_RANGE``. Every log whose
+    sightings are filtered must come to the same value (else ``UserError``)."""
+
+    def __init__(self, cfg: Config, base):
+        self.cfg, self.base = cfg, base
+        p = cfg.domain.patrol if cfg.domain.kind == "patrol" else None
+        self.patrol = p
+        self.chosen: tuple[float, str, str] | None = None  # metres, source, the log it came from
+        if p is not None and p.view_range is not None:
+            self.chosen = (float(p.view_range), "config", "")
+        self.seen: set[float] = set()  # the scans' range_max over all logs
+        self.warned = False
+        self.domains = {}  # view range -> domain
+
+    def domain_for(self, path: str, col: LogCollector, rsrc: str) -> tuple[object, list[str]]:
+        """The domain to filter ``path``'s sightings with, and notes on its view range."""
+        if self.patrol is None:
+            return self.base, []
+        rmax = col.scans.range_max_used() if rsrc == "scan" else None
+        notes = [col.scans.range_max_note()] if rsrc == "scan" else []
+        if rmax is not None:
+            self.seen.add(_f32(rmax))
+        if self.chosen is not None and self.chosen[1] == "config":
+            view = self.chosen[0]
+            if rmax is not None and abs(_f32(rmax) - view) > 1e-6 * view and not self.warned:
+                self.warned = True
+                notes.append(f"domain.patrol.view_range is {view:g} m but the scanner's range_max "
+                             f"is {_f32(rmax):g} m (LaserScans on {self.cfg.topics.scan}); using "
+                             f"{view:g} m (leave view_range unset to follow the scanner)")
+        elif rsrc != "none":  # no sightings: nothing to filter, no say in the view range
+            view, source = (_f32(rmax), "scan range_max") if rmax is not None else (
+                DEFAULT_VIEW_RANGE, "default")
+            self._agree(path, view, source)
+        return self._domain(self.chosen[0] if self.chosen else None), [n for n in notes if n]
+
+    def _agree(self, path: str, view: float, source: str) -> None:
+        if self.chosen is None:
+            self.chosen = (view, source, path)
+            return
+        first, how, where = self.chosen
+        if first != view:
+            def what(v, src):
+                return (f"its LaserScans' range_max is {v:g} m" if src == "scan range_max" else
+                        f"it gives no LaserScans' range_max, so the view range is the default "
+                        f"{v:g} m")
+            raise UserError(f"{path}: {what(view, source)}, but for {where} {what(first, how)}; "
+                            "one ingest has one view range: set domain.patrol.view_range or "
+                            "ingest the logs separately")
+
+    def _domain(self, view: float | None):
+        if view is None or view == view_range_of(self.cfg.domain):
+            return self.base
+        if view not in self.domains:
+            self.domains[view] = build_domain(self.resolved(view).domain)
+        return self.domains[view]
+
+    def resolved(self, view: float | None = None) -> Config:
+        """The config with the view range used (unset: the one chosen, if any)."""
+        view = view if view is not None else (self.chosen[0] if self.chosen else None)
+        if self.patrol is None or view is None:
+            return self.cfg
+        return replace_patrol(self.cfg, view_range=float(view))
+
+    def metres(self) -> float | None:
+        """The view range the sightings are filtered with (None: not a patrol domain)."""
+        if self.patrol is None:
+            return None
+        return self.chosen[0] if self.chosen else view_range_of(self.cfg.domain)
+
+    def record(self) -> dict | None:
+        """``meta["view_range"]``: metres, source, the scans' range_max values (patrol)."""
+        if self.patrol is None:
+            return None
+        view, source, _ = self.chosen or (DEFAULT_VIEW_RANGE, "default", "")
+        return {"metres": view, "source": source, "scan_range_max": sorted(self.seen)}
+
+
+def _place(path: str, cfg: Config, viewing, col: LogCollector, rsrc: str, sightings, d: float):
+    """:func:`place_source` with ``viewing``, the domain and its view range (None: not a
+    patrol); its note on sightings out of view says which lie beyond the view range
+    (farther from the listener)."""
+    domain, view = viewing
+    rt, rxy = sightings
+    kept_t, kept_xy, notes, rec = place_source(path, cfg, domain, col, rsrc, rt, rxy, d)
+    if rec is None or not rec["left_out"].get("out_of_view") or view is None:
+        return kept_t, kept_xy, notes, rec
+    dist = _out_of_view_distances(path, cfg, domain, col, rsrc, (rt, rxy), d)
+    notes = [_beyond_view_note(n, view, rec["left_out"], dist)
+             if n.startswith("sightings left out") else n for n in notes]
+    return kept_t, kept_xy, notes, rec
+
+
+def _out_of_view_distances(path, cfg, domain, col, rsrc, sightings, d) -> np.ndarray:
+    """The distances ``(k,)`` from the listener of the sightings left out as out of view
+    (placed again, with every hallway cell in view, then classified with ``domain``)."""
+    from ..sensors.frames import OUT_OF_VIEW, sighting_places
+
+    g = domain.geometry
+    wide = dataclasses.replace(domain, geometry=dataclasses.replace(
+        g, in_view=np.ones_like(g.in_view)))
+    _, xy, _, _ = place_source(path, cfg, wide, col, rsrc, *sightings, d)
+    out = xy[sighting_places(domain, xy, cfg.frames.view_margin) == OUT_OF_VIEW]
+    return np.hypot(*(out - np.asarray(g.listener, dtype=np.float64)).T)
+
+
+def _beyond_view_note(note: str, view: float, counts: dict, dist: np.ndarray) -> str:
+    """``note`` (the sightings left out) saying how many out of view lie beyond the view
+    range ``view`` (``dist``: their distances from the listener); when they all do, and none
+    fell off the map or on walls, it no longer suggests a wrong frame or map but a view
+    range shorter than the sensor's reach."""
+    beyond = dist[dist > view]
+    if not beyond.size:
+        return note
+    head, sep, _ = note.rpartition("; a wrong frame or map?")
+    head = head if sep else note
+    all_beyond = (beyond.size == dist.size == counts["out_of_view"]
+                  and not counts.get("off_map") and not counts.get("on_wall"))
+    clause = (f"; {beyond.size} of the {counts['out_of_view']} out of view lie beyond the view "
+              f"range of {view:g} m, {beyond.min():.2f}-{beyond.max():.2f} m from the listener")
+    advice = ("; does the range finder reach farther? set domain.patrol.view_range to its reach"
+              if all_beyond else sep)
+    return head + clause + advice
 
 
 @dataclass(frozen=True)
@@ -456,7 +601,9 @@ def _log_meta(src: dict, report, col: LogCollector, grid: _EpochGrid, sources: t
         "out_of_order_messages": dict(col.out_of_order),
         "sound_samples": {**sound.counts, "non_positive_kept": ep.nonpositive(sound)},
         "range_sightings": rng.counts,
-        "scans": ({"read": col.scans.scans, "beam_count_mismatch": col.scans.mismatched}
+        "scans": ({"read": col.scans.scans, "beam_count_mismatch": col.scans.mismatched,
+                   "range_max": sorted([v, n] for v, n in col.scans.range_max.items()),
+                   "range_max_invalid": col.scans.range_max_invalid}
                   if range_source == "scan" else None),
         "epochs": grid.n, "start_rule": grid.rule, "t0_ns": grid.t0, "epoch_seconds": grid.d,
         "fits": {"ok": sum(f.ok for f in fits), "no_fit": dict(sorted(reasons.items()))},
@@ -488,11 +635,11 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
     from ..logs.occupancy import log_map_config
 
     cfg = log_map_config(cfg, [s["path"] for s in sources])  # no map named: the logs' /map
-    domain = build_domain(cfg.domain)
+    views = _ViewRange(cfg, build_domain(cfg.domain))
     frames, metas, all_fits = [], [], []
     s_tau, s_val, s_flags, s_n, r_tau, r_xy, r_n = [], [], [], [], [], [], []
     for i, src in enumerate(sources):
-        df, meta, extra = _read_one(i, src, cfg, domain, say, pool, jobs)
+        df, meta, extra = _read_one(i, src, cfg, views, say, pool, jobs)
         frames.append(df)
         metas.append(meta)
         all_fits.extend(extra["fits"])
@@ -535,8 +682,9 @@ def _run(sources: list[dict], cfg: Config, out: Path, say, pool=None, jobs: int 
         "pooled_noise_std": _finite(pooled),
         "fit_loudness": cfg.sound.k_move,
         "true_reward": _true_reward(metas),
-        "domain": to_mapping(cfg.domain),
-        "listener": [float(v) for v in domain.geometry.listener],
+        "domain": to_mapping(views.resolved().domain),  # the view range the sightings met
+        "view_range": views.record(),
+        "listener": [float(v) for v in views.base.geometry.listener],
         "config": config_part(cfg),
     }
     (out / "meta.json").write_text(
