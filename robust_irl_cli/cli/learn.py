@@ -52,7 +52,18 @@ def table(results: list[dict]) -> str:
     if any(r.get("theta_true") is None for r in results):
         notes.append("ILE, EVD, agree: no ground truth in this log (the true reward is needed)")
     notes += _calibration_notes(results)
+    if with_iv:
+        notes.append("bootstrap intervals assume the sensor model: where it does not fit the "
+                     "log (model check) they come out too narrow")
+    notes += _model_check_lines(results)
     return "\n".join(lines + notes)
+
+
+def _model_check_lines(results: list[dict]) -> list[str]:
+    """The model check's line per log (``stages.model_check.summary_line``)."""
+    from ..stages.model_check import summary_line
+
+    return [line for r in results for line in summary_line(r)]
 
 
 def _calibration_notes(results: list[dict]) -> list[str]:
@@ -98,6 +109,15 @@ def warn_unconverged(results: list[dict], max_iter: int, say) -> None:
                 "refits stopped unconverged; the intervals may be too narrow")
 
 
+def _warn_model_check(results: list[dict], say) -> None:
+    """One warning per log that the learned sound model does not explain."""
+    from ..stages.model_check import warnings_of
+
+    for r in results:
+        for w in warnings_of(r):
+            say(f"warning: {w}")
+
+
 def _weights(r: dict) -> str:
     iv = r.get("intervals") or {}
     if not iv.get("computed"):
@@ -107,8 +127,10 @@ def _weights(r: dict) -> str:
         lo, hi = iv["theta"].get(k, (None, None))
         band = f" [{lo:.3g}, {hi:.3g}]" if lo is not None and hi is not None else ""
         parts.append(f"{k}={v:.3g}{band}")
+    misfit = (r.get("model_check") or {}).get("explained") is False
     return (", ".join(parts) + f"; policy stable in {iv['stability']:.0%} of "
-            f"{iv['resamples']} refits")
+            f"{iv['resamples']} refits"
+            + ("; the model does not fit this log: intervals too narrow" if misfit else ""))
 
 
 def learn(
@@ -166,6 +188,7 @@ def learn(
         if result["non_finite"]:
             say(f"warning: {result['method']}: non-finite {', '.join(result['non_finite'])}")
     warn_unconverged([r for r, _, _ in results], cfg.learn.max_iter, say)
+    _warn_model_check([r for r, _, _ in results], say)
     if json_:
         print_json([{**r, "entry": str(e), "cache_hit": h} for r, e, h in results])
     else:

@@ -324,6 +324,12 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
             boot = _bootstrap(domain, cfg, data, method, outcome)
             result = _result(domain, cfg, ing, data, outcome, input_path)
             result.update(gains_record(cfg, calibration))
+            if method == "robust":  # does the sound model explain the log? (one smoothing)
+                from .model_check import check_record
+
+                rows = np.concatenate(_full_windows(ing, cfg, epochs)[0])
+                result["model_check"] = check_record(domain, ing, cfg, rows, data.log_emissions,
+                                                     outcome.theta, outcome.initial, calibration)
             result["intervals"] = intervals_record(domain, boot, cfg.learn.bootstrap,
                                                    cfg.learn.bootstrap_interval)
             if boot is not None:  # timings live in seconds and details.phase_seconds only
