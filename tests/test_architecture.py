@@ -101,7 +101,8 @@ def test_settings_import_only_the_schema_and_errors():
         if module != f"{PKG}.settings.reference":  # the docs generator reads the settings only
             assert not outside, f"{module} imports {outside}"
         text = source.module_path(module).read_text()
-        if module != f"{PKG}.settings.loader":
+        # YAML is read in one place: the loader and its alias-bounded reader (safe_yaml)
+        if module not in (f"{PKG}.settings.loader", f"{PKG}.settings.safe_yaml"):
             assert "import yaml" not in text, f"{module} imports yaml"
 
 

@@ -52,10 +52,11 @@ def posterior(entry: Path) -> tuple[np.ndarray, np.ndarray, pd.DataFrame, object
     """The smoothed state posterior ``(T, S)`` of a learn entry's log under its learned soft
     policy, at the emissions it learned from: the calibrated gains and noise when it
     calibrated (``result.json``'s ``sound_gains``, ``sound_calibration.noise_std``), else the
-    configured ones; with the epochs-table rows ``(T,)`` it covers, the table, the domain."""
+    configured ones, or the calibrated room (``calibration.recorded_emissions``); with the
+    epochs-table rows ``(T,)`` it covers, the table, the domain."""
     from robust_irl_cli.inference.smoothing import smooth
     from robust_irl_cli.settings import config_from_mapping
-    from robust_irl_cli.stages.calibration import emission_model
+    from robust_irl_cli.stages.calibration import recorded_emissions
     from robust_irl_cli.stages.ingest import load_ingest
     from robust_irl_cli.stages.learn import _full_windows, _range_motion_part, learning_data
 
@@ -66,15 +67,10 @@ def posterior(entry: Path) -> tuple[np.ndarray, np.ndarray, pd.DataFrame, object
     model = learned_model(entry)
     dom, obs = model.domain, part["learn"].get("observation", "fused")
     result = json.loads((entry / "result.json").read_text())
-    cal = result.get("sound_calibration") or {}
     full, _, _ = _full_windows(ing, cfg, None)
     rows = np.concatenate(full)
-    log_e = None
-    if cal.get("calibrated") and obs in ("sound", "fused"):
-        em = emission_model(dom, ing, cfg, obs, rows, len(full),
-                            lambda m: _range_motion_part(dom, ing, cfg, rows, m))
-        gains = [result["sound_gains"][k] for k in ("k_move", "k_turn", "k_stop")]
-        log_e = em.log_emissions(np.array(gains), float(cal["noise_std"]))
+    log_e = recorded_emissions(dom, ing, cfg, obs, rows, len(full),
+                               lambda m: _range_motion_part(dom, ing, cfg, rows, m), result)
     data = learning_data(dom, ing, cfg, obs, log_emissions=log_e)
     post = smooth(dom.mdp, model.soft, data.log_emissions, model.initial,
                   transition_counts=False)

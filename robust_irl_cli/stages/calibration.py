@@ -103,7 +103,11 @@ def room_emission_model(domain: Domain, ing: IngestResult, cfg: Config, observat
     motions: Motions = support_motions(domain)
     listener = np.asarray(ing.meta.get("listener", domain.geometry.listener), dtype=float)
     samples = [ing.sound(int(r)) for r in rows]
-    flags = [ing.sound_flags(int(r)) for r in rows] if hasattr(ing, "sound_flags") else None
+    from .ingest_result import CLIPPED, SILENT
+
+    # clipped chunks are lower bounds and digital silence is below the quantisation floor:
+    # neither is a power reading (non-positive ones are the noise law's to judge)
+    flags = [~ing.sound_usable(int(r), drop=CLIPPED | SILENT) for r in rows]
     law = noise_law(cfg, [s[1] for s in samples])
     padded = pad_samples([s[0] for s in samples], [s[1] for s in samples], law, flags)
     paths = room_paths(motion_curve(motions.start, motions.end, listener), motions.kind,

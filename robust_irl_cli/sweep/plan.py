@@ -155,11 +155,14 @@ def check_path(path: str | Path, temporary: int, what: str) -> None:
                         "(PATH_MAX)")
 
 
+def results_path(out: Path, point: Point) -> Path:
+    """Where a point's results go: ``OUT[/FOLDER]/results/NAME.json``."""
+    return out / point.folder / "results" / f"{point.name}.json"
+
+
 def check_results_paths(point: Point, out: str | Path, source: str) -> None:
     """The point's results file (``OUT[/FOLDER]/results/NAME.json``) and its copy in the
     report (``OUT/report[/FOLDER]/results/NAME.json``) fit the file system."""
-    from .records import results_path
-
     what = f"{source}: point {cut(point.name, 80)}"
     out = Path(out)
     check_path(results_path(out, point), JSON_TEMPORARY, f"{what}: its results file")

@@ -21,16 +21,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from .grid import Grid, Point
-from .plan import PointTask
+from .grid import Grid
+from .plan import PointTask, results_path  # noqa: F401 (records' API)
 
 SWEEP_FILE = "sweep.json"
 RECORD_KIND = "rirl_sweep"
-
-
-def results_path(out: Path, point: Point) -> Path:
-    """Where a point's results go: ``OUT[/FOLDER]/results/NAME.json``."""
-    return out / point.folder / "results" / f"{point.name}.json"
 
 
 def prepare(out: Path, grid: Grid) -> None:

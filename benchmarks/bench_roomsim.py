@@ -1,0 +1,122 @@
+"""Robust-IRL on room-acoustics logs (benchmarks/roomsim): does the learned model find the
+patroller, and does it learn its loop?
+
+For every ``{scene}-s{seed}.truth.json`` in ``--logs`` and each sound variant (``intensity``:
+a sound-level node's Float32 mean square per chunk; ``audio``: raw S16LE audio, reduced to
+the same mean squares by ingest), it runs ``rirl learn LOG -c LOG.yaml -m robust`` with the
+sound model ``ideal`` (k / r^2 with additive noise, calibrated with the reward: the previous
+release's best) or ``room`` (``sound.model: room``), each in its own cache, then scores the
+learn entry with ``benchmarks.roomsim.score``: the share of epochs whose most probable cell
+(the learned model's smoothed posterior) is the true one, over all and over the sighted
+epochs, whether the learned greedy loop is the true one from every state the patroller
+visited, and the ILE against the true reward.
+
+    python benchmarks/bench_roomsim.py --jobs 2                   # every log found
+    python benchmarks/bench_roomsim.py --logs tests/data/roomsim --variants intensity
+
+Render the logs first (``python -m benchmarks.roomsim --scene hallway --seed 1 2 3 --minutes
+12 --out benchmarks/roomsim/logs``, and ``--scene office``; needs ``pip install
+'.[roomsim]'``). Prints one row per run, the means per model, and the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+MODELS = {"ideal": [], "room": ["--set", "sound.model=room"]}
+
+
+def _run(job: tuple[Path, str, str, Path]) -> dict:
+    truth_path, variant, model, cache = job
+    stem = truth_path.name.replace(".truth.json", "")
+    log = truth_path.parent / f"{stem}-{variant}.mcap"
+    cfg = truth_path.parent / f"{stem}-{variant}.yaml"
+    env = {**os.environ, "RIRL_CACHE_DIR": str(cache / f"{stem}-{variant}-{model}")}
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "robust_irl_cli", "learn", str(log), "-c",
+                           str(cfg), "-m", "robust", "--set", "learn.bootstrap=0", "-q",
+                           "--json", *MODELS[model]], capture_output=True, text=True, env=env)
+    seconds = time.perf_counter() - t0
+    row = {"log": stem, "variant": variant, "model": model, "seconds": round(seconds, 1)}
+    if proc.returncode != 0:
+        return {**row, "error": proc.stderr.strip().splitlines()[-1:]}
+    from benchmarks.roomsim.score import score
+
+    s = score(truth_path, Path(env["RIRL_CACHE_DIR"]) / "learn")
+    return {**row, "hit": s["cell"]["hit"], "hit_sighted": s["cell"]["hit_sighted"],
+            "chance": s["cell"]["chance"], "true_loop": s["route"]["true_loop"],
+            "loop_from": f"{s['route']['true_loop_from']}/{s['route']['states']}",
+            "ile": s["ile"], "theta": s["theta"]}
+
+
+def _table(rows: list[dict]) -> str:
+    lines = [f"{'log':<11} {'sound':<9} {'model':<5} {'cell':>6} {'sighted':>8} {'loop':>7} "
+             f"{'ILE':>7} {'s':>6}"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"{r['log']:<11} {r['variant']:<9} {r['model']:<5} error: {r['error']}")
+            continue
+        lines.append(f"{r['log']:<11} {r['variant']:<9} {r['model']:<5} {r['hit']:>6.1%} "
+                     f"{r['hit_sighted']:>8.1%} {r['loop_from']:>7} {r['ile']:>7.1f} "
+                     f"{r['seconds']:>6.1f}")
+    return "\n".join(lines)
+
+
+def _means(rows: list[dict]) -> str:
+    out = []
+    for model in MODELS:
+        ok = [r for r in rows if r["model"] == model and "error" not in r]
+        if not ok:
+            continue
+        n = len(ok)
+        out.append(f"{model}: {n} runs, cell {sum(r['hit'] for r in ok) / n:.1%} (min "
+                   f"{min(r['hit'] for r in ok):.1%}), sighted "
+                   f"{sum(r['hit_sighted'] for r in ok) / n:.1%} (min "
+                   f"{min(r['hit_sighted'] for r in ok):.1%}), true loop in "
+                   f"{sum(r['true_loop'] for r in ok)}/{n}, ILE 0 in "
+                   f"{sum(r['ile'] == 0 for r in ok)}/{n}")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--logs", type=Path, default=ROOT / "benchmarks" / "roomsim" / "logs")
+    ap.add_argument("--variants", nargs="+", default=["intensity", "audio"])
+    ap.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--json", type=Path, help="also write the rows to this file")
+    args = ap.parse_args(argv)
+    truths = sorted(args.logs.glob("*.truth.json"))
+    if not truths:
+        raise SystemExit(f"{args.logs}: no *.truth.json (render the logs first: see --help)")
+    with tempfile.TemporaryDirectory(prefix="bench-roomsim-") as tmp:
+        jobs = [(t, v, m, Path(tmp)) for t in truths for v in args.variants for m in args.models
+                if (t.parent / t.name.replace(".truth.json", f"-{v}.mcap")).is_file()]
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+            rows = list(pool.map(_run, jobs))
+        wall = time.perf_counter() - t0
+    print(_table(rows))
+    print(_means(rows))
+    print(f"{len(rows)} runs in {wall:.0f} s with {args.jobs} jobs on {platform.node()} "
+          f"({platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
+          f"Python {platform.python_version()})")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
