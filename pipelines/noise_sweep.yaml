@@ -10,6 +10,7 @@ configs:
   - config: ../configs/patrol.yaml
     set: {learn.observation: fused}
 set:
+  range.extent: point         # the paper's sighting model: at the cell centre (README, Results)
   learn.bootstrap: 0          # no bootstrap per point: the intervals are over seeds
   simulate.epochs: 400
   ingest.window: 40

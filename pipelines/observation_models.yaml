@@ -18,6 +18,7 @@ configs:
         - {learn.observation: sound, sound.likelihood: samples}
         - {learn.observation: sound, sound.likelihood: params}
 set:
+  range.extent: point         # the paper's sighting model: at the cell centre (README, Results)
   learn.bootstrap: 0
   simulate.epochs: 400
   ingest.window: 40

@@ -9,6 +9,7 @@ configs:
   - config: ../configs/patrol.yaml
     set: {learn.observation: fused}
 set:
+  range.extent: point         # the paper's sighting model: at the cell centre (README, Results)
   learn.bootstrap: 0
   simulate.epochs: 400
   ingest.window: 40
