@@ -43,8 +43,16 @@ of epochs fused against 58% by range alone, 29% by sound alone); discounting the
 gave 75% fused and 50% by sound alone. The power law's density of ``y`` adds the
 Jacobian ``-sum_j log y_j`` (the same for every motion). Non-positive samples cannot be a
 power: under the power law they are left out (``SoundSamples.valid``), and said by ingest.
-With ``rho = n0 = tau = 0``, ``alpha = 2``, no walls and the additive law this is the ideal
-model of ``sensors.sound_gains``.
+With ``rho = n0 = tau = kappa = 0``, ``alpha = 2``, no walls and the additive law this is
+the ideal model of ``sensors.sound_gains``.
+
+Known limits. The gain is one per kind of motion; a motor's loudness grows with the robot's
+speed (the room renderer makes it ``(v / v_cruise)^2``), so a robot that accelerates through
+an epoch is louder than its kind at one end: the trend term absorbs a ramp, not the level
+of a slow epoch. The walls are counted on the straight line; sound that goes round a block
+through the hallway is the reverberant term's, weakened by ``v`` per wall. On the office
+renderings (README, "Sensors in a real room") the learned reward still penalises turning
+too much.
 """
 
 from __future__ import annotations
