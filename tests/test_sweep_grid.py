@@ -139,6 +139,7 @@ def test_the_bundled_grids_have_the_shell_sweeps_points():
     assert dict(by["patrol-noise0.05-seed2-gibbs-fused-samples-eps0.01"].overrides) == {
         "learn.observation": "fused", "learn.bootstrap": 0, "simulate.epochs": 400,
         "ingest.window": 40, "sound.likelihood": "samples", "learn.gibbs_threshold": 0.01,
+        "range.extent": "point",  # the paper's sighting at the cell centre
         "sound.noise_std": 0.05, "learn.estep": "gibbs", "learn.restarts": 0}  # one start
 
 
