@@ -44,6 +44,15 @@ def test_the_room_model_finds_the_patroller_and_its_loop(tmp_path):
     room = json.loads((entry / "result.json").read_text())["sound_calibration"]["room"]
     assert room["law"] == "power"  # mean squares: no reading <= 0
     assert room["trend_noise"] > room["noise"]  # the robot's own dynamics inside an epoch
+    # the same learn again (a cache hit) as a user reads it: the room's line and its check
+    proc = subprocess.run([*RIRL, "learn", str(LOGS / "hallway-s1-intensity.mcap"), "-c",
+                           str(LOGS / "hallway-s1-intensity.yaml"), "-m", "robust",
+                           "--set", "learn.bootstrap=0", "--set", "sound.model=room"],
+                          capture_output=True, text=True,
+                          env={**os.environ, "RIRL_CACHE_DIR": str(tmp_path / "room")})
+    assert proc.returncode == 0, proc.stderr
+    assert "room: floor" in proc.stdout and "power law, log units" in proc.stdout
+    assert "model check (robust, room model)" in proc.stdout
 
 
 def test_the_ideal_model_was_confidently_wrong_there(tmp_path):

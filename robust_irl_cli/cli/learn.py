@@ -77,7 +77,9 @@ def _calibration_notes(results: list[dict]) -> list[str]:
         gains = r["sound_gains"]
         line = ("sound gains calibrated with the reward: "
                 + ", ".join(f"{k}={gains[k]:.3g}" for k in ("k_move", "k_turn", "k_stop"))
-                + f", noise std {cal['noise_std']:.3g} (configured "
+                + (_room_note(cal["room"]) if cal.get("room") else
+                   f", noise std {cal['noise_std']:.3g}")
+                + " (configured "
                 + "/".join(f"{cal['configured'][k]:g}" for k in ("k_move", "k_turn", "k_stop"))
                 + ")")
         kept = [k for k, est in cal.get("estimated", {}).items() if not est]
@@ -87,6 +89,16 @@ def _calibration_notes(results: list[dict]) -> list[str]:
             seen.add(line)
             out.append(line)
     return out
+
+
+def _room_note(room: dict) -> str:
+    """The room model's learned shape and noise, for the calibration line."""
+    units = "log units" if room["law"] == "power" else "intensity units"
+    return (f"; room: floor {room['floor']:.3g}, reverberant share {room['reverb']:.3g}, "
+            f"exponent {room['exponent']:.3g}, walls pass {room['wall']:.3g} (direct) and "
+            f"{room['reverb_wall']:.3g} (reverberant), noise {room['noise']:.3g} within an "
+            f"epoch, {room['epoch_noise']:.3g} per epoch, trend {room['trend_noise']:.3g} "
+            f"({room['law']} law, {units})")
 
 
 def warn_unconverged(results: list[dict], max_iter: int, say) -> None:
