@@ -52,7 +52,10 @@ an epoch is louder than its kind at one end: the trend term absorbs a ramp, not 
 of a slow epoch. The walls are counted on the straight line; sound that goes round a block
 through the hallway is the reverberant term's, weakened by ``v`` per wall. On the office
 renderings (README, "Sensors in a real room") the learned reward still penalises turning
-too much.
+too much, and not for want of search: on one of them the calibration's maximum (exponent
+at its bound 1, about 40% of the true moves read as stops, which a large trend lets mimic
+a move's ramp) was more likely, by about 130 nats, than where the alternation ends when
+started from the room fitted at the true motions (exponent 2.0, the true kinds).
 """
 
 from __future__ import annotations
