@@ -98,7 +98,8 @@ def describe_log(path: str | Path, topics: TopicsConfig | None = None) -> dict:
         "attachments": report.attachments,
         "health": _health(report),
         "rirl": {"topics": rirl, "true_reward": _true_reward(report.metadata),
-                 "would_ingest": bool(rirl["sound"]["usable"] or rirl["audio"]["usable"])},
+                 "would_ingest": bool(rirl["sound"]["usable"] or rirl["audio"]["usable"]),
+                 "other_channels": _other_channels(channels, rirl)},
     }
 
 
@@ -136,6 +137,22 @@ def _rirl_topics(channels: list[dict], topics: TopicsConfig) -> dict:
         rirl[role] = {"topic": topic, "present": True, "type": c["type"], "usable": usable,
                       "messages": c["messages"]}
     return rirl
+
+
+def _other_channels(channels: list[dict], rirl: dict) -> list[dict]:
+    """Decodable channels of a type a role reads, under another topic than the role's: what
+    ``--set topics.ROLE=TOPIC`` would use (a sound-level node's Float32, an
+    ``audio_common_msgs`` audio stream, a LaserScan, ...)."""
+    out = []
+    for role, types in ROLES:
+        if types is None or rirl[role]["usable"]:
+            continue
+        for c in channels:
+            if (ros2.normalise_type(c["type"]) in types and c["topic"] != rirl[role]["topic"]
+                    and c["status"] in ("decodable", "partly decodable")):
+                out.append({"role": role, "topic": c["topic"], "type": c["type"],
+                            "messages": c["messages"]})
+    return out
 
 
 def _true_reward(metadata: list[dict]) -> dict | None:
@@ -216,7 +233,12 @@ def format_text(d: dict) -> str:
     if d["rirl"]["true_reward"] is not None:
         rew = ", ".join(f"{k}={v:g}" for k, v in d["rirl"]["true_reward"].items())
         lines.append(f"  true reward   {rew}")
-    ingest = ("possible" if d["rirl"]["would_ingest"]
-              else "not possible: no usable sound topic")
+    others = d["rirl"].get("other_channels", [])
+    for o in others:
+        lines.append(f"  {o['role']:<13} {o['topic']:<28} could be used: --set "
+                     f"topics.{o['role']}={o['topic']} ({o['type']}, {o['messages']} msgs)")
+    ingest = "possible" if d["rirl"]["would_ingest"] else "not possible: no usable sound topic"
+    if not d["rirl"]["would_ingest"] and any(o["role"] in ("sound", "audio") for o in others):
+        ingest += " under these topic names (see the --set above)"
     lines.append(f"  ingest        {ingest}")
     return "\n".join(lines)
