@@ -89,6 +89,7 @@ def resolve_input(path, cfg: Config, cache: Cache, force: bool = False,
     p = Path(path)
     if p.is_dir():
         ing = load_ingest(p)
+        _check_same_domain(p, ing, cfg)
         manifest = p / "manifest.json"
         if manifest.is_file():
             key = json.loads(manifest.read_text()).get("key")
@@ -105,6 +106,19 @@ def resolve_input(path, cfg: Config, cache: Cache, force: bool = False,
                         "not a file of results")
     entry = ingest_logs([p], cfg, cache, force=force, progress=say)
     return load_ingest(entry), json.loads((entry / "manifest.json").read_text())["key"]
+
+
+def _check_same_domain(path: Path, ing: IngestResult, cfg: Config) -> None:
+    """Refuse an ingest entry made for another domain (kind or cell size): its epochs'
+    sightings, view and states are the other grid's, and learning from them runs to a
+    wrong answer without an error."""
+    made = ing.meta.get("domain") or {}
+    now = to_mapping(cfg.domain)
+    for key in ("kind", "cell_size"):
+        if key in made and made[key] != now.get(key):
+            raise UserError(f"{path}: this ingest was made with domain.{key} {made[key]!r}, "
+                            f"but the config says {now.get(key)!r}: ingest the log again with "
+                            f"this config, or learn with --set domain.{key}={made[key]}")
 
 
 def learning_data(domain: Domain, ing: IngestResult, cfg: Config, observation: str,
