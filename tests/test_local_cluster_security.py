@@ -23,15 +23,23 @@ def _port(address: str) -> int:
     return urlsplit(address).port
 
 
-def _refused(address: str, security=None) -> bool:
-    """Whether a Client at ``address`` (with ``security``) fails to connect."""
+def _refused(address: str, security=None, tries: int = 3) -> bool:
+    """Whether a Client at ``address`` (with ``security``) fails to connect. distributed's
+    client asserts when its own IO-loop thread has not started within 10 s (seen on this
+    2-core machine under load): that is no answer from the server, so it is tried again."""
     from distributed import Client
 
-    try:
-        client = Client(address, security=security, timeout="4s")
-    except (OSError, TimeoutError, ValueError, TypeError):
-        return True
-    client.close()
+    for attempt in range(tries):
+        try:
+            client = Client(address, security=security, timeout="4s")
+        except (OSError, TimeoutError, ValueError, TypeError):
+            return True
+        except AssertionError:  # the client's loop did not start: not the server's answer
+            if attempt == tries - 1:
+                raise
+            continue
+        client.close()
+        return False
     return False
 
 
