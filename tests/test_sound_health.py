@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 from paths import CORRIDOR_YAML, PATROL_YAML
+from test_logs_bad_input import write_custom
 
 from robust_irl_cli.logs import ros2
 from robust_irl_cli.logs import sound_health as sh
@@ -208,19 +209,6 @@ def test_one_by_one_handlers_flag_the_same_chunks(loud_log, tmp_path, monkeypatc
 
 
 # -- raw audio: ros-drivers' AudioData bytes (S16LE) -------------------------------------------
-def _write(path, messages):
-    """messages: (topic, type_name, log_time_ns, payload)."""
-    with open(path, "wb") as fh:
-        w = Writer(fh, chunk_size=4096)
-        w.start(profile="ros2", library="test")
-        channels = {}
-        for topic, tname, t, payload in messages:
-            if topic not in channels:
-                sid = w.register_schema(tname, "ros2msg", ros2.DEFINITIONS[tname].encode())
-                channels[topic] = w.register_channel(topic, "cdr", sid)
-            w.add_message(channels[topic], t, payload, t)
-        w.finish()
-    return path
 
 
 def test_ros_drivers_pcm_clipped_and_silent_chunks(tmp_path):
@@ -233,7 +221,7 @@ def test_ros_drivers_pcm_clipped_and_silent_chunks(tmp_path):
     for j in range(300):
         t = T0 + (j + 1) * 32_000_000
         msgs.append(("/rirl/audio", ros2.AUDIO_DATA, t, ros2.encode_audio_data(pcm[j].tobytes())))
-    log = _write(tmp_path / "raw.mcap", msgs)
+    log = write_custom(tmp_path / "raw.mcap", msgs)
     cfg = load_config(CORRIDOR_YAML, ["ingest.start_time=1700000000", "ingest.min_samples=8",
                                       "ingest.check_clock=false"])
     res = load_ingest(ingest_logs([log], cfg, Cache(tmp_path / "c")))

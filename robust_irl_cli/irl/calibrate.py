@@ -108,10 +108,23 @@ class SoundEmissionModel(NamedTuple):
 
     def motion_posterior(self, xi: np.ndarray) -> np.ndarray:
         """Pairwise posteriors ``(W, L, nnz)`` summed per motion: ``(W * L, M)``."""
-        nnz, m_count = len(self.index), len(self.kind)
-        to_motion = sp.csr_array((np.ones(nnz), (np.arange(nnz), self.index)),
-                                 shape=(nnz, m_count))
-        return np.asarray(to_motion.T @ xi.reshape(-1, nnz).T).T
+        return motion_sums(self.index, len(self.kind), xi)
+
+
+def motion_sums(index: np.ndarray, m_count: int, xi: np.ndarray) -> np.ndarray:
+    """Pairwise posteriors ``xi (W, L, nnz)`` summed per motion (``index (nnz,)``: each
+    support entry's motion): ``(W * L, M)``."""
+    nnz = len(index)
+    to_motion = sp.csr_array((np.ones(nnz), (np.arange(nnz), index)), shape=(nnz, m_count))
+    return np.asarray(to_motion.T @ xi.reshape(-1, nnz).T).T
+
+
+def uniform_policy_score(mdp: TabularMDP, length: int,
+                         emissions_at: Callable[[float], np.ndarray]) -> Callable[[float], float]:
+    """``c -> sum_w log P(o^w)`` under the uniform policy and ``mdp.initial`` of the
+    emissions ``emissions_at(c)`` (``(W, length, nnz)``): the scale search's score."""
+    uniform = soft_backup(mdp, np.zeros(mdp.num_features), length).policy
+    return lambda c: float(np.sum(log_likelihood(mdp, uniform, emissions_at(c))))
 
 
 class CalibrationResult(NamedTuple):
@@ -179,13 +192,8 @@ def screen_search(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray,
                   sigma: float, scales=None, basins: int = 2) -> ScaleSearch:
     """The gains' scale screened under the uniform policy: over ``scales`` when given
     (never on an edge; its ``basins`` best are the starts), else by ``search_scale``."""
-    length = model.stats.count.shape[0] // model.windows
-    uniform = soft_backup(mdp, np.zeros(mdp.num_features), length).policy
-
-    def score(c: float) -> float:
-        return float(np.sum(log_likelihood(mdp, uniform, model.log_emissions(c * gains,
-                                                                              sigma))))
-
+    score = uniform_policy_score(mdp, model.stats.count.shape[0] // model.windows,
+                                 lambda c: model.log_emissions(c * gains, sigma))
     if scales is None:
         return search_scale(score, basins=basins)
     values = np.array([score(c) for c in scales])

@@ -17,18 +17,14 @@ and the alternation ends there. The gains' scale is searched first over decades
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..core.mdp import TabularMDP
-from ..core.planning import soft_backup
 from ..inference.motion_form import MotionLogEmissions
-from ..inference.smoothing import log_likelihood
 from ..sensors.sound_room import (
     RoomPaths,
     RoomSound,
@@ -38,7 +34,13 @@ from ..sensors.sound_room import (
     room_log_likelihood,
 )
 from ..sensors.sound_room_fit import FREE, SHAPE_STARTS, room_m_step
-from .calibrate import CalibrationResult, fit_motion_posterior, fit_objective
+from .calibrate import (
+    CalibrationResult,
+    fit_motion_posterior,
+    fit_objective,
+    motion_sums,
+    uniform_policy_score,
+)
 from .fit import robust_irl
 from .options import FitOptions
 from .scale_search import ScaleSearch, search_scale
@@ -101,10 +103,7 @@ class RoomEmissionModel(NamedTuple):
 
     def motion_posterior(self, xi: np.ndarray) -> np.ndarray:
         """Pairwise posteriors ``(W', L, nnz)`` summed per motion: ``(W' * L, M)``."""
-        nnz, m_count = len(self.index), len(self.paths.kind)
-        to_motion = sp.csr_array((np.ones(nnz), (np.arange(nnz), self.index)),
-                                 shape=(nnz, m_count))
-        return np.asarray(to_motion.T @ xi.reshape(-1, nnz).T).T
+        return motion_sums(self.index, len(self.paths.kind), xi)
 
 
 # the dense blocks' gathered geometry is kept when it takes at most this much memory
@@ -146,12 +145,8 @@ def room_scale_search(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound
                       basins: int) -> ScaleSearch:
     """``search_scale`` of ``sum_w log P(o^w)`` at the room with its gains times ``c``,
     under the uniform policy."""
-    length = model.samples.count.shape[0] // model.windows
-    uniform = soft_backup(mdp, np.zeros(mdp.num_features), length).policy
-
-    def score(c: float) -> float:
-        return float(np.sum(log_likelihood(mdp, uniform, model.log_emissions(room.scaled(c)))))
-
+    score = uniform_policy_score(mdp, model.samples.count.shape[0] // model.windows,
+                                 lambda c: model.log_emissions(room.scaled(c)))
     return search_scale(score, basins=basins)
 
 
@@ -209,25 +204,17 @@ def alternate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
                              room=room)
 
 
-def room_start(samples: SoundSamples, gains: np.ndarray, law: str, floor: float | None,
-               exponent: float | None, wall: float | None) -> RoomSound:
-    """The room the calibration starts from: the configured ``gains``, the floor given or
-    ``sound_room_fit.floor_start``'s, a reverberant share of 1% of the gain (``rho =
-    0.01``: a direct path at 10 m), the exponent and the walls' transmission given or 2 and
-    0.5, the within-epoch scatter from successive differences and the epoch's model error
-    and its trend as large (all in the law's units)."""
+def room_start(samples: SoundSamples, gains: np.ndarray, exponent: float | None,
+               wall: float | None) -> RoomSound:
+    """The room the calibration starts from (under the samples' noise law): the configured
+    ``gains``, ``sound_room_fit.floor_start``'s floor, a reverberant share of 1% of the gain
+    (``rho = 0.01``: a direct path at 10 m), the exponent and the walls' transmission given
+    or 2 and 0.5, the within-epoch scatter from successive differences and the epoch's
+    model error and its trend as large (all in the law's units)."""
     from ..sensors.sound_room_fit import floor_start, noise_start
 
-    s = noise_start(samples, law)
-    return RoomSound(tuple(float(g) for g in gains),
-                     floor=floor_start(samples) if floor is None else float(floor),
+    s = noise_start(samples, samples.law)
+    return RoomSound(tuple(float(g) for g in gains), floor=floor_start(samples),
                      reverb=0.01, exponent=2.0 if exponent is None else float(exponent),
                      wall=0.5 if wall is None else float(wall), noise=s, epoch_noise=s,
-                     trend_noise=s, law=law)
-
-
-def epoch_noise_share(room: RoomSound, samples_per_epoch: float) -> float:
-    """The share of an epoch mean's variance that is the model's error:
-    ``tau^2 / (tau^2 + s^2 / n)``; near 1, sound is worth about one reading per epoch."""
-    v, s2 = room.epoch_noise ** 2, room.noise ** 2
-    return v / (v + s2 / max(samples_per_epoch, 1.0)) if v + s2 > 0 else math.nan
+                     trend_noise=s, law=samples.law)

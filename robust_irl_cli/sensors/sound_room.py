@@ -12,7 +12,8 @@ direct path's transmission per wall, ``rho`` the diffuse reverberant share (prop
 to the source's power, nearly uniform in the listener's room), ``v`` its transmission per
 wall (a hallway behind a wall is another room: its reverberant field reaches the listener
 weakened) and ``n0 >= 0`` the ambient floor. On a room-acoustics rendering of the hallway
-ring (``benchmarks/roomsim``), fitting the chunks' log power at their true positions, the
+ring (``benchmarks/roomsim``, hallway-s1; a scratch fit during development, not a benchmark
+of the project), fitting the chunks' log power at their true positions, the
 reverberant share behind the central block was the term that mattered: with ``v`` free the
 fit found ``alpha = 1.94``, ``v = 0.001``, ``w = 1`` (rms 0.56 in log units), against
 ``alpha = 1.19`` with one uniform ``rho`` (rms 0.77). Two noise laws:
@@ -37,7 +38,9 @@ kappa^2 c c^T)``; as ``1 . c = 0`` the three parts are orthogonal and the log-de
 
 (``n - 1`` and no ``K`` term when ``S_cc = 0``). However many samples an epoch has, its
 evidence about the motion is bounded by ``tau`` and ``kappa``, not ``s / sqrt(n)``. On a
-room-acoustics log of a robot that accelerates (benchmarks/roomsim), the within-epoch shape
+room-acoustics log of a robot that accelerates (benchmarks/roomsim hallway-s1, the room fitted
+at the true motions and the true reward's policy; a scratch measurement during development,
+not a benchmark of the project), the within-epoch shape
 under iid noise alone made sound worse than no sound (the most probable cell right in 61%
 of epochs fused against 58% by range alone, 29% by sound alone); discounting the shape
 gave 75% fused and 50% by sound alone. The power law's density of ``y`` adds the
@@ -361,12 +364,6 @@ def geometry_log_likelihood(geom: PairGeometry, room: RoomSound) -> np.ndarray:
                             room.trend_noise) + geom.log_jacobian
     good = geom.feasible & np.isfinite(out)
     return np.where(good | (n == 0), np.where(n == 0, 0.0, out), -np.inf)
-
-
-def pair_log_likelihood(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
-                        epochs: np.ndarray, motions: np.ndarray) -> np.ndarray:
-    """``geometry_log_likelihood`` of the pairs ``(epochs[p], motions[p])``."""
-    return geometry_log_likelihood(pair_geometry(samples, paths, epochs, motions), room)
 
 
 def dense_blocks(samples: SoundSamples, paths: RoomPaths) -> list[tuple[int, int]]:

@@ -43,14 +43,23 @@ def emission_model(domain: Domain, ing: IngestResult, cfg: Config, observation: 
     ``range_part(motions) -> (len(rows), M)`` (or None) for the epochs ``rows``."""
     from ..sensors.sound_gains import sound_statistics
 
+    motions, listener, samples, other = _model_inputs(domain, ing, observation, rows,
+                                                      range_part)
+    stats = sound_statistics(motion_curve(motions.start, motions.end, listener),
+                             [s[0] for s in samples], [s[1] for s in samples])
+    return SoundEmissionModel(stats, other, motions.kind, motions.index, windows)
+
+
+def _model_inputs(domain: Domain, ing: IngestResult, observation: str, rows: np.ndarray,
+                  range_part):
+    """What both sound models are made of: the support's motions, the listener, the rows'
+    ``(tau, y)`` samples and the other sensors' per-motion log-emissions ``(len(rows), M)``."""
     motions: Motions = support_motions(domain)
     listener = np.asarray(ing.meta.get("listener", domain.geometry.listener), dtype=float)
     samples = [ing.sound(int(r)) for r in rows]
-    stats = sound_statistics(motion_curve(motions.start, motions.end, listener),
-                             [s[0] for s in samples], [s[1] for s in samples])
     other = (range_part(motions) if observation == "fused"
              else np.zeros((len(rows), len(motions.kind))))
-    return SoundEmissionModel(stats, other, motions.kind, motions.index, windows)
+    return motions, listener, samples, other
 
 
 def calibrates(cfg: Config, observation: str | None = None) -> bool:
@@ -99,12 +108,10 @@ def room_emission_model(domain: Domain, ing: IngestResult, cfg: Config, observat
     sensors' per-motion log-emissions for the epochs ``rows``."""
     from ..irl.calibrate_room import RoomEmissionModel
     from ..sensors.sound_room import pad_samples, room_paths
-
-    motions: Motions = support_motions(domain)
-    listener = np.asarray(ing.meta.get("listener", domain.geometry.listener), dtype=float)
-    samples = [ing.sound(int(r)) for r in rows]
     from .ingest_result import CLIPPED, SILENT
 
+    motions, listener, samples, other = _model_inputs(domain, ing, observation, rows,
+                                                      range_part)
     # clipped chunks are lower bounds and digital silence is below the quantisation floor:
     # neither is a power reading (non-positive ones are the noise law's to judge)
     flags = [~ing.sound_usable(int(r), drop=CLIPPED | SILENT) for r in rows]
@@ -112,8 +119,6 @@ def room_emission_model(domain: Domain, ing: IngestResult, cfg: Config, observat
     padded = pad_samples([s[0] for s in samples], [s[1] for s in samples], law, flags)
     paths = room_paths(motion_curve(motions.start, motions.end, listener), motions.kind,
                        motion_walls(domain, motions, listener))
-    other = (range_part(motions) if observation == "fused"
-             else np.zeros((len(rows), len(motions.kind))))
     return RoomEmissionModel(padded, paths, other, motions.index, windows)
 
 
@@ -126,8 +131,7 @@ def _calibrate_room(domain: Domain, cfg: Config, model, fit_options: FitOptions)
     free = tuple(n for n in FREE if not (n == "exponent" and s.exponent is not None)
                  and not (n == "wall" and (s.wall_transmission is not None or not walls))
                  and not (n == "reverb_wall" and not walls))
-    law = "power" if np.any(model.samples.log_jacobian) else "additive"
-    start = room_start(model.samples, configured_gains(cfg), law, None, s.exponent,
+    start = room_start(model.samples, configured_gains(cfg), s.exponent,
                        s.wall_transmission if model.paths.walls.any() else 1.0)
     options = RoomCalibrationOptions(max_rounds=s.calibrate_max_rounds, tol=s.calibrate_tol,
                                      free=free)
