@@ -341,6 +341,18 @@ def best_start_summary(
         in_log_space |= bad
 
 
+def start_log_likelihood(mdp: TabularMDP, policy: np.ndarray,
+                         log_emissions: np.ndarray | Emissions,
+                         block_bytes: int = BLOCK_BYTES) -> np.ndarray:
+    """``log b_w(s) = log P(o^w | s_0 = s)`` ``(W, S)`` under ``policy``: backward passes
+    only (no forward pass, no marginals), in bounded memory; ``-inf`` where the observations
+    exclude the start state. What a sampler over theta needs per proposal: the windows'
+    likelihood under any start distribution is then ``logsumexp_s(log p0(s) + log b_w(s))``."""
+    prep = _prepare(mdp, policy, log_emissions, None)
+    window_bytes = prep.log_e.shape[1] * mdp.num_states * mdp.num_actions * 8
+    return _blocked_start_likelihood(mdp, prep, window_bytes, block_bytes)[0]
+
+
 def _blocked_start_likelihood(mdp, prep, window_bytes: int, block_bytes: int):
     """``(log b_w (W, S), in_log_space (W,) bool)`` by scaled backward passes over blocks
     of windows (``beta_0`` kept, no messages stored), log space where those fail."""
