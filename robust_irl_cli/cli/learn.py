@@ -37,8 +37,10 @@ def table(results: list[dict]) -> str:
     learned weights with their bootstrap intervals and the policy stability; footnotes say
     what is missing."""
     with_iv = any((r.get("intervals") or {}).get("computed") for r in results)
+    with_cred = any((r.get("credible") or {}).get("computed") for r in results)
+    kinds = [k for k, on in (("credible", with_cred), ("bootstrap", with_iv)) if on]
     head = (f"{'method':<9} {'ILE':>9} {'nILE':>7} {'EVD':>8} {'agree':>6} {'iters':>5} "
-            f"{'sec':>7}  theta" + (" [95% bootstrap interval]" if with_iv else ""))
+            f"{'sec':>7}  theta" + (f" [{' or '.join(kinds)} interval]" if kinds else ""))
     lines, notes = [head], []
     for r in results:
         iters = f"{r['iterations']}" + ("" if r.get("converged", True) else "*")
@@ -52,8 +54,9 @@ def table(results: list[dict]) -> str:
     if any(r.get("theta_true") is None for r in results):
         notes.append("ILE, EVD, agree: no ground truth in this log (the true reward is needed)")
     notes += _calibration_notes(results)
-    if with_iv:
-        notes.append("bootstrap intervals assume the sensor model: where it does not fit the "
+    notes += _posterior_notes(results)
+    if with_iv or with_cred:
+        notes.append("intervals assume the sensor model: where it does not fit the "
                      "log (model check) they come out too narrow")
     notes += _model_check_lines(results)
     return "\n".join(lines + notes)
@@ -123,15 +126,34 @@ def warn_unconverged(results: list[dict], max_iter: int, say) -> None:
 
 def _warn_model_check(results: list[dict], say) -> None:
     """One warning per log that the learned sound model does not explain."""
+    from ..stages import uncertainty
     from ..stages.model_check import warnings_of
 
     for r in results:
-        for w in warnings_of(r):
+        for w in warnings_of(r) + uncertainty.warnings_of(r):
             say(f"warning: {w}")
 
 
+def _posterior_notes(results: list[dict]) -> list[str]:
+    """What the posterior mean is and how its draws went, per result that has them."""
+    out = []
+    for r in results:
+        cred = r.get("credible") or {}
+        if not cred.get("computed"):
+            continue
+        worst = max((v for v in cred["rhat"].values() if v is not None), default=float("nan"))
+        least = min((v for v in cred["ess"].values() if v is not None), default=float("nan"))
+        mle = ", ".join(f"{k}={v:.3g}" for k, v in zip(r["theta"], r["details"]["map_theta"]))
+        out.append(f"{r['method']}: theta is the posterior mean of {cred['draws']} draws "
+                   f"(prior sd {cred['prior_scale']:g}; R-hat <= {worst:.3f}, ESS >= "
+                   f"{least:.0f}; {cred['level']:.0%} credible intervals); the likelihood's "
+                   f"maximum was {mle}")
+    return out
+
+
 def _weights(r: dict) -> str:
-    iv = r.get("intervals") or {}
+    cred = r.get("credible") or {}
+    iv = cred if cred.get("computed") else r.get("intervals") or {}
     if not iv.get("computed"):
         return ", ".join(f"{k}={v:.3g}" for k, v in r["theta"].items())
     parts = []
@@ -140,8 +162,9 @@ def _weights(r: dict) -> str:
         band = f" [{lo:.3g}, {hi:.3g}]" if lo is not None and hi is not None else ""
         parts.append(f"{k}={v:.3g}{band}")
     misfit = (r.get("model_check") or {}).get("explained") is False
-    return (", ".join(parts) + f"; policy stable in {iv['stability']:.0%} of "
-            f"{iv['resamples']} refits"
+    of = (f"{iv['stability_draws']} posterior draws" if iv is cred
+          else f"{iv['resamples']} refits")
+    return (", ".join(parts) + f"; policy stable in {iv['stability']:.0%} of {of}"
             + ("; the model does not fit this log: intervals too narrow" if misfit else ""))
 
 

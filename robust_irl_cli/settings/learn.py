@@ -42,6 +42,18 @@ class LearnConfig:
     l2: float = spec(
         0.01, help="ridge on theta (keeps it finite for a deterministic expert)", min=0
     )
+    estimate: Literal["map", "posterior_mean"] = spec(
+        "map", help="robust-IRL's answer: map (the penalised likelihood's maximum) or "
+        "posterior_mean (the mean of posterior draws of theta, the start distribution "
+        "integrated out: the policy that minimises the expected ILE under the posterior; "
+        "its credible intervals and policy stability come with it)"
+    )
+    prior_scale: float = spec(
+        10.0, help="estimate posterior_mean: the prior's standard deviation of each weight "
+        "(the likelihood barely fixes theta's scale, so the prior sets it)", min_exclusive=0
+    )
+    credible_level: float = spec(0.95, help="estimate posterior_mean: the credible "
+                                 "intervals' level", min_exclusive=0, max=0.999)
     max_iter: int = spec(100, help="iterations at most (EM: M-steps; lbfgs: quasi-Newton "
                          "steps)", min=1)
     tol: float = spec(

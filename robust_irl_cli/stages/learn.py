@@ -26,10 +26,9 @@ from ..core.planning import soft_backup, value_iteration
 from ..domains import Domain, build_domain
 from ..errors import UserError
 from ..inference.motion_form import MotionLogEmissions
-from ..irl.bootstrap import BootstrapOptions, BootstrapResult
+from ..irl.bootstrap import BootstrapResult
 from ..irl.methods import (
     MethodOutcome,
-    bootstrap_method,
     robust_outcome,
     run_method,
     scores,
@@ -57,6 +56,14 @@ from .calibration import (
 )
 from .ingest import IngestResult, ingest_logs, load_ingest
 from .source import code_version
+from .uncertainty import (
+    PosteriorMean,
+    bootstrap_run,
+    credible_record,
+    identification_record,
+    intervals_record,
+    posterior_mean,
+)
 
 STAGE = "learn"
 RESULT_KIND = "learn_result"  # result.json's "kind": what the report reads as a learn result
@@ -284,6 +291,9 @@ def _true_theta(domain: Domain, meta: dict) -> np.ndarray | None:
     return np.array([float(reward.get(n, 0.0)) for n in names])
 
 
+POSTERIOR_KEYS = ("prior_scale", "credible_level")
+
+
 def fit_options(cfg: Config) -> FitOptions:
     """Robust-IRL's options from the ``learn`` section, field by field by name."""
     return FitOptions.from_mapping(to_mapping(cfg.learn))
@@ -296,6 +306,11 @@ def config_part(cfg: Config, method: str) -> dict:
     the oracle reads no observations, and ``methods`` only lists what to run."""
     learn = to_mapping(cfg.learn)
     learn.pop("methods")
+    if method != "robust" or cfg.learn.estimate == "map":
+        for name in POSTERIOR_KEYS:  # only robust-IRL's posterior mean reads them
+            learn.pop(name)
+    if method != "robust":
+        learn.pop("estimate")
     if method != "robust":
         for name in FitOptions.__dataclass_fields__:
             if name not in ("l2", "seed"):
@@ -335,7 +350,12 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
                 outcome = run_method(
                     domain.mdp, data.log_emissions, method, fit_options(cfg), data.truth,
                     progress=(lambda p: progress(method, p)) if progress else None)
-            boot = _bootstrap(domain, cfg, data, method, outcome)
+            post = None
+            if method == "robust" and cfg.learn.estimate == "posterior_mean":
+                post = posterior_mean(domain, cfg, data.log_emissions, outcome)
+                outcome = post.outcome
+            boot = bootstrap_run(domain, cfg, fit_options(cfg), data.log_emissions,
+                                 data.truth, method, outcome)
             result = _result(domain, cfg, ing, data, outcome, input_path)
             result.update(gains_record(cfg, calibration))
             if method == "robust":  # does the sound model explain the log? (one smoothing)
@@ -346,10 +366,14 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
                                                      outcome.theta, outcome.initial, calibration)
             result["intervals"] = intervals_record(domain, boot, cfg.learn.bootstrap,
                                                    cfg.learn.bootstrap_interval)
+            if method == "robust":
+                result["credible"] = credible_record(domain, cfg, post)
+            result["identification"] = identification_record(result.get("credible", {}),
+                                                              result["intervals"])
             if boot is not None:  # timings live in seconds and details.phase_seconds only
                 phases = result["details"].setdefault("phase_seconds", {})
                 phases["bootstrap"] = round(boot.seconds, 3)
-            _write(tmp, domain, data, outcome, result, boot)
+            _write(tmp, domain, data, outcome, result, boot, post)
 
         entry = cache.get_or_build(STAGE, key, build, version=version, config=part,
                                    seed=cfg.learn.seed, inputs=[input_key], force=force)
@@ -388,38 +412,6 @@ class _Inputs:
             self._plain = (learning_data(self.domain, self.ing, self.cfg,
                                          self.cfg.learn.observation, self.epochs), None)
         return self._plain
-
-
-def _bootstrap(domain: Domain, cfg: Config, data: LearningData, method: str,
-               outcome: MethodOutcome) -> BootstrapResult | None:
-    """The bootstrap over windows of ``learn.bootstrap`` refits, or None when it is 0 or
-    there is one window (nothing to resample)."""
-    if cfg.learn.bootstrap < 1 or data.log_emissions.shape[0] < 2:
-        return None
-    boot = BootstrapOptions(resamples=cfg.learn.bootstrap, level=cfg.learn.bootstrap_level,
-                            seed=cfg.learn.seed, interval=cfg.learn.bootstrap_interval)
-    return bootstrap_method(domain.mdp, data.log_emissions, method, fit_options(cfg), outcome,
-                            domain.discount, boot, data.truth)
-
-
-def intervals_record(domain: Domain, boot: BootstrapResult | None, asked: int,
-                     interval: str = "t") -> dict:
-    """``result.json``'s ``intervals``: per feature the bootstrap interval of the weight and
-    of the direction, the policy stability, the refits; ``{"computed": false, "why": ...}``
-    without them."""
-    if boot is None:
-        why = "learn.bootstrap is 0" if asked < 1 else "one window: nothing to resample"
-        return {"computed": False, "why": why}
-    names = domain.mdp.feature_names
-    return {
-        "computed": True, "level": boot.level, "interval": interval,
-        "resamples": int(boot.theta_draws.shape[0]),
-        "unconverged": boot.unconverged, "stability": boot.stability,
-        "theta": {n: [_json_float(lo), _json_float(hi)]
-                  for n, lo, hi in zip(names, boot.theta_low, boot.theta_high)},
-        "direction": {n: [_json_float(lo), _json_float(hi)]
-                      for n, lo, hi in zip(names, boot.direction_low, boot.direction_high)},
-    }
 
 
 def _result(domain: Domain, cfg: Config, ing: IngestResult, data: LearningData,
@@ -501,7 +493,8 @@ def _json_float(x):
 
 
 def _write(tmp: Path, domain: Domain, data: LearningData, outcome: MethodOutcome,
-           result: dict, boot: BootstrapResult | None = None) -> None:
+           result: dict, boot: BootstrapResult | None = None,
+           post: PosteriorMean | None = None) -> None:
     # allow_nan=False: a non-finite number is flagged (``non_finite``) and written as null
     (tmp / "result.json").write_text(json.dumps(result, indent=2, sort_keys=True,
                                                 allow_nan=False) + "\n")
@@ -515,4 +508,6 @@ def _write(tmp: Path, domain: Domain, data: LearningData, outcome: MethodOutcome
         arrays["initial"] = outcome.initial
     if boot is not None:
         arrays["bootstrap_theta"] = boot.theta_draws
+    if post is not None:
+        arrays["posterior_theta"] = post.sample.draws
     save_npz(tmp / "policy.npz", **arrays)

@@ -1,0 +1,94 @@
+"""``learn.estimate: posterior_mean`` through the learn stage and the CLI: the answer is the
+mean of the stored draws, the maximum is kept beside it, the credible intervals come from
+the draws, the cache key reads the posterior's settings only where they matter, and the
+identification warning fires where the stability is low."""
+
+import json
+
+import numpy as np
+import pytest
+from paths import CORRIDOR_YAML, RIRL
+
+from robust_irl_cli.logs.simulate import write_log
+from robust_irl_cli.settings import load_config
+from robust_irl_cli.stages.cache import Cache
+from robust_irl_cli.stages.learn import learn
+from robust_irl_cli.stages.uncertainty import identification_record, warnings_of
+
+SETS = ["simulate.epochs=160", "ingest.window=40", "learn.bootstrap=0", "learn.restarts=1"]
+
+
+@pytest.fixture(scope="module")
+def corridor(tmp_path_factory):
+    d = tmp_path_factory.mktemp("posterior")
+    cfg = load_config(CORRIDOR_YAML, SETS)
+    write_log(cfg, 5, d / "c.mcap")
+    return d
+
+
+def _robust(d, sets):
+    cfg = load_config(CORRIDOR_YAML, SETS + sets)
+    (result, entry, hit), = learn(d / "c.mcap", cfg, ["robust"], Cache(d / "cache"))
+    return result, entry, hit
+
+
+def test_posterior_mean_is_the_mean_of_the_stored_draws(corridor):
+    result, entry, _ = _robust(corridor, ["learn.estimate=posterior_mean"])
+    names = list(result["theta"])
+    draws = np.load(entry / "policy.npz")["posterior_theta"]
+    np.testing.assert_allclose([result["theta"][n] for n in names], draws.mean(axis=0))
+    cred = result["credible"]
+    assert cred["computed"] and cred["converged"] and cred["draws"] == len(draws)
+    for j, n in enumerate(names):
+        lo, hi = np.quantile(draws[:, j], [0.025, 0.975])
+        np.testing.assert_allclose(cred["theta"][n], [lo, hi])
+        assert cred["rhat"][n] <= 1.05 and cred["ess"][n] >= 200
+    assert len(result["details"]["map_theta"]) == len(names)
+    assert result["identification"]["source"] == "posterior"
+    assert result["identification"]["stability"] == cred["stability"]
+    assert "posterior" in result["details"]["phase_seconds"]
+
+
+def test_map_keeps_its_cache_entry_whatever_the_prior(corridor):
+    first, entry, _ = _robust(corridor, ["learn.estimate=map"])
+    again, entry2, hit = _robust(corridor, ["learn.estimate=map", "learn.prior_scale=3"])
+    assert hit and entry == entry2  # prior_scale is not read by the maximum
+    assert first["credible"] == {"computed": False, "why": "learn.estimate is map"}
+    other, entry3, hit3 = _robust(corridor, ["learn.estimate=posterior_mean",
+                                             "learn.prior_scale=3"])
+    assert not hit3 and entry3 != entry
+    assert other["credible"]["prior_scale"] == 3
+
+
+def test_a_tighter_prior_pulls_the_mean_in(corridor):
+    wide, _, _ = _robust(corridor, ["learn.estimate=posterior_mean", "learn.prior_scale=30"])
+    tight, _, _ = _robust(corridor, ["learn.estimate=posterior_mean", "learn.prior_scale=1"])
+    norm = [np.linalg.norm(list(r["theta"].values())) for r in (wide, tight)]
+    assert norm[1] < norm[0]
+
+
+def test_identification_and_its_warning():
+    low = {"computed": True, "stability": 0.3}
+    rec = identification_record(low, {"computed": False})
+    assert rec == {"identified": False, "source": "posterior", "stability": 0.3,
+                   "threshold": 0.5}
+    boot = identification_record({"computed": False}, {"computed": True, "stability": 0.9})
+    assert boot["identified"] and boot["source"] == "bootstrap"
+    assert identification_record({}, {"computed": False})["identified"] is None
+    says = warnings_of({"method": "robust", "identification": rec})
+    assert len(says) == 1 and "does not identify the reward" in says[0] and "30%" in says[0]
+
+
+def test_cli_prints_the_posterior_and_json_has_it(corridor, tmp_path):
+    import subprocess
+
+    cmd = RIRL + ["learn", str(corridor / "c.mcap"), "-c", CORRIDOR_YAML, "--cache-dir",
+                  str(corridor / "cache"), "--method", "robust"]
+    for s in SETS + ["learn.estimate=posterior_mean"]:
+        cmd += ["--set", s]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "credible interval" in out.stdout and "posterior mean of" in out.stdout
+    js = subprocess.run(cmd + ["--json"], capture_output=True, text=True)
+    (rec,) = json.loads(js.stdout)
+    assert rec["credible"]["computed"] and rec["identification"]["source"] == "posterior"
