@@ -20,6 +20,7 @@ low)`` from the same refits cover.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import time
@@ -31,16 +32,25 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def dataset(seed: int, windows: int, epochs: int, q: float):
-    """``(domain, log_emissions (W, L, nnz))`` of one dataset drawn from the soft policy."""
+def dataset(seed: int, windows: int, epochs: int, q: float, draw_prior: float | None = None):
+    """``(domain, log_emissions (W, L, nnz))`` of one dataset drawn from the soft policy. With
+    ``draw_prior = s``, theta is first drawn from ``N(0, s^2 I)`` and the start distribution
+    from ``Dirichlet(1)`` on the domain's starts (the posterior's prior): the domain returned
+    carries them (``theta_true``, ``mdp.initial``)."""
     from robust_irl_cli.core.planning import soft_backup
     from robust_irl_cli.core.rollout import sample_trajectories
     from robust_irl_cli.domains import build_domain
     from robust_irl_cli.settings import load_config
 
     dom = build_domain(load_config(ROOT / "configs" / "patrol.yaml").domain)
-    mdp = dom.mdp
     rng = np.random.default_rng(seed)
+    if draw_prior is not None:
+        theta = rng.normal(scale=draw_prior, size=dom.mdp.num_features)
+        p0 = np.zeros(dom.mdp.num_states)
+        allowed = dom.mdp.initial > 0
+        p0[allowed] = rng.dirichlet(np.ones(int(allowed.sum())))
+        dom = dataclasses.replace(dom, mdp=dom.mdp.with_initial(p0), theta_true=theta)
+    mdp = dom.mdp
     policy = soft_backup(mdp, dom.theta_true, epochs).policy
     traj = sample_trajectories(mdp, policy, windows, rng)
     s_count = mdp.num_states

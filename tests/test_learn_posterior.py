@@ -92,3 +92,22 @@ def test_cli_prints_the_posterior_and_json_has_it(corridor, tmp_path):
     js = subprocess.run(cmd + ["--json"], capture_output=True, text=True)
     (rec,) = json.loads(js.stdout)
     assert rec["credible"]["computed"] and rec["identification"]["source"] == "posterior"
+
+
+def test_learning_curve_points_files_and_a_skipped_share(corridor, tmp_path):
+    from robust_irl_cli.stages.learning_curve import learning_curve, write_curve
+
+    cfg = load_config(CORRIDOR_YAML, SETS + ["learn.estimate=posterior_mean"])
+    cache = Cache(corridor / "cache")
+    rows = learning_curve(corridor / "c.mcap", cfg, cache, fractions=(0.2, 0.5, 1.0))
+    short, half, whole = rows
+    assert short["skipped"] and "no complete window of 40 epochs" in short["skipped"]
+    assert half["epochs"] == 80 and half["windows"] == 2 and half["skipped"] is None
+    assert whole["windows"] == 4 and half["observed_seconds"] == 80 * 2.0
+    (full, _, _), = learn(corridor / "c.mcap", cfg, ["robust"], cache)
+    assert whole["stability"] == full["credible"]["stability"]  # the plain learn's entry
+    assert whole["stability_of"] == "posterior" and whole["ile"] == full["ile"]
+    paths = write_curve(rows, tmp_path / "curve", "test")
+    assert [p.name for p in paths] == ["curve.csv", "curve.json", "curve.png"]
+    assert paths[2].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads(paths[1].read_text())[1]["epochs"] == 80

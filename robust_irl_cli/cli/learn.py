@@ -200,6 +200,10 @@ def learn(
     force: ForceOption = False,
     json_: JsonOption = False,
     quiet: QuietOption = False,
+    curve: Annotated[Path | None, typer.Option(
+        "--curve", metavar="DIR", help="Also learn robust-IRL from the first 10%, 20%, ... of "
+        "the log and write curve.png, curve.csv and curve.json to DIR: the answer's policy "
+        "stability (and ILE, with ground truth) against the observation time.")] = None,
 ) -> None:
     """Learn the expert's reward with each method; print one row per method (ILE, normalised ILE,
     EVD, policy agreement where the true reward is known) and cache result.json + policy.npz.
@@ -230,6 +234,28 @@ def learn(
         typer.echo(table([r for r, _, _ in results]))
         for r, e, _ in results:
             typer.echo(f"{r['method']:<9} {e}")
+    if curve is not None:
+        _curve(input_path, cfg, cache_dir, curve, say)
+
+
+def _curve(input_path: Path, cfg, cache_dir, out: Path, say) -> None:
+    """``--curve``: the learning curve's points, table and files."""
+    from ..stages.cache import Cache
+    from ..stages.learning_curve import learning_curve, write_curve
+
+    with user_errors():
+        rows = learning_curve(input_path, cfg, Cache(cache_dir), say=say)
+        paths = write_curve(rows, out, f"{input_path.name}: robust-IRL, "
+                            f"estimate {cfg.learn.estimate}")
+    typer.echo(f"{'share':>5} {'epochs':>6} {'minutes':>7} {'stability':>9} {'ILE':>9}")
+    for r in rows:
+        if r["skipped"]:
+            typer.echo(f"{r['fraction']:>5.0%} {r['epochs']:>6} skipped: {r['skipped']}")
+            continue
+        stab = "-" if r["stability"] is None else f"{r['stability']:.0%}"
+        typer.echo(f"{r['fraction']:>5.0%} {r['epochs']:>6} {r['observed_seconds'] / 60:>7.1f} "
+                   f"{stab:>9} {_fmt(r['ile']):>9}")
+    typer.echo("curve: " + ", ".join(str(p) for p in paths))
 
 
 def _learn(input_path, cfg, cache_dir, force, jobs, quiet, say):
