@@ -155,8 +155,21 @@ def test_the_theta_table_has_intervals_or_says_why_not():
     assert (row.ci_low, row.ci_high, row.stability, row.true) == (-1.4, -0.2, 0.9, -0.5)
     assert row.direction == pytest.approx(-1 / np.sqrt(5))
     md = to_markdown(t)
-    assert "| [-1.4, -0.2] |" in md and "50 (2 unconverged)" in md
+    assert "| [-1.4, -0.2] |" in md and "50 refits (2 unconverged)" in md
     assert "not computed: learn.bootstrap is 0" in md and "no ground truth" in md
+
+
+def test_the_theta_table_prefers_the_posterior_s_credible_interval():
+    cred = {"computed": True, "level": 0.95, "draws": 1600, "stability": 0.75,
+            "theta": {"f": [1.0, 3.0], "g": [-2.0, 0.1]},
+            "direction": {"f": [0.7, 0.99], "g": [-0.7, 0.05]}}
+    t = theta_table([{**_result("robust", INTERVALS), "credible": cred}])
+    row = t[t["feature"] == "g"].iloc[0]
+    assert (row.ci_low, row.ci_high, row.stability, row.interval) == (-2.0, 0.1, 0.75,
+                                                                       "credible")
+    assert "1600 posterior draws" in to_markdown(t)
+    plain = theta_table([_result("robust", INTERVALS)])
+    assert set(plain["interval"]) == {"bootstrap"}
 
 
 def test_the_report_writes_the_theta_table_and_says_no_ground_truth(tmp_path):

@@ -39,8 +39,12 @@ def table(results: list[dict]) -> str:
     with_iv = any((r.get("intervals") or {}).get("computed") for r in results)
     with_cred = any((r.get("credible") or {}).get("computed") for r in results)
     kinds = [k for k, on in (("credible", with_cred), ("bootstrap", with_iv)) if on]
+    levels = sorted({f"{rec['level']:.0%}" for r in results
+                     for rec in (r.get("credible") or {}, r.get("intervals") or {})
+                     if rec.get("computed")})
     head = (f"{'method':<9} {'ILE':>9} {'nILE':>7} {'EVD':>8} {'agree':>6} {'iters':>5} "
-            f"{'sec':>7}  theta" + (f" [{' or '.join(kinds)} interval]" if kinds else ""))
+            f"{'sec':>7}  theta" + (f" [{'/'.join(levels)} {' or '.join(kinds)} interval]"
+                                    if kinds else ""))
     lines, notes = [head], []
     for r in results:
         iters = f"{r['iterations']}" + ("" if r.get("converged", True) else "*")

@@ -1,10 +1,12 @@
-"""The report's theta table: every learned weight with its bootstrap interval.
+"""The report's theta table: every learned weight with its credible or bootstrap interval.
 
 One row per (learn result, feature): the estimate, the interval of the weight and of the
-direction ``theta_k / |theta|`` at the result's level (``rirl learn`` with
-``learn.bootstrap`` > 0), the policy stability (share of refits whose greedy policy is the
-estimate's), and the true weight where the log carries one. Where no interval was computed
-the interval cells say why ("not computed: learn.bootstrap is 0").
+direction ``theta_k / |theta|`` at the result's level, the policy stability, and the true
+weight where the log carries one. The interval is the posterior's credible interval where
+the result has posterior draws (``learn.estimate: posterior_mean``: the answer is their
+mean, stability the share of draws acting as it does), else the bootstrap's (``rirl learn``
+with ``learn.bootstrap`` > 0: stability the share of refits); ``interval`` says which.
+Where neither was computed the interval cells say why ("not computed: learn.bootstrap is 0").
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from ..plots.labels import NoiseLabel, result_noise
 
 COLUMNS = ["domain", "method", "noise", "noise_estimated", "seed", "result", "feature",
            "estimate", "ci_low", "ci_high", "direction", "direction_low", "direction_high",
-           "stability", "resamples", "unconverged", "true", "note"]
+           "stability", "resamples", "unconverged", "interval", "true", "note"]
 
 
 def theta_table(results: list[dict]) -> pd.DataFrame:
@@ -29,7 +31,9 @@ def theta_table(results: list[dict]) -> pd.DataFrame:
     for index, r in enumerate(results):
         theta = {k: _num(v) for k, v in (r.get("theta") or {}).items()}
         unit = _unit(theta)
-        iv = r.get("intervals") or {}
+        cred = r.get("credible") or {}
+        iv = cred if cred.get("computed") else r.get("intervals") or {}
+        kind = ("credible" if iv is cred else "bootstrap") if iv.get("computed") else ""
         truth = r.get("theta_true") or {}
         note = "" if iv.get("computed") else f"not computed: {iv.get('why', 'no bootstrap')}"
         for order, (name, est) in enumerate(theta.items()):
@@ -42,9 +46,10 @@ def theta_table(results: list[dict]) -> pd.DataFrame:
                 "feature": name, "estimate": est, "ci_low": _num(lo), "ci_high": _num(hi),
                 "direction": unit.get(name, math.nan), "direction_low": _num(dlo),
                 "direction_high": _num(dhi), "stability": _num(iv.get("stability")),
-                "resamples": int(iv.get("resamples", 0)),
+                "resamples": int(iv.get("draws", iv.get("resamples", 0))),
                 "unconverged": int(iv.get("unconverged", 0)),
-                "true": _num(truth.get(name)), "note": note, "_order": order,
+                "interval": kind, "true": _num(truth.get(name)), "note": note,
+                "_order": order,
             })
     frame = pd.DataFrame(rows, columns=COLUMNS + ["_order"])
     frame = frame.sort_values(["domain", "method", "noise", "seed", "result", "_order"],
@@ -56,7 +61,7 @@ def to_markdown(table: pd.DataFrame) -> str:
     """The table in Markdown: intervals as ``[low, high]``, "not computed" where absent,
     the true weight or "no ground truth"."""
     head = ("| domain | method | noise | seed | feature | estimate | 95% interval | direction | "
-            "direction interval | policy stability | refits | true |")
+            "direction interval | policy stability | refits or draws | true |")
     rule = "|" + "---|" * 12
     body = []
     for row in table.itertuples(index=False):
@@ -64,7 +69,8 @@ def to_markdown(table: pd.DataFrame) -> str:
         interval = (row.note or "not computed") if missing else _pair(row.ci_low, row.ci_high)
         direction = "" if missing else _pair(row.direction_low, row.direction_high)
         stability = "" if missing else f"{row.stability:.2f}"
-        refits = "" if missing else (f"{row.resamples}" + (
+        what = "posterior draws" if row.interval == "credible" else "refits"
+        refits = "" if missing else (f"{row.resamples} {what}" + (
             f" ({row.unconverged} unconverged)" if row.unconverged else ""))
         true = f"{row.true:.4g}" if math.isfinite(row.true) else "no ground truth"
         noise = NoiseLabel(row.noise, bool(row.noise_estimated)).text()
