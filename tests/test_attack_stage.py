@@ -198,3 +198,23 @@ def test_soft_model_is_another_experiment(fast_cfg, experiment):
     again = run_attack(soft, 1, 5, ["robust"], Cache(root))
     assert not again[0]["cache_hit"]  # its own cache entry, from the same learned reward
     assert again[0]["theta"] == records[0]["theta"]
+
+
+def test_the_posterior_planner_averages_its_draws_models(fast_cfg, tmp_path):
+    """``posterior`` plans against 20 posterior draws: its chance of getting through is the
+    mean of theirs, with the spread at the departure; where every draw acts as the posterior
+    mean does, it leaves when robust-IRL with the posterior mean does."""
+    cfg = load_config(CONFIG, FAST + ["learn.estimate=posterior_mean"])
+    records = run_attack(cfg, 2, 5, ["robust", "posterior"], Cache(tmp_path))
+    for run in (0, 1):
+        robust, post = (r for r in records if r["run"] == run)
+        assert post["models"] == 20 and 0.0 <= post["predicted_unseen"] <= 1.0
+        lo, hi = post["predicted_unseen_range"]
+        assert lo - 1e-12 <= post["predicted_unseen"] <= hi + 1e-12
+        assert post["predicted_unseen_sd"] >= 0
+        assert post["theta"] == robust["theta"]  # the same learn entry: the posterior mean
+        if post["predicted_unseen_sd"] == 0:
+            assert post["departure_epoch"] == robust["departure_epoch"]
+    summary = summarise(records, ["robust", "posterior"])
+    assert summary[1]["mean_predicted_unseen_sd"] is not None
+    assert summary[0]["mean_predicted_unseen_sd"] is None

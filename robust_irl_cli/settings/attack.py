@@ -7,7 +7,7 @@ from typing import Literal
 
 from .schema import spec
 
-ATTACK_METHODS = ("robust", "mlt", "viterbi", "oracle", "random")
+ATTACK_METHODS = ("robust", "posterior", "mlt", "viterbi", "oracle", "random")
 
 
 @dataclass(frozen=True)
@@ -23,7 +23,9 @@ class AttackConfig:
 
     methods: tuple[str, ...] = spec(
         ("robust", "mlt", "random", "oracle"),
-        help="methods `rirl attack` compares (robust, mlt, viterbi, oracle, random)",
+        help="methods `rirl attack` compares (robust, posterior, mlt, viterbi, oracle, random; "
+        "posterior: robust-IRL's posterior draws, the chance of getting through averaged over "
+        "them)",
     )
     runs: int = spec(200, help="runs per method (each a fresh patrol, the same for every method)",
                      min=1)

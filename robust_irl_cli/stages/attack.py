@@ -13,12 +13,15 @@ are independent and each is reproducible on its own):
    learned theta in place of the true one (greedy in its Q*, or Boltzmann for a
    ``simulate.policy: soft`` patroller), so a method with ILE 0 has the oracle's policy;
    with ``soft`` it takes the learned MaxEnt model itself, the soft finite-horizon policy
-   at the start of a window (``pi_0`` of ``soft_backup(theta, H)``). ``oracle`` uses the
-   true policy;
+   at the start of a window (``pi_0`` of ``soft_backup(theta, H)``). ``posterior`` learns
+   robust-IRL's posterior (``learn.estimate: posterior_mean``) and keeps ``PLANS`` evenly
+   thinned draws, one model each. ``oracle`` uses the true policy;
 3. from the end of observation on, the learner filters the live sensor stream of the same
    log under its model (``attack.forward_filter``), computes the exact probability of
-   reaching the goal unseen if it left now (``attack.unseen_probability``), and leaves at
-   the first epoch where that reaches ``attack.threshold`` (else as ``at_deadline`` says);
+   reaching the goal unseen if it left now (``attack.unseen_probability``; with several
+   models the mean over them, the probability under the posterior, whose spread over the
+   draws is reported), and leaves at the first epoch where that reaches
+   ``attack.threshold`` (else as ``at_deadline`` says);
    ``random`` leaves at a uniformly random epoch instead;
 4. the outcome is decided on the true patrol: ``success``, ``seen`` or ``out_of_time``.
 
@@ -38,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.planning import policy_matrix
+from ..core.planning import policy_matrix, soft_backup
 from ..domains import Domain, build_domain
 from ..domains import penetration as attack
 from ..errors import UserError
@@ -50,7 +53,8 @@ from .source import code_version
 STAGE = "attack"
 RUN_KIND = "attack_run"  # run.json's "kind"
 OUTCOMES = ("success", "seen", "out_of_time")
-LEARNED = ("robust", "mlt", "viterbi")
+LEARNED = ("robust", "posterior", "mlt", "viterbi")
+PLANS = 20  # posterior draws the posterior planner averages over
 
 
 def run_seed(seed: int, run: int) -> int:
@@ -92,6 +96,8 @@ def config_part(cfg: Config, method: str) -> dict:
     part["simulate"].pop("epochs", None)
     if method in LEARNED:
         part["learn"] = {k: v for k, v in full["learn"].items() if k not in NOT_READ}
+        if method == "posterior":
+            part["learn"]["estimate"] = "posterior_mean"
     elif method != "random":  # the oracle filters the live stream with this observation model
         part["learn"] = {"observation": full["learn"]["observation"]}
     return part
@@ -101,24 +107,36 @@ def config_part(cfg: Config, method: str) -> dict:
 NOT_READ = ("methods", "bootstrap", "bootstrap_level", "bootstrap_interval")
 
 
-def _model_policy(method: str, cfg: Config, domain: Domain, entry: Path, cache: Cache,
-                  observe: int) -> tuple[np.ndarray, dict]:
+def _model_policies(method: str, cfg: Config, domain: Domain, entry: Path, cache: Cache,
+                    observe: int) -> tuple[list[np.ndarray], dict]:
+    """The learner's models of the patroller ``[(S, A)]`` (one, or ``PLANS`` posterior
+    draws' for ``posterior``) and what the run records of the learning."""
     from ..logs.simulate import expert_policy
 
     if method == "oracle":
-        return expert_policy(domain, cfg), {}
+        return [expert_policy(domain, cfg)], {}
     from .learn import learn
 
-    no_intervals = dataclasses.replace(cfg, learn=dataclasses.replace(cfg.learn, bootstrap=0))
-    [(result, where, _)] = learn(entry, no_intervals, [method], cache, epochs=observe)
+    learn_cfg = dataclasses.replace(cfg.learn, bootstrap=0)
+    if method == "posterior":
+        learn_cfg = dataclasses.replace(learn_cfg, estimate="posterior_mean")
+    [(result, where, _)] = learn(entry, dataclasses.replace(cfg, learn=learn_cfg),
+                                 ["robust" if method == "posterior" else method], cache,
+                                 epochs=observe)
     with np.load(where / "policy.npz", allow_pickle=False) as z:
         soft, theta = z["soft"], z["theta"]
+        draws = z["posterior_theta"] if method == "posterior" else theta[None]
     info = {"theta": result["theta"], "ile": result.get("ile"),
             "learn_seconds": result.get("seconds")}
+    if method == "posterior":
+        draws = draws[np.unique(np.linspace(0, len(draws) - 1, PLANS).astype(int))]
+        info["models"] = len(draws)
     if cfg.attack.model == "soft":
-        return soft[0], info
-    learned = dataclasses.replace(domain, theta_true=np.asarray(theta, dtype=np.float64))
-    return expert_policy(learned, cfg), info
+        if method == "posterior":
+            return [soft_backup(domain.mdp, t, soft.shape[0]).policy[0] for t in draws], info
+        return [soft[0]], info
+    return [expert_policy(dataclasses.replace(domain, theta_true=np.asarray(t, np.float64)),
+                          cfg) for t in draws], info
 
 
 def _entry_key(cfg: Config, method: str, seed: int, run: int) -> tuple[str, dict]:
@@ -187,11 +205,17 @@ def _compute(cfg: Config, domain: Domain, run: int, seed: int, methods: list[str
             if log_e is None:
                 log_e = epoch_log_emissions(domain, ing, cfg, cfg.learn.observation,
                                             np.arange(last))
-            policy, extra = _model_policy(method, cfg, domain, entry, cache, first)
-            beliefs = attack.forward_filter(domain.mdp, policy, log_e)
-            chain = policy_matrix(domain.mdp, policy)
-            p = attack.unseen_probability(chain, beliefs[first:last + 1], exposed)
+            policies, extra = _model_policies(method, cfg, domain, entry, cache, first)
+            each = np.array([attack.unseen_probability(
+                policy_matrix(domain.mdp, pi),
+                attack.forward_filter(domain.mdp, pi, log_e)[first:last + 1], exposed)
+                for pi in policies])  # (models, departures)
+            p = each.mean(axis=0)
             plan = attack.choose_departure(p, first, cfg.attack.threshold, cfg.attack.at_deadline)
+            if len(policies) > 1 and plan.departure >= 0:
+                at = each[:, plan.departure - first]
+                extra["predicted_unseen_sd"] = float(at.std(ddof=1))
+                extra["predicted_unseen_range"] = [float(at.min()), float(at.max())]
         if plan.departure < 0:
             outcome, seen_at = "out_of_time", -1
         else:
@@ -266,10 +290,16 @@ def summarise(records: list[dict], methods: list[str]) -> list[dict]:
             "success_rate": counts["success"] / n if n else None,
             "ci_low": lo if n else None, "ci_high": hi if n else None,
             "mean_predicted_unseen": float(np.mean(pred)) if pred else None,
+            "mean_predicted_unseen_sd": _mean_of(rs, "predicted_unseen_sd"),
             "threshold_met": sum(r["threshold_met"] for r in rs),
             "mean_departure_seconds": float(np.mean(dep)) if dep else None,
         })
     return rows
+
+
+def _mean_of(records: list[dict], key: str) -> float | None:
+    values = [r[key] for r in records if r.get(key) is not None]
+    return float(np.mean(values)) if values else None
 
 
 def write_outputs(out: Path, cfg: Config, records: list[dict], summary: list[dict],
@@ -289,8 +319,8 @@ def write_outputs(out: Path, cfg: Config, records: list[dict], summary: list[dic
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
     tmp.replace(path)
-    cols = ["run", "method", "outcome", "departure_seconds", "predicted_unseen", "threshold_met",
-            "seen_epoch", "log_seed", "noise_std"]
+    cols = ["run", "method", "outcome", "departure_seconds", "predicted_unseen",
+            "predicted_unseen_sd", "threshold_met", "seen_epoch", "log_seed", "noise_std"]
     frame = pd.DataFrame([{c: r.get(c) for c in cols} for r in doc["runs"]], columns=cols)
     tmp = out / "runs.csv.tmp"
     frame.to_csv(tmp, index=False)

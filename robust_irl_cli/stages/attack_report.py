@@ -17,7 +17,7 @@ import pandas as pd
 from ..domains.penetration import wilson_interval
 
 GROUP = ["domain", "observation", "setting", "noise", "method"]
-ORDER = {"oracle": 0, "robust": 1, "mlt": 2, "viterbi": 3, "random": 4}
+ORDER = {"oracle": 0, "robust": 1, "posterior": 2, "mlt": 3, "viterbi": 4, "random": 5}
 
 
 def is_attack_document(obj) -> bool:
@@ -99,6 +99,7 @@ def success_vs_noise(table: pd.DataFrame, domain: str, observation: str):
     setting = t["setting"].value_counts().sort_index().idxmax()
     t = t[t["setting"] == setting]
     names = {"oracle": "oracle (true policy)", "robust": "robust-IRL",
+             "posterior": "robust-IRL, posterior draws",
              "mlt": "most likely trajectory", "viterbi": "Viterbi hard-EM",
              "random": "random attack"}
     colors = {**STYLE, "random": "tab:gray"}
