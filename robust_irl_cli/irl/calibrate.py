@@ -148,6 +148,8 @@ class CalibrationResult(NamedTuple):
             lie beyond it).
         room: the room's sound model (``sensors.sound_room.RoomSound``) when the room was
             calibrated (``irl.calibrate_room``), else None.
+        fit_iterations: ``(R + 1,)`` the iterations of each reward step (``fit`` is the
+            last: warm-started at the reward before it, it often takes 0 or 1).
     """
 
     gains: np.ndarray
@@ -165,6 +167,7 @@ class CalibrationResult(NamedTuple):
     screen_factors: np.ndarray | None = None
     scale_on_edge: bool = False
     room: object = None
+    fit_iterations: tuple[int, ...] = ()
 
 
 def calibrate_gains(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray,
@@ -211,12 +214,13 @@ def alternate(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray, sig
     ``options.max_rounds`` gain steps; it ends with a reward step at the last gains."""
     gains = np.asarray(gains, dtype=np.float64).copy()
     trace_g, trace_s, objective = [gains.copy()], [float(sigma)], []
-    theta, step, converged, rounds = None, None, False, 0
+    theta, step, converged, rounds, iterations = None, None, False, 0, []
     options_now = fit_options
     while True:
         log_e = model.log_emissions(gains, sigma)
         fit = robust_irl(mdp, log_e, options_now, theta0=theta)
         theta, options_now = fit.theta, replace(fit_options, restarts=0)
+        iterations.append(int(fit.iterations))
         objective.append(float(fit.objective[-1]))
         if converged or rounds == options.max_rounds:
             break
@@ -234,7 +238,8 @@ def alternate(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray, sig
     updated = step.updated if step is not None else np.zeros(3, dtype=bool)
     mass = step.mass if step is not None else np.zeros(3)
     return CalibrationResult(gains, float(sigma), fit, updated, mass, np.array(objective),
-                             np.array(trace_g), np.array(trace_s), rounds, converged)
+                             np.array(trace_g), np.array(trace_s), rounds, converged,
+                             fit_iterations=tuple(iterations))
 
 
 # the pairwise posteriors (and smooth's marginals) of one block of windows at a time

@@ -171,12 +171,13 @@ def alternate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
     step moves nothing by more than ``options.tol``, would lower J, or
     ``options.max_rounds`` were taken; it ends with a reward step at the last room."""
     trace, objective = [room], []
-    theta, converged, rounds, step = None, False, 0, None
+    theta, converged, rounds, step, iterations = None, False, 0, None, []
     options_now = fit_options
     while True:
         log_e = model.log_emissions(room)
         fit = robust_irl(mdp, log_e, options_now, theta0=theta)
         theta, options_now = fit.theta, replace(fit_options, restarts=0)
+        iterations.append(int(fit.iterations))
         objective.append(float(fit.objective[-1]))
         if converged or rounds == options.max_rounds:
             break
@@ -201,7 +202,7 @@ def alternate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
     return CalibrationResult(np.array(room.gains), float(room.noise), fit, updated, mass,
                              np.array(objective), np.array([r.gains for r in trace]),
                              np.array([r.noise for r in trace]), rounds, converged,
-                             room=room)
+                             room=room, fit_iterations=tuple(iterations))
 
 
 def room_start(samples: SoundSamples, gains: np.ndarray, exponent: float | None,

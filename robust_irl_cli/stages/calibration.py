@@ -32,6 +32,17 @@ class Calibration(NamedTuple):
     seconds: float
 
 
+def calibrated_outcome(calibration: Calibration):
+    """Robust-IRL's outcome from a calibration: its last reward fit (the method's reward),
+    with ``iterations`` the reward steps' iterations in all. The last fit alone, warm-started
+    at the reward before it, often took 0 or 1: not what learning the reward took."""
+    from ..irl.methods import robust_outcome
+
+    c = calibration.result
+    outcome = robust_outcome(c.fit, calibration.seconds)
+    return outcome._replace(iterations=int(sum(c.fit_iterations)) or outcome.iterations)
+
+
 def configured_gains(cfg: Config) -> np.ndarray:
     """``(3,)`` the config's loudness per ``Motion`` (move, turn, stop)."""
     return np.array([getattr(cfg.sound, m.gain_key) for m in Motion], dtype=np.float64)
@@ -199,6 +210,7 @@ def gains_record(cfg: Config, calibration: Calibration | None) -> dict:
         "sound_gains": dict(zip(names, map(float, c.gains))),
         "sound_calibration": {
             "calibrated": True, "noise_std": float(c.sigma), "rounds": int(c.rounds),
+            "fit_iterations": [int(n) for n in c.fit_iterations],
             "converged": bool(c.converged), "seconds": round(calibration.seconds, 3),
             "configured": dict(zip(names, map(float, configured_gains(cfg)))),
             "estimated": {n: bool(u) for n, u in zip(names, c.updated)},

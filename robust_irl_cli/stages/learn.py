@@ -30,7 +30,6 @@ from ..irl.bootstrap import BootstrapOptions, BootstrapResult
 from ..irl.methods import (
     MethodOutcome,
     bootstrap_method,
-    robust_outcome,
     run_method,
     scores,
 )
@@ -50,6 +49,7 @@ from .calibration import (
     Calibration,
     calibrate,
     calibrated_emissions,
+    calibrated_outcome,
     calibrates,
     configured_gains,
     gains_record,
@@ -330,7 +330,7 @@ def learn(input_path: str | Path, cfg: Config, methods: list[str], cache: Cache 
         def build(tmp: Path, method: str = method) -> None:
             data, calibration = inputs.get(method)
             if calibration is not None and method == "robust":  # its last fit is the method's
-                outcome = robust_outcome(calibration.result.fit, calibration.seconds)
+                outcome = calibrated_outcome(calibration)
             else:
                 outcome = run_method(
                     domain.mdp, data.log_emissions, method, fit_options(cfg), data.truth,
