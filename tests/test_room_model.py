@@ -44,6 +44,7 @@ def test_the_room_model_finds_the_patroller_and_its_loop(tmp_path):
     room = json.loads((entry / "result.json").read_text())["sound_calibration"]["room"]
     assert room["law"] == "power"  # mean squares: no reading <= 0
     assert room["trend_noise"] > room["noise"]  # the robot's own dynamics inside an epoch
+    _the_drawn_route_is_the_true_loop(entry)
     # the same learn again (a cache hit) as a user reads it: the room's line and its check
     proc = subprocess.run([*RIRL, "learn", str(LOGS / "hallway-s1-intensity.mcap"), "-c",
                            str(LOGS / "hallway-s1-intensity.yaml"), "-m", "robust",
@@ -53,6 +54,28 @@ def test_the_room_model_finds_the_patroller_and_its_loop(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "room: floor" in proc.stdout and "power law, log units" in proc.stdout
     assert "model check (robust, room model)" in proc.stdout
+
+
+def _the_drawn_route_is_the_true_loop(entry: Path) -> None:
+    """The report's route (``position_posterior``'s) starts where the patroller started and
+    runs the true policy's loop from there, the right way round (issue 28, item 4: drawn
+    from state 0 it ran the loop backwards)."""
+    import numpy as np
+
+    from robust_irl_cli.core.planning import value_iteration
+    from robust_irl_cli.domains import greedy_route
+    from robust_irl_cli.stages.posterior import learned_model, position_posterior
+
+    truth = json.loads((LOGS / "hallway-s1.truth.json").read_text())
+    post, model = position_posterior(entry), learned_model(entry)
+    dom = model.domain
+    assert dom.mdp.state_names[post.start_state] == truth["state_names"][0]
+    theta = np.array([truth["reward"][f] for f in dom.mdp.feature_names])
+    true_policy = value_iteration(dom.mdp, theta, dom.discount).policy
+    _, true_cycle = greedy_route(dom, true_policy, post.start_state)
+    _, drawn = greedy_route(dom, model.greedy, post.start_state)
+    assert post.route[len(post.route) - len(drawn):] == drawn
+    assert set(drawn) == set(true_cycle)
 
 
 def test_the_ideal_model_was_confidently_wrong_there(tmp_path):

@@ -4,6 +4,7 @@ from paths import CONFIGS, PATROL_YAML, ROOT
 from typer.testing import CliRunner
 
 from robust_irl_cli.cli import app
+from robust_irl_cli.stages.words import ILE_MEANING
 
 runner = CliRunner()
 
@@ -17,6 +18,7 @@ def test_run_on_the_bundled_patrol_log(tmp_path):
     assert lines[1].startswith("robust") and lines[2].startswith("mlt")
     assert (tmp_path / "r" / "ile_table.csv").is_file()
     assert any(ln.startswith("plot: ") for ln in lines)
+    assert ILE_MEANING in lines  # the log has ground truth: ILE is computed and explained
     again = runner.invoke(app, args + ["--json"])
     out = json.loads(again.stdout)
     assert [r["method"] for r in out["results"]] == ["robust", "mlt"]

@@ -33,15 +33,17 @@ def _fmt(x, spec=".4g") -> str:
 
 
 def table(results: list[dict]) -> str:
-    """One row per method: metrics, iterations (``*``: stopped unconverged), seconds, the
-    learned weights with their bootstrap intervals and the policy stability; footnotes say
-    what is missing."""
+    """One row per method: metrics, iterations (``_iterations``; ``*``: stopped unconverged),
+    seconds, the learned weights with their bootstrap intervals and the policy stability;
+    footnotes say what is missing (a log without the true reward: ``words.NO_TRUTH``)."""
+    from ..stages.words import NO_TRUTH
+
     with_iv = any((r.get("intervals") or {}).get("computed") for r in results)
     head = (f"{'method':<9} {'ILE':>9} {'nILE':>7} {'EVD':>8} {'agree':>6} {'iters':>5} "
             f"{'sec':>7}  theta" + (" [95% bootstrap interval]" if with_iv else ""))
     lines, notes = [head], []
     for r in results:
-        iters = f"{r['iterations']}" + ("" if r.get("converged", True) else "*")
+        iters = f"{_iterations(r)}" + ("" if r.get("converged", True) else "*")
         lines.append(
             f"{r['method']:<9} {_fmt(r.get('ile')):>9} {_fmt(r.get('normalized_ile'), '.3f'):>7} "
             f"{_fmt(r.get('evd')):>8} {_fmt(r.get('policy_agreement'), '.3f'):>6} "
@@ -50,13 +52,29 @@ def table(results: list[dict]) -> str:
     if any(not r.get("converged", True) for r in results):
         notes.append("* stopped at learn.max_iter before its convergence test passed")
     if any(r.get("theta_true") is None for r in results):
-        notes.append("ILE, EVD, agree: no ground truth in this log (the true reward is needed)")
+        notes.append(f"ILE, EVD, agree: {NO_TRUTH} in this log (the true reward is needed)")
+    if any(r["method"] in ONE_SHOT for r in results):
+        names = ", ".join(m for m in ONE_SHOT if any(r["method"] == m for r in results))
+        notes.append(f"iters of {names}: the iterations of the one MaxEnt fit (on the decoded "
+                     "or the true trajectories)")
     notes += _calibration_notes(results)
     if with_iv:
         notes.append("bootstrap intervals assume the sensor model: where it does not fit the "
                      "log (model check) they come out too narrow")
     notes += _model_check_lines(results)
     return "\n".join(lines + notes)
+
+
+ONE_SHOT = ("mlt", "oracle")  # one decode (or the truth), then one MaxEnt fit
+
+
+def _iterations(r: dict) -> int:
+    """The iterations that learning the reward took: robust-IRL's (summed over the reward
+    steps of a calibration, ``stages.calibration.calibrated_outcome``), Viterbi's hard-EM
+    rounds, and for a one-shot method (``ONE_SHOT``: always 1 round) its MaxEnt fit's."""
+    if r["method"] in ONE_SHOT:
+        return int((r.get("details") or {}).get("mstep_iterations", r["iterations"]))
+    return int(r["iterations"])
 
 
 def _model_check_lines(results: list[dict]) -> list[str]:
@@ -82,6 +100,10 @@ def _calibration_notes(results: list[dict]) -> list[str]:
                 + " (configured "
                 + "/".join(f"{cal['configured'][k]:g}" for k in ("k_move", "k_turn", "k_stop"))
                 + ")")
+        steps = cal.get("fit_iterations")
+        if steps:
+            line += (f"; {cal['rounds']} rounds of a reward step and a sound step, "
+                     f"{sum(steps)} reward-fit iterations in all")
         kept = [k for k, est in cal.get("estimated", {}).items() if not est]
         if kept:
             line += f"; kept as configured (too little posterior mass): {', '.join(kept)}"

@@ -27,9 +27,6 @@ from .common import (
     warn_ignored,
 )
 
-MEANING = ("ILE: how much worse the patroller would do following the learned reward's optimal "
-           "policy than its own (0: the same patrol; summed over states)")
-
 
 def run(
     config: ConfigAliasArg = None,
@@ -55,6 +52,7 @@ def run(
     from ..stages.cache import Cache
     from ..stages.progress import Progress, em_reporter
     from ..stages.run import run as run_stage
+    from ..stages.words import ILE_MEANING, has_truth
     from .learn import table, warn_unconverged
     from .overrides import ingest_keys, learn_keys
 
@@ -81,7 +79,8 @@ def run(
         print_json({"results": results, "plots": summary["plots"], "out": summary["out"]})
         return
     typer.echo(table(results))
-    typer.echo(MEANING)
+    if has_truth(results):  # without ground truth the table says so and there is no ILE
+        typer.echo(ILE_MEANING)
     typer.echo(f"report: {summary['out']}")
     for p in summary["plots"]:
         typer.echo(f"plot: {p}")

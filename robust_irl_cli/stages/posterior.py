@@ -36,6 +36,12 @@ class PositionPosterior(NamedTuple):
             posterior (all windows).
         visits_policy: ``(C,)`` the same share expected under the learned soft policy from
             the learned start distribution.
+        start_state: the posterior's most probable state at the log's first epoch
+            (``posterior_start``).
+        route: the learned greedy policy's patrol route from ``start_state``
+            (``greedy_route``'s lead-in, then its cycle), ``[(state, action)]``.
+        on_route: the share of the log's epochs the posterior puts on the states (cell and
+            heading) of the route's cycle.
     """
 
     probs: np.ndarray
@@ -47,6 +53,9 @@ class PositionPosterior(NamedTuple):
     epochs_total: int
     visits_posterior: np.ndarray
     visits_policy: np.ndarray
+    start_state: int
+    route: list[tuple[int, int]]
+    on_route: float
 
 
 class LearnedModel(NamedTuple):
@@ -71,23 +80,63 @@ def learned_model(learn_entry: str | Path) -> LearnedModel:
         return LearnedModel(domain, z["greedy"], z["soft"], initial, manifest["config"]["method"])
 
 
-def learned_route(learn_entry: str | Path) -> tuple[Domain, list[tuple[int, int]]]:
+def learned_route(learn_entry: str | Path, start: int | None = None
+                  ) -> tuple[Domain, list[tuple[int, int]]]:
     """The learned greedy policy's patrol route (``greedy_route``'s cycle, its lead-in
-    first) and the domain."""
+    first) from ``start`` (default: the posterior's most probable state at the log's first
+    epoch, ``position_posterior``'s ``start_state``), and the domain."""
+    if start is None:
+        return learned_model(learn_entry).domain, position_posterior(learn_entry).route
     model = learned_model(learn_entry)
-    prefix, cycle = greedy_route(model.domain, model.greedy)
+    prefix, cycle = greedy_route(model.domain, model.greedy, start)
     return model.domain, prefix + cycle
 
 
+def posterior_start(state_probs: np.ndarray) -> int:
+    """Where the posterior puts the patroller at the log's first epoch: ``argmax`` of
+    ``P(s_0 = s | o)``, ``state_probs (W * L, S)``'s first row (the first window's start).
+    A greedy route from there starts where the patroller did; from state 0 (or the most
+    probable start of a window on average) it may run a patrol loop the other way round."""
+    return int(np.argmax(state_probs[0]))
+
+
 def position_posterior(learn_entry: str | Path, max_epochs: int = 400) -> PositionPosterior:
-    """The smoothed position posterior of a learn entry's log under its learned policy:
-    every window for the visit frequencies, the first ``max_epochs`` epochs for the
-    picture (``epochs_shown``)."""
+    """The smoothed position posterior of a learn entry's log under its learned policy, at
+    the emissions it learned from (the calibrated sound when it calibrated): every window
+    for the visit frequencies and the start state, the first ``max_epochs`` epochs for the
+    picture (``epochs_shown``). Places are ordered along the learned route from where the
+    posterior puts the patroller at the log's first epoch (``posterior_start``)."""
+    entry = Path(learn_entry)
+    model = learned_model(entry)
+    domain = model.domain
+    state_probs, truth = _state_posterior(entry, model)
+    start = posterior_start(state_probs)
+    prefix, cycle = greedy_route(domain, model.greedy, start)
+    order, labels = _places(domain, cycle)
+    place_of_state = order[_cell_ids(domain)]
+    probs = np.zeros((state_probs.shape[0], len(labels)))
+    np.add.at(probs.T, place_of_state, state_probs.T)
+    true_place = -np.ones(state_probs.shape[0], dtype=np.int64)
+    if truth is not None:
+        true_place = place_of_state[truth[0][:, :-1].ravel()]
+    expected = occupancy(domain.mdp, model.soft, model.initial).sum(axis=-1).mean(axis=0)
+    visits_policy = np.zeros(len(labels))
+    np.add.at(visits_policy, place_of_state, expected)
+    loop = sorted({s for s, _ in cycle})
+    on_route = float(state_probs[:, loop].sum(axis=1).mean())
+    shown = min(max_epochs, probs.shape[0])
+    return PositionPosterior(probs[:shown], true_place[:shown], labels, domain.name,
+                             model.method, shown, probs.shape[0], probs.mean(axis=0),
+                             visits_policy, start, prefix + cycle, on_route)
+
+
+def _state_posterior(entry: Path, model: LearnedModel):
+    """``(P(s_t | o) (W * L, S), truth or None)`` of a learn entry's log under its learned
+    soft policy and start distribution, at the emissions the entry learned from."""
     from ..settings import config_from_mapping
     from .ingest import load_ingest
     from .learn import learning_data
 
-    entry = Path(learn_entry)
     cache, manifest = Cache.of_entry(entry)
     ingest_dir = cache.lookup("ingest", manifest["inputs"][0])
     if ingest_dir is None:
@@ -97,29 +146,13 @@ def position_posterior(learn_entry: str | Path, max_epochs: int = 400) -> Positi
     cfg = config_from_mapping({"domain": part["domain"], "sound": part["sound"],
                                "range": part["range"],
                                "learn": part["learn"] | {"methods": ["robust"]}})
-    model = learned_model(entry)
-    domain = model.domain
     ing = load_ingest(ingest_dir)
     observation = part["learn"].get("observation", "fused")
-    data = learning_data(domain, ing, cfg, observation,
-                         log_emissions=_learned_emissions(entry, domain, ing, cfg, observation))
-    post = smooth(domain.mdp, model.soft, data.log_emissions, model.initial,
+    data = learning_data(model.domain, ing, cfg, observation, log_emissions=_learned_emissions(
+        entry, model.domain, ing, cfg, observation))
+    post = smooth(model.domain.mdp, model.soft, data.log_emissions, model.initial,
                   transition_counts=False)
-    state_probs = post.marginals.sum(axis=-1).reshape(-1, domain.mdp.num_states)  # (T, S)
-    order, labels = _places(domain, model.greedy)
-    place_of_state = order[_cell_ids(domain)]
-    probs = np.zeros((state_probs.shape[0], len(labels)))
-    np.add.at(probs.T, place_of_state, state_probs.T)
-    true_place = -np.ones(state_probs.shape[0], dtype=np.int64)
-    if data.truth is not None:
-        true_place = place_of_state[data.truth[0][:, :-1].ravel()]
-    expected = occupancy(domain.mdp, model.soft, model.initial).sum(axis=-1).mean(axis=0)
-    visits_policy = np.zeros(len(labels))
-    np.add.at(visits_policy, place_of_state, expected)
-    shown = min(max_epochs, probs.shape[0])
-    return PositionPosterior(probs[:shown], true_place[:shown], labels, domain.name,
-                             model.method, shown, probs.shape[0], probs.mean(axis=0),
-                             visits_policy)
+    return post.marginals.sum(axis=-1).reshape(-1, model.domain.mdp.num_states), data.truth
 
 
 def _learned_emissions(entry: Path, domain, ing, cfg, observation: str):
@@ -143,11 +176,10 @@ def _cell_ids(domain) -> np.ndarray:
     return ids.ravel()
 
 
-def _places(domain, greedy: np.ndarray):
-    """Cells ordered along the route of the greedy policy ``(S,)`` (cells off it last)."""
+def _places(domain, cycle: list[tuple[int, int]]):
+    """Cells ordered along ``cycle``, a greedy policy's route (cells off it last)."""
     cell_keys, first = np.unique(domain.cells[:, 0] * 10_000 + domain.cells[:, 1],
                                  return_index=True)
-    _, cycle = greedy_route(domain, greedy)
     ids = _cell_ids(domain)
     seq = []
     for s, _ in cycle:

@@ -26,8 +26,10 @@ from ..plots.labels import NoiseLabel, result_noise
 from .attack import RUN_KIND
 from .learn import RESULT_KIND
 from .model_check import check_table
+from .report_calibration import calibration_table
 from .theta_table import theta_table
 from .theta_table import to_markdown as theta_markdown
+from .words import missing_cells
 
 GROUP = ["domain", "observation", "estep", "method", "noise", "settings"]
 METRICS = {"ile": "ile", "evd": "evd", "agreement": "policy_agreement"}
@@ -196,11 +198,6 @@ def _num(x) -> float:
     return math.nan if x is None else float(x)
 
 
-def _noise_value(r: dict) -> float:
-    value = result_noise(r).value
-    return value if math.isfinite(value) else 0.0
-
-
 BOOTSTRAP_RESAMPLES = 10_000
 
 
@@ -238,24 +235,29 @@ def aggregate(frame: pd.DataFrame, metric: str) -> pd.DataFrame:
 def to_markdown(table: pd.DataFrame, no_truth: pd.Series | None = None,
                 estimated_noise: list[bool] | None = None) -> str:
     """A GitHub-flavoured Markdown table (numbers to 4 significant digits, NaN as '-'). Rows
-    where ``no_truth`` (bool, by position) is True say "no ground truth" in their empty
-    cells; a row of one seed says "one seed" where its interval would be; a row whose
-    ``estimated_noise`` is True shows its noise as an estimate (``NoiseLabel.text``)."""
+    where ``no_truth`` (bool, by position) is True say ``words.NO_TRUTH`` in their empty
+    cells; a row of one seed says ``words.ONE_SEED`` where its interval would be
+    (``words.missing_cells``); a row whose ``estimated_noise`` is True shows its noise as
+    an estimate (``NoiseLabel.text``). Both default to the table's ``attrs`` of the same
+    names (``write_tables``'), so stdout says what the files say."""
     def cell(v, missing: str) -> str:
         if isinstance(v, float):
             return missing if not math.isfinite(v) else f"{v:.4g}"
         return md_cell(v)
 
     n = len(table)
+    no_truth = table.attrs.get("no_truth") if no_truth is None else no_truth
+    estimated_noise = table.attrs.get("estimated_noise") if estimated_noise is None \
+        else estimated_noise
     flags = [False] * n if no_truth is None else list(no_truth)
-    one_seed = (table["n_seeds"] == 1).tolist() if "n_seeds" in table else [False] * n
+    seeds = table["n_seeds"].tolist() if "n_seeds" in table else None
     approx = [False] * n if estimated_noise is None else list(estimated_noise)
     noise_at = list(table.columns).index("noise") if "noise" in table else -1
     head = "| " + " | ".join(md_cell(c) for c in table.columns) + " |"
     rule = "|" + "|".join("---" for _ in table.columns) + "|"
     body = []
-    for row, flag, single, est in zip(table.itertuples(index=False), flags, one_seed, approx):
-        missing = "no ground truth" if flag else ("one seed" if single else "-")
+    for row, missing, est in zip(table.itertuples(index=False), missing_cells(seeds, flags),
+                                 approx):
         cells = [cell(v, missing) for v in row]
         if est and noise_at >= 0:
             cells[noise_at] = NoiseLabel(float(row[noise_at]), True).text()
@@ -282,7 +284,9 @@ def md_safe(table: pd.DataFrame) -> pd.DataFrame:
 
 def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
     """``ile_table``, ``evd_table``, ``agreement_table`` as CSV and Markdown in ``out``
-    (in Markdown, a group of results from logs without ground truth says so)."""
+    (in Markdown, a group of results from logs without ground truth says so). Each table's
+    ``attrs`` flag its rows without ground truth (``no_truth``) and with an estimated noise
+    (``estimated_noise``), for the page and stdout to say what the Markdown says."""
     tables = {}
     # aggregate's rows are these groups, in this order
     groups = [g for _, g in frame.groupby(GROUP, sort=True, dropna=False)]
@@ -290,6 +294,7 @@ def write_tables(frame: pd.DataFrame, out: Path) -> dict[str, pd.DataFrame]:
     estimated = [bool(g["noise_estimated"].any()) for g in groups]
     for name, metric in METRICS.items():
         t = aggregate(frame, metric)
+        t.attrs["no_truth"], t.attrs["estimated_noise"] = no_truth, estimated
         t.to_csv(out / f"{name}_table.csv", index=False, float_format="%.6g", lineterminator="\n")
         (out / f"{name}_table.md").write_text(to_markdown(t, no_truth, estimated))
         tables[name] = t
@@ -350,9 +355,11 @@ def write_report(paths: Iterable[str | Path], out: str | Path, fmt: str = "png",
 
 def _learn_outputs(results: list[dict], frame: pd.DataFrame, out: Path,
                    fmt: str) -> tuple[dict, list[str]]:
-    """The learn results' tables (ILE, EVD, agreement, theta) and figures into ``out``."""
+    """The learn results' tables (ILE, EVD, agreement, theta, model check, calibration) and
+    figures into ``out``."""
     from ..plots import report_plots as rp
     from ..plots import save_figure
+    from .report_figures import learned_figures
 
     tables = write_tables(frame, out)
     thetas = theta_table(results)
@@ -365,6 +372,12 @@ def _learn_outputs(results: list[dict], frame: pd.DataFrame, out: Path,
                       lineterminator="\n")
         (out / "model_check_table.md").write_text(to_markdown(checks))
         tables["model_check"] = checks
+    calibration = calibration_table(results)  # the sound model and clock check of each log
+    if len(calibration):
+        calibration.to_csv(out / "calibration_table.csv", index=False, float_format="%.6g",
+                           lineterminator="\n")
+        (out / "calibration_table.md").write_text(to_markdown(calibration))
+        tables["calibration"] = calibration
     ile, plots = tables["ile"], []
     for domain in sorted(frame["domain"].unique()):
         slug = _slug(domain)
@@ -374,7 +387,7 @@ def _learn_outputs(results: list[dict], frame: pd.DataFrame, out: Path,
                    ("em_log_likelihood", rp.em_traces(results, domain)),
                    ("weights", rp.weights(results, domain)),
                    ("theta", rp.theta_intervals(thetas, domain)),
-                   *_learned_figures(results, domain)]
+                   *learned_figures(results, domain)]
         plots += [str(save_figure(fig, out / f"{name}_{slug}.{fmt}"))
                   for name, fig in figures if fig is not None]
     return tables, plots
@@ -382,31 +395,3 @@ def _learn_outputs(results: list[dict], frame: pd.DataFrame, out: Path,
 
 def _slug(name: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in name)
-
-
-def _learned_figures(results: list[dict], domain: str) -> list[tuple[str, object]]:
-    """From one robust-IRL result at the median noise whose cache entry (and that entry's
-    ingest input) can be found: the position posterior, the visit frequencies and the
-    learned patrol route on the map. None of them without such a result."""
-    from ..plots import report_plots as rp
-    from ..plots.domain_map import plot_domain
-    from .posterior import learned_route, position_posterior
-
-    runs = [r for r in results if r.get("domain") == domain and r["method"] == "robust"
-            and r.get("entry") and (Path(r["entry"]) / "manifest.json").is_file()]
-    if not runs:
-        return []
-    noises = sorted({_noise_value(r) for r in runs})
-    mid = noises[len(noises) // 2]
-    pick = sorted((r for r in runs if _noise_value(r) == mid),
-                  key=lambda r: (str(r.get("estep")), str(r.get("log_seeds")), str(r["entry"])))[0]
-    try:
-        post = position_posterior(pick["entry"])
-        dom, route = learned_route(pick["entry"])
-    except UserError:
-        return []
-    label = result_noise(pick).text()
-    title = f"{dom.name}: the learned patrol route (robust-IRL's greedy policy, noise {label})"
-    return [("posterior", rp.position_posterior(post, label)),
-            ("visits", rp.visit_frequencies(post)),
-            ("route", plot_domain(dom, route, route_label="learned patrol route", title=title))]

@@ -4,7 +4,8 @@ Self-contained: the figures are embedded as ``data:`` URIs (PNG and SVG; a PDF f
 linked, relative to the page, since browsers do not draw PDF in ``<img>``), the styles
 are inline, and nothing is fetched from the network, so the page works when the folder is
 copied or opened from disk. It shows the tables (ILE, EVD, policy agreement, success
-rates, the learned weights), the figures, and links to each result's ``result.json``.
+rates, the learned weights, the model check, the sound calibration and clock check), the
+figures, and links to each result's ``result.json``.
 From a sweep (``context``) it also shows the command, the cluster, the grid files and each
 point with its worker and status, linking the point's results file. The same inputs give
 the same bytes (no dates; PNG figures are byte-stable).
@@ -25,11 +26,14 @@ import tempfile
 from pathlib import Path, PurePosixPath
 from urllib.parse import quote
 
+from .words import ILE_MEANING, MISSING, NO_TRUTH, missing_cells
+
 PAGE = "index.html"
 TABLES = (("ile", "ILE (mean and 95% interval over seeds)"), ("evd", "EVD"),
           ("agreement", "Policy agreement"), ("success", "Penetration success rates"),
           ("theta", "Learned weights"),
-          ("model_check", "Model check: sound readings inside their 95% predictive band"))
+          ("model_check", "Model check: sound readings inside their 95% predictive band"),
+          ("calibration", "Sound model (calibrated gains, noise, floor) and clock check"))
 _MIME = {".png": "image/png", ".svg": "image/svg+xml"}
 _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; background: #fff; }
@@ -138,9 +142,9 @@ def _sweep(context: dict) -> str:
     return "\n".join(lines)
 
 
-def _cell(value) -> str:
+def _cell(value, missing: str = MISSING) -> str:
     if isinstance(value, float):
-        text = "-" if not math.isfinite(value) else f"{value:.4g}"
+        text = missing if not math.isfinite(value) else f"{value:.4g}"
         return f"<td class=\"num\">{_e(text)}</td>"
     if isinstance(value, (int,)) and not isinstance(value, bool):
         return f"<td class=\"num\">{value}</td>"
@@ -148,10 +152,24 @@ def _cell(value) -> str:
 
 
 def html_table(frame) -> str:
-    """A DataFrame as an HTML table (numbers to 4 significant digits, NaN as '-')."""
+    """A DataFrame as an HTML table (numbers to 4 significant digits). An empty cell says
+    what the Markdown table's says (``words.missing_cells``: no ground truth, one seed, or
+    '-'), from the frame's ``attrs`` (``no_truth``, ``estimated_noise``: see
+    ``stages.report.write_tables``); an estimated noise is shown as one."""
+    from ..plots.labels import NoiseLabel
+
+    n = len(frame)
+    seeds = frame["n_seeds"].tolist() if "n_seeds" in frame else None
+    missing = missing_cells(seeds, frame.attrs.get("no_truth") or [False] * n)
+    estimated = frame.attrs.get("estimated_noise") or [False] * n
+    noise_at = list(frame.columns).index("noise") if "noise" in frame else -1
     head = "".join(f"<th>{_e(c)}</th>" for c in frame.columns)
-    rows = ["<tr>" + "".join(_cell(v) for v in row) + "</tr>"
-            for row in frame.itertuples(index=False)]
+    rows = []
+    for row, empty, est in zip(frame.itertuples(index=False), missing, estimated):
+        cells = [_cell(v, empty) for v in row]
+        if est and noise_at >= 0:
+            cells[noise_at] = _cell(NoiseLabel(float(row[noise_at]), True).text())
+        rows.append("<tr>" + "".join(cells) + "</tr>")
     return f"<table>\n<tr>{head}</tr>\n" + "\n".join(rows) + "\n</table>"
 
 
@@ -164,9 +182,19 @@ def _tables(tables: dict) -> list[str]:
                 table = (f"<details><summary>{len(tables[name])} rows</summary>\n{table}\n"
                          "</details>")
             csv = f"{name}_table.csv"
-            out.append(f"<h2 id=\"{name}\">{_e(heading)}</h2>\n"
+            note = _ile_meaning(tables[name]) if name == "ile" else ""
+            out.append(f"<h2 id=\"{name}\">{_e(heading)}</h2>\n{note}"
                        f"<p><a href=\"{_e(href(csv))}\">{_e(csv)}</a></p>\n" + table)
     return out
+
+
+def _ile_meaning(ile) -> str:
+    """``words.ILE_MEANING`` as a paragraph, where some row of the ILE table has ground
+    truth; else nothing (its cells say ``words.NO_TRUTH``)."""
+    flags = ile.attrs.get("no_truth")
+    if flags is not None and all(flags):
+        return ""
+    return f"<p>{_e(ILE_MEANING)}</p>\n"
 
 
 def _figures(out: Path, plots: list[str]) -> str:
@@ -223,9 +251,17 @@ def _results(out: Path, results: list[dict]) -> str:
         rows.append(f"<tr><td>{_e(r.get('domain', ''))}</td><td>{_e(r.get('method', ''))}</td>"
                     f"<td>{_e(r.get('observation', ''))}</td>"
                     f"<td>{_e(result_noise(r).text())}</td>"
-                    f"<td>{_e(r.get('ile', '-'))}</td><td>{link}</td></tr>")
+                    f"{_ile_cell(r)}<td>{link}</td></tr>")
     return (f"<h2 id=\"results\">Results ({len(results)})</h2>\n<table>\n{head}\n"
             + "\n".join(rows) + "\n</table>")
+
+
+def _ile_cell(r: dict) -> str:
+    """A result's ILE, or ``words.NO_TRUTH`` without the true reward."""
+    if r.get("theta_true") is None:
+        return f"<td>{_e(NO_TRUTH)}</td>"
+    ile = r.get("ile")
+    return _cell(float(ile)) if ile is not None else _cell(MISSING)
 
 
 def _result_copy(out: Path, entry: str | None, rel: str) -> str | None:

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..plots.labels import NoiseLabel, result_noise
+from .words import NO_TRUTH
 
 COLUMNS = ["domain", "method", "noise", "noise_estimated", "seed", "result", "feature",
            "estimate", "ci_low", "ci_high", "direction", "direction_low", "direction_high",
@@ -66,7 +67,7 @@ def to_markdown(table: pd.DataFrame) -> str:
         stability = "" if missing else f"{row.stability:.2f}"
         refits = "" if missing else (f"{row.resamples}" + (
             f" ({row.unconverged} unconverged)" if row.unconverged else ""))
-        true = f"{row.true:.4g}" if math.isfinite(row.true) else "no ground truth"
+        true = f"{row.true:.4g}" if math.isfinite(row.true) else NO_TRUTH
         noise = NoiseLabel(row.noise, bool(row.noise_estimated)).text()
         body.append(f"| {row.domain} | {row.method} | {noise} | {row.seed} | "
                     f"{row.feature} | {row.estimate:.4g} | {interval} | {_cell(row.direction)} "
