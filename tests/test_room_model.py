@@ -37,6 +37,7 @@ def _learn(stem: str, cache: Path, *extra: str) -> dict:
 def test_the_room_model_finds_the_patroller_and_its_loop(tmp_path):
     s = _learn("hallway-s1", tmp_path / "room", "--set", "sound.model=room")
     assert s["cell"]["hit"] >= 0.6  # chance 1/32
+    assert s["cell"]["hit_package_posterior"] == pytest.approx(s["cell"]["hit"])  # the report's
     assert s["cell"]["hit_sighted"] >= 0.9
     assert s["route"]["true_loop"]
     assert s["ile"] == pytest.approx(0.0, abs=1e-9)

@@ -88,7 +88,8 @@ def truth_epochs(table: pd.DataFrame, rows: np.ndarray, truth: dict) -> np.ndarr
 def cell_scores(entry: Path, truth: dict) -> dict:
     """(a): the most probable cell against the true one, all and sighted epochs; the
     most probable motion's counts against the truth's; and, for comparison, the hit rate of
-    ``stages.posterior.position_posterior`` (which uses the configured gains)."""
+    ``stages.posterior.position_posterior``, the report's (at the emissions the entry
+    learned from too, so the two agree; it used the configured gains once)."""
     probs, rows, table, dom = posterior(entry)
     cell_id = dom.cells[:, 0] * 10_000 + dom.cells[:, 1]
     ids, inv = np.unique(cell_id, return_inverse=True)
