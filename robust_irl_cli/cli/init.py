@@ -1,4 +1,5 @@
-"""``rirl init DIR``: a starter config (and map) for your own robot, from the package."""
+"""``rirl init DIR``: a starter config (and map) for your own robot, from the package; with
+``--from LOG``, a config filled from the robot's log."""
 
 from __future__ import annotations
 
@@ -15,12 +16,21 @@ def init(
                                            "(created if missing).")],
     domain: Annotated[str, typer.Option("--domain", "-d", metavar="patrol|corridor",
                                         help="Which domain's starter.")] = "patrol",
+    from_log: Annotated[Path | None, typer.Option(
+        "--from", metavar="LOG", help="Fill the config from this MCAP log (patrol only): its "
+        "topics, frames, the listener's pose from /tf_static, the scanner's range_max, the "
+        "map from /map, a cell size and an epoch length suggested; checked by ingesting the "
+        "log with it.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace files that exist.")] = False,
 ) -> None:
     """Write a starter config for your own robot's logs into DIR: config.yaml (topics,
     epoch length, loudness calibration, the map) and, for the patrol, map.yaml + map.pgm (a
-    map_server map of the bundled hallway, to replace with your floor's). Prints the files
+    map_server map of the bundled hallway, to replace with your floor's). With --from LOG,
+    config.yaml only, filled from the log (its map is the log's /map). Prints the files
     written on stdout and what to do next on stderr."""
+    if from_log is not None:
+        _init_from(folder, domain, from_log, force)
+        return
     from ..stages.starter import write_starter
 
     with user_errors():
@@ -32,3 +42,30 @@ def init(
                f"  rirl domain {config} --plot {folder / 'domain.png'}   # check the map\n"
                f"  rirl run {config}                          # learn from run.logs, report",
                err=True)
+
+
+def _init_from(folder: Path, domain: str, log: Path, force: bool) -> None:
+    from ..errors import UserError
+    from ..stages.from_log import config_from_log
+    from ..stages.starter import check_destinations, write_files
+
+    with user_errors():
+        if domain != "patrol":
+            raise UserError(f"rirl init --from: writes a patrol config (the map is the log's "
+                            f"/map), not --domain {domain}; for a corridor use rirl init DIR "
+                            "--domain corridor")
+        check_destinations(folder, ["config.yaml"], force)  # before reading the log
+        made = config_from_log(log, folder)
+        written = write_files(folder, [("config.yaml", made.text.encode("utf-8"))], force)
+    for path in written:
+        typer.echo(str(path))
+    for line in made.lines:
+        typer.echo(f"init: {line}", err=True)
+    if made.checks:
+        typer.echo("check before learning:", err=True)
+        for item in made.checks:
+            typer.echo(f"  - {item}", err=True)
+    config = written[0]
+    typer.echo(f"next: check {config} (the items above), then\n"
+               f"  rirl ingest -c {config} {log}   # the epochs table, its warnings\n"
+               f"  rirl run {config}   # learn from run.logs, report", err=True)

@@ -83,7 +83,7 @@ def _write(fd: int, name: str, data: bytes) -> None:
 
 def _data(src, dst: Path) -> bytes:
     data = src.read_bytes()
-    if dst.name == "map.yaml":  # the image beside it is map.pgm
+    if Path(dst).name == "map.yaml":  # the image beside it is map.pgm
         data = data.replace(b"image: hallway.pgm", b"image: map.pgm")
     return data
 
@@ -97,28 +97,45 @@ def write_starter(folder: str | Path, domain: str = "patrol", force: bool = Fals
         raise UserError(f"rirl init: unknown domain {domain!r} (domains: "
                         f"{', '.join(STARTERS)})")
     folder = Path(folder)
+    check_destinations(folder, [dst for _, dst in STARTERS[domain]], force)
+    files = [(dst, _data(resources.files("robust_irl_cli") / "starters" / src, folder / dst))
+             for src, dst in STARTERS[domain]]
+    return write_files(folder, files, force)
+
+
+def check_destinations(folder: str | Path, names: list[str], force: bool = False) -> None:
+    """Refuse (``UserError``) to write ``names`` into ``folder``: a ``folder`` that is a
+    symlink or not a folder, a destination that is a symlink, or (unless ``force``) one that
+    exists."""
+    folder = Path(folder)
     if os.path.islink(folder):
         raise _symlink(folder)
     if folder.exists() and not folder.is_dir():
         raise UserError(f"{escape_key(folder)}: not a folder")
-    files = [(resources.files("robust_irl_cli") / "starters" / src, folder / dst)
-             for src, dst in STARTERS[domain]]
-    for _, dst in files:
-        if os.path.islink(dst):
-            raise _symlink(dst, folder=False)
-    existing = [str(dst) for _, dst in files if os.path.lexists(dst)]
+    for name in names:
+        if os.path.islink(folder / name):
+            raise _symlink(folder / name, folder=False)
+    existing = [str(folder / name) for name in names if os.path.lexists(folder / name)]
     if existing and not force:
         raise UserError(f"{escape_key(existing[0])}: already exists; rirl init writes nothing "
                         "over a file (pass --force to replace it)")
+
+
+def write_files(folder: str | Path, files: list[tuple[str, bytes]], force: bool = False
+                ) -> list[Path]:
+    """Write ``files`` (name, contents) into ``folder`` (created if missing) under the rules
+    of the module docstring and :func:`check_destinations`; returns their paths."""
+    folder = Path(folder)
+    check_destinations(folder, [name for name, _ in files], force)
     try:
         fd = _open_folder(folder)
         try:
-            for src, dst in files:
-                _write(fd, dst.name, _data(src, dst))
+            for name, data in files:
+                _write(fd, name, data)
         finally:
             os.close(fd)
     except OSError as exc:
         if exc.errno == errno.ELOOP:  # a symlink planted after the checks, met by O_NOFOLLOW
             raise _symlink(folder, "a symlink appeared in it while rirl init wrote") from None
         raise UserError(f"{escape_key(folder)}: {exc.strerror or exc}") from None
-    return [dst for _, dst in files]
+    return [folder / name for name, _ in files]
