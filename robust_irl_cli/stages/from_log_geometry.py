@@ -5,9 +5,9 @@ and its sightings (:mod:`stages.from_log` reads them).
 * The listener is the range finder's frame (the LaserScans', else the sightings'), else the
   microphone's (the audio's ``header.frame_id``), else ``base_link``: the first of them the
   log's ``/tf_static`` chain places in the map frame, as the ingest places them.
-* The cell size is the map's resolution when its hallways are about one pixel wide (a map
-  drawn at the model's scale), else the hallways' typical width (twice the distance from the
-  free space's medial ridge to the nearest non-free pixel), rounded; the nearest candidate
+* The cell size is the map's resolution when its hallways are one pixel wide (a map drawn at
+  the model's scale), else the hallways' typical width (:func:`hallway_width`), rounded to
+  0.1 m (or to the resolution, when that is coarser); the nearest candidate
   whose grid has the listener in a non-hallway cell beside the hallway is taken.
 * The goal (only ``rirl attack`` uses it) is a placeholder: the hallway cell farthest, by
   steps, from the hiding spot.
@@ -60,15 +60,21 @@ def find_listener(candidates: list[tuple[str, str]], static, cfg) -> Listener | 
 
 
 def hallway_width(occ: OccupancyGrid) -> float:
-    """The hallways' typical width in pixels: twice the median distance (pixel centres) from
-    the free space's ridge to the nearest pixel that is not free, less one (1 for hallways
-    one pixel wide). Raises ``ConfigError`` for a map with no free pixel."""
+    """The hallways' typical width in pixels: the median, over the free space's medial ridge
+    (the local maxima of its distance to the nearest pixel that is not free), of the shorter
+    of the row and the column of free pixels through it (exact for hallways along the map's
+    axes; a diagonal one reads up to 1.4 times wider). Raises ``ConfigError`` for a map with
+    no free pixel."""
     free = occ.data == FREE
     if not free.any():
         raise ConfigError("the map has no free pixel (no hallway)")
     edt = ndimage.distance_transform_edt(free)
     ridge = free & (edt >= ndimage.maximum_filter(edt, size=3))
-    return max(1.0, 2.0 * float(np.median(edt[ridge])) - 1.0)
+    runs = []
+    for structure in ([[0, 0, 0], [1, 1, 1], [0, 0, 0]], [[0, 1, 0], [0, 1, 0], [0, 1, 0]]):
+        labels, _ = ndimage.label(free, structure=structure)
+        runs.append(np.bincount(labels.ravel())[labels[ridge]])
+    return float(np.median(np.minimum(*runs)))
 
 
 def cell_candidates(occ: OccupancyGrid) -> tuple[list[float], str]:
@@ -76,12 +82,12 @@ def cell_candidates(occ: OccupancyGrid) -> tuple[list[float], str]:
     res = float(occ.resolution)
     width = hallway_width(occ)
     if width <= 1.5:
-        first, why = res, f"the map's resolution ({res:g} m per pixel; its hallways are one " \
-                          "pixel wide)"
+        first, why = res, f"the map's resolution ({res:g} m per pixel; its hallways are " \
+                          "about one pixel wide)"
         step = res
     else:
         step = res * max(1, round(0.1 / res)) if res < 0.1 else res
-        first = max(res, step * round(width * res / step))
+        first = max(res, step * math.floor(width * res / step + 0.5))
         why = f"the map's hallways are about {width * res:.2g} m wide"
     k0 = round(first / step)
     ks = sorted({k for k in range(max(1, k0 // 2), 2 * k0 + 1)}, key=lambda k: (abs(k - k0), k))
