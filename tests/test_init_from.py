@@ -302,19 +302,35 @@ def test_the_starter_lists_the_audio_keys():
     assert "audio_reference" in data["sound"]
 
 
-def _msg_blocks(text: str) -> dict[str, str]:
-    """The ```` ```msg ```` blocks of a Markdown text whose first line is ``# pkg/msg/Name``."""
+def _msg_blocks(text: str) -> dict[tuple[str, str], str]:
+    """The ```` ```msg ```` blocks of a Markdown text by their first line,
+    ``# pkg/msg/Name (flavour)``: ``(pkg/Name, flavour) -> .msg text``."""
     blocks = {}
     for part in text.split("```msg\n")[1:]:
-        body = part.split("```", 1)[0]
-        first, rest = body.split("\n", 1)
-        blocks[first.lstrip("# ").strip()] = rest
+        first, body = part.split("```", 1)[0].split("\n", 1)
+        name, flavour = first.lstrip("# ").split(" ", 1)
+        blocks[ros2.normalise_type(name), flavour.strip("()").split("/")[0]] = body
     return blocks
 
 
 def test_own_robot_shows_the_audio_definitions_the_decoder_accepts():
-    blocks = _msg_blocks((ROOT / "docs" / "own-robot.md").read_text())
-    for name in (ros2.AUDIO_DATA, ros2.AUDIO_DATA_STAMPED, ros2.AUDIO_INFO, ros2.AUDIO_STAMPED):
-        assert name in blocks, name
-        mt = ros2.MessageType.from_definition(name, blocks[name])
-        assert ros2.same_layout(mt, name), name
+    """docs/own-robot.md's .msg texts, put together as a log's schema holds them, have the
+    layouts of the definitions the reader and the simulator use (logs/ros2.py)."""
+    b = _msg_blocks((ROOT / "docs" / "own-robot.md").read_text())
+    sep = "=" * 80 + "\n"
+
+    def msg(name, flavour):
+        return sep + f"MSG: audio_common_msgs/{name}\n" + b["audio_common_msgs/" + name, flavour]
+
+    header = ros2.DEFINITIONS[ros2.POINT_STAMPED].split(sep, 1)[1]  # Header and Time
+    full = {
+        ros2.AUDIO_DATA: b["audio_common_msgs/AudioData", "ros-drivers"],
+        ros2.AUDIO_INFO: b["audio_common_msgs/AudioInfo", "ros-drivers"],
+        ros2.AUDIO_DATA_STAMPED: b["audio_common_msgs/AudioDataStamped", "ros-drivers"] + sep
+        + header + msg("AudioData", "ros-drivers"),
+        ros2.AUDIO_STAMPED: b["audio_common_msgs/AudioStamped", "mgonzs13"] + sep + header
+        + msg("Audio", "mgonzs13") + msg("AudioData", "mgonzs13") + msg("AudioInfo", "mgonzs13"),
+    }
+    for name, text in full.items():
+        mt = ros2.MessageType.from_definition(name, text)
+        assert ros2.same_layout(mt, name), (name, text)

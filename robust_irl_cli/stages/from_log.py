@@ -377,15 +377,18 @@ def config_from_log(log: str | Path, folder: str | Path) -> FromLog:
     # the same values as the first ingest's config: its result stands; else ingest again
     result, warnings = ((first, first_warnings) if epoch == PROVISIONAL_EPOCH_S
                         else _ingest(text, log))
-    _verdict(result, d)
+    suggested = _verdict(result, epoch, d)
     for w in warnings:
-        d.checks.append(f"rirl ingest warns: {w}")
+        if not (suggested and "epoch grid" in w):  # the clock check's, said by _verdict
+            d.checks.append(f"rirl ingest warns: {w}")
     d.checks.append("sound: a real room's microphone may want sound.model: room "
                     "(docs/own-robot.md, section 5)")
     return FromLog(text, d.lines, d.checks)
 
 
-def _verdict(result, d: _Draft) -> None:
+def _verdict(result, epoch: float, d: _Draft) -> bool:
+    """What the check ingest found, and the clock check's verdict on the suggested epochs;
+    whether the clock check suggested another grid."""
     src = result.meta["sources"][0]
     clock = src.get("clock_check") or {}
     n = int(result.meta["epochs"])
@@ -393,3 +396,9 @@ def _verdict(result, d: _Draft) -> None:
           f"{int(result.epochs['n_range'].sum())} sightings; clock check: "
           f"{clock.get('verdict', '-')}" + (f" ({clock['suggestion']})"
                                            if clock.get("suggestion") else ""))
+    if clock.get("suggestion"):
+        d.checks.append(f"ingest.epoch_seconds: the patroller's motion suggests {epoch:g} s, "
+                        f"but ingest's clock check fits another grid better "
+                        f"({clock['suggestion']}); they disagree: check how long one decision "
+                        "of the patroller takes (docs/clock.md)")
+    return bool(clock.get("suggestion"))

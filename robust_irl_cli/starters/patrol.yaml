@@ -2,7 +2,8 @@
 # Every key is in docs/config.md of robust-irl; docs/own-robot.md walks through this file.
 # The map is map_server's (map.yaml + map.pgm beside this file): replace them with your
 # floor's (`ros2 run nav2_map_server map_saver_cli -f map`), or delete `map_file` and keep
-# `hiding_spot` and `goal` to take the map from your log's /map topic.
+# `hiding_spot` and `goal` to take the map from your log's /map topic
+# (`rirl init DIR --from LOG` fills a config from a log instead: topics, frames, the map).
 domain:
   kind: patrol
   name: my-patrol
@@ -34,9 +35,14 @@ sound:
   k_stop: 0.3             # ... and standing still: a guess, which calibrate corrects
   calibrate: true         # learn the three gains and the noise with the reward
   noise_std: 0.02         # only for `rirl simulate`: learning estimates the noise
+  audio_reference: 4.0    # raw audio: intensity = audio_reference * mean((x / 32768)^2)
+  audio_rate_hz: 16000    # raw audio: the sample rate when the messages do not say it
 
 topics:                   # your robot's topic names
   sound: /rirl/sound_intensity  # std_msgs/msg/Float32 (or Float64) intensity, log time
+  audio: /rirl/audio            # or raw audio: audio_common_msgs AudioStamped, AudioData or
+                                # AudioDataStamped (docs/own-robot.md has their definitions)
+  audio_info: /rirl/audio_info  # audio_common_msgs/msg/AudioInfo: how AudioData is coded
   range: /rirl/range_sighting   # geometry_msgs/msg/PointStamped sightings, header.stamp
   scan: /scan                   # sensor_msgs/msg/LaserScan (used when there are no sightings)
   ground_truth: ""              # none on a real robot
@@ -45,3 +51,5 @@ ingest:
   epoch_seconds: 2.0      # how long one decision of the patroller takes, in seconds
   window: 40              # epochs per learning window
   start: first_message    # epoch 0 starts at the first sensor message (or set start_time)
+  sound_source: auto      # auto: the Float32 intensity if the log has it, else the raw audio
+  range_source: auto      # auto: the sightings if the log has them, else the LaserScans
