@@ -29,6 +29,7 @@ from robust_irl_cli.settings import Config, load_config
 runner = CliRunner()
 ROOMSIM = ROOT / "tests" / "data" / "roomsim"
 HALLWAY = ROOMSIM / "hallway-s1-intensity.mcap"
+OWN = ROOT / "examples" / "own_robot"
 EVERY_KEY = ("sound", "range", "simulate", "topics", "ingest", "frames")
 DEFINITIONS = {occupancy.OCCUPANCY_GRID: occupancy.DEFINITION}
 AUDIO_RATE, AUDIO_CHUNK = 1600, 160  # the raw-audio rewrite: 0.1 s chunks, as the levels
@@ -168,9 +169,17 @@ def test_a_roomsim_log_gives_its_own_config(tmp_path, scene):
     load_config(out / "config.yaml")
     proc = _ingest(out, log, tmp_path)
     assert proc.returncode == 0, proc.stderr
-    meta = json.loads((Path(proc.stdout.strip()) / "meta.json").read_text())
+    entry = Path(proc.stdout.strip())
+    meta = json.loads((entry / "meta.json").read_text())
     assert meta["sources"][0]["frames"]["left_out"]["off_map"] == 0
     assert meta["view_range"]["metres"] == 5.0
+    if scene == "hallway":  # and rirl learn takes the config and the entry (a quick method)
+        env = {**os.environ, "RIRL_CACHE_DIR": str(tmp_path / "cache")}
+        learn = subprocess.run([*RIRL, "learn", str(entry), "-c", str(out / "config.yaml"),
+                                "-m", "mlt", "--set", "learn.bootstrap=0", "--set",
+                                "sound.calibrate=false"], capture_output=True, text=True,
+                               env=env, timeout=300)
+        assert learn.returncode == 0, learn.stderr
 
 
 def test_a_raw_audio_log_names_its_audio_and_its_format(tmp_path):
@@ -220,6 +229,42 @@ def test_the_simulator_s_robot_conventions(tmp_path, simulated):
     assert "typed samples (int16_data" in res.stderr
     proc = _ingest(out, audio_only, tmp_path)
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.fixture(scope="module")
+def own_robot_log(tmp_path_factory):
+    import sys
+
+    log = tmp_path_factory.mktemp("own") / "robot.mcap"
+    subprocess.run([sys.executable, str(OWN / "write_log.py"), str(log), "--epochs", "120"],
+                   check=True, capture_output=True, timeout=300)
+    return log
+
+
+def test_the_own_robot_example_log_with_its_map_file(tmp_path, own_robot_log):
+    """examples/own_robot's log (no /map, sightings in base_laser placed by /tf_static, a
+    patroller of 0.4 m/s deciding every 2.5 s) with --map: the example's own config's values,
+    the epoch length found from the motion."""
+    example = yaml.safe_load((OWN / "config.yaml").read_text())
+    out = tmp_path / "mine"
+    res = _init(out, own_robot_log, "--map", OWN / "map.yaml")
+    assert res.exit_code == 0, res.output
+    data = _config(out)
+    for key in ("sound", "range", "ground_truth"):
+        assert data["topics"][key] == example["topics"][key], key
+    assert data["ingest"]["range_source"] == "sightings"
+    patrol = data["domain"]["patrol"]
+    assert (out / patrol["map_file"]).resolve() == (OWN / "map.yaml").resolve()
+    assert np.allclose(patrol["hiding_spot"], [14.4, 1.5], atol=5e-3)  # the laser, in H's cell
+    assert data["domain"]["cell_size"] == example["domain"]["cell_size"]
+    assert data["ingest"]["epoch_seconds"] == pytest.approx(2.5, abs=0.1)
+    assert "view_range" in res.stderr  # no LaserScans: the reach is the user's to set
+    proc = _ingest(out, own_robot_log, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    _one_line(runner.invoke(app, ["init", str(tmp_path / "x"), "--map", str(OWN / "map.yaml")]),
+              "--map goes with --from")
+    _one_line(_init(tmp_path / "x", own_robot_log), "no map", "--map")
+    _one_line(_init(tmp_path / "x", own_robot_log, "--map", tmp_path / "none.yaml"), "none.yaml")
 
 
 def _fine_map(occ, k: int):

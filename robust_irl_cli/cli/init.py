@@ -21,6 +21,9 @@ def init(
         "topics, frames, the listener's pose from /tf_static, the scanner's range_max, the "
         "map from /map, a cell size and an epoch length suggested; checked by ingesting the "
         "log with it.")] = None,
+    map_file: Annotated[Path | None, typer.Option(
+        "--map", metavar="MAP.yaml", help="With --from: the floor's map_server map (its YAML), "
+        "for a log without /map (named in domain.patrol.map_file).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace files that exist.")] = False,
 ) -> None:
     """Write a starter config for your own robot's logs into DIR: config.yaml (topics,
@@ -29,8 +32,14 @@ def init(
     config.yaml only, filled from the log (its map is the log's /map). Prints the files
     written on stdout and what to do next on stderr."""
     if from_log is not None:
-        _init_from(folder, domain, from_log, force)
+        _init_from(folder, domain, from_log, map_file, force)
         return
+    if map_file is not None:
+        with user_errors():
+            from ..errors import UserError
+
+            raise UserError("rirl init: --map goes with --from LOG (a starter's map is "
+                            "map.yaml + map.pgm, written beside config.yaml)")
     from ..stages.starter import write_starter
 
     with user_errors():
@@ -44,7 +53,8 @@ def init(
                err=True)
 
 
-def _init_from(folder: Path, domain: str, log: Path, force: bool) -> None:
+def _init_from(folder: Path, domain: str, log: Path, map_file: Path | None,
+               force: bool) -> None:
     from ..errors import UserError
     from ..stages.from_log import config_from_log
     from ..stages.starter import check_destinations, write_files
@@ -55,7 +65,7 @@ def _init_from(folder: Path, domain: str, log: Path, force: bool) -> None:
                             f"/map), not --domain {domain}; for a corridor use rirl init DIR "
                             "--domain corridor")
         check_destinations(folder, ["config.yaml"], force)  # before reading the log
-        made = config_from_log(log, folder)
+        made = config_from_log(log, folder, map_file)
         written = write_files(folder, [("config.yaml", made.text.encode("utf-8"))], force)
     for path in written:
         typer.echo(str(path))

@@ -28,7 +28,7 @@ from .from_log_text import render, yaml_value
 
 PROVISIONAL_EPOCH_S = 2.0  # the starter's: the first ingest's (its sightings do not depend on it)
 DOMAIN_ORDER = ("kind", "name", "cell_size", "slip", "discount", "reward", "patrol")
-PATROL_ORDER = ("hiding_spot", "goal", "view_range", "free_fraction", "free_occupancy")
+PATROL_ORDER = ("map_file", "hiding_spot", "goal", "view_range", "free_fraction", "free_occupancy")
 MAX_SHOWN = (40, 80)  # the largest grid (rows, columns) printed
 ROLE_WORDS = {"sound": "sound level", "audio": "raw audio", "audio_info": "audio format",
               "range": "sightings", "scan": "LaserScans", "tf_static": "static transforms",
@@ -53,6 +53,7 @@ class _Draft:
         self.comments: dict[str, str] = {}
         self.lines: list[str] = []
         self.checks: list[str] = []
+        self.map_file: tuple[str, str] | None = None  # (relative to the config, absolute)
 
     def set(self, dotted: str, value, comment: str = "") -> None:
         *parents, key = dotted.split(".")
@@ -90,17 +91,33 @@ def pick_topics(survey: Survey, d: _Draft) -> dict[str, Channel | None]:
     return roles
 
 
-def _log_map(survey: Survey, roles: dict):
+def _map(survey: Survey, roles: dict, map_file: Path | None, folder: Path, d: _Draft):
+    """The map (the ``map_file``'s, else the log's ``/map``) and the words that say which;
+    a map file is named in ``domain.patrol.map_file``, relative to ``folder``."""
+    from ..logs.mapfile import read_map_file
     from ..logs.occupancy import read_map_topic
 
     ch = roles["map"]
+    if map_file is not None:
+        occ = read_map_file(map_file)
+        d.map_file = (_relative(map_file, folder), str(map_file.resolve()))
+        if ch is not None:
+            d.checks.append(f"the log has a map on {ch.topic}: --map {map_file} is used instead")
+        return occ, f"map file {map_file}"
     occ = read_map_topic(survey.path, ch.topic) if ch is not None else None
     if occ is None:
         raise UserError(f"{survey.path}: no map: the log has no nav_msgs/msg/OccupancyGrid "
                         "(record /map with the robot's map_server running), and rirl init "
-                        "--from takes the floor from it; without one, start from `rirl init "
-                        "DIR` and name your map_saver map in domain.patrol.map_file")
+                        "--from takes the floor from it; name your map_saver map with --map "
+                        "map.yaml, or start from `rirl init DIR` and set domain.patrol.map_file")
     return occ, ch.topic
+
+
+def _relative(path: Path, folder: Path) -> str:
+    try:
+        return os.path.relpath(path.resolve(), folder.resolve())
+    except ValueError:  # another drive
+        return str(path.resolve())
 
 
 def _listener(survey: Survey, roles: dict, map_frame: str) -> geo.Listener:
@@ -267,11 +284,7 @@ def _domain(log: Path, folder: Path, occ, listener: geo.Listener, range_src: str
     d.set("learn.estep", "exact")
     d.set("learn.l2", 0.01)
     d.set("learn.bootstrap", 100)
-    try:
-        rel = os.path.relpath(log.resolve(), folder.resolve())
-    except ValueError:  # another drive
-        rel = str(log.resolve())
-    d.set("run.logs", [rel], "relative to this file")
+    d.set("run.logs", [_relative(log, folder)], "relative to this file")
     return cell
 
 
@@ -290,11 +303,11 @@ def _show_grid(walk, hide, goal, occ, cell: float, d: _Draft) -> None:
     d.lines += [" " * 12 + r for r in ascii_rows(walk, hide, (int(row), int(col)))]
 
 
-def _draft(log: Path, folder: Path) -> tuple[_Draft, float]:
+def _draft(log: Path, folder: Path, map_file: Path | None) -> tuple[_Draft, float]:
     survey = survey_log(log)
     d = _Draft()
     roles = pick_topics(survey, d)
-    occ, map_topic = _log_map(survey, roles)
+    occ, map_topic = _map(survey, roles, map_file, folder, d)
     map_frame = occ.frame_id or "map"
     listener = _listener(survey, roles, map_frame)
     d.say("log", f"{log} ({survey.duration_s:.1f} s, {survey.messages} messages)")
@@ -310,8 +323,13 @@ def _draft(log: Path, folder: Path) -> tuple[_Draft, float]:
     return d, _domain(log, folder, occ, listener, range_src, d)
 
 
-def _text(log: Path, d: _Draft, epoch_s: float, why: str) -> str:
+def _text(log: Path, d: _Draft, epoch_s: float, why: str, absolute: bool = False) -> str:
+    """The config's text with ``epoch_s``; ``absolute``: the map file by its absolute path
+    (the check ingest's config lives in a temporary folder)."""
     d.set("ingest.epoch_seconds", epoch_s, why)
+    if d.map_file is not None:
+        d.set("domain.patrol.map_file", d.map_file[1 if absolute else 0],
+              "the --map given (relative to this file)")
     dom = d.filled["domain"]
     dom["patrol"] = {k: dom["patrol"][k] for k in PATROL_ORDER if k in dom["patrol"]}
     d.filled["domain"] = {k: dom[k] for k in DOMAIN_ORDER if k in dom}
@@ -353,13 +371,16 @@ def _sightings(result):
     return t, result.range_xy
 
 
-def config_from_log(log: str | Path, folder: str | Path) -> FromLog:
-    """The config ``rirl init --from LOG`` writes into ``folder`` (see the module docstring).
+def config_from_log(log: str | Path, folder: str | Path,
+                    map_file: str | Path | None = None) -> FromLog:
+    """The config ``rirl init --from LOG`` writes into ``folder`` (see the module docstring),
+    with the map of the map_server YAML ``map_file`` if given, else the log's ``/map``.
     Raises ``UserError`` for a log it cannot fill one from (missing, not MCAP, no sound, no
     map, no listener pose) or whose config would not ingest."""
     log, folder = Path(log), Path(folder)
-    d, cell = _draft(log, folder)
-    first, first_warnings = _ingest(_text(log, d, PROVISIONAL_EPOCH_S, "provisional"), log)
+    d, cell = _draft(log, folder, Path(map_file) if map_file is not None else None)
+    first, first_warnings = _ingest(_text(log, d, PROVISIONAL_EPOCH_S, "provisional", True),
+                                    log)
     speed = geo.typical_speed(*_sightings(first))
     if speed is None:
         epoch = PROVISIONAL_EPOCH_S
@@ -376,7 +397,7 @@ def config_from_log(log: str | Path, folder: str | Path) -> FromLog:
     text = _text(log, d, epoch, why)
     # the same values as the first ingest's config: its result stands; else ingest again
     result, warnings = ((first, first_warnings) if epoch == PROVISIONAL_EPOCH_S
-                        else _ingest(text, log))
+                        else _ingest(_text(log, d, epoch, why, True), log))
     suggested = _verdict(result, epoch, d)
     for w in warnings:
         if not (suggested and "epoch grid" in w):  # the clock check's, said by _verdict

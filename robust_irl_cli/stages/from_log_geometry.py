@@ -12,8 +12,8 @@ and its sightings (:mod:`stages.from_log` reads them).
 * The goal (only ``rirl attack`` uses it) is a placeholder: the hallway cell farthest, by
   steps, from the hiding spot.
 * The typical speed is the median of the patroller's speeds over 1 s between its sightings,
-  among those above half the 90th percentile (the moving ones: turns and stops in place are
-  slower); None with fewer than :data:`MIN_PAIRS` pairs.
+  among those above 0.7 of the 90th percentile (the moving ones: turns and stops in place,
+  and pairs that span one, are slower); None with fewer than :data:`MIN_PAIRS` pairs.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from ..logs.frames import Placement, resolve
 
 SPEED_WINDOW_S = 1.0  # seconds between the two sightings of a speed
 MIN_PAIRS = 20  # fewer speed pairs: no speed estimate
+MOVING_SHARE = 0.7  # a pair faster than this share of the 90th percentile is moving
 NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1))
 
 
@@ -189,7 +190,7 @@ def typical_speed(t: np.ndarray, xy: np.ndarray) -> Speed | None:
     top = float(np.percentile(speed, 90))
     if not top > 0.02:  # never moves in view
         return None
-    moving = speed[speed > 0.5 * top]
+    moving = speed[speed > MOVING_SHARE * top]
     return Speed(float(np.median(moving)), int(i.size), int(moving.size))
 
 
