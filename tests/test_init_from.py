@@ -201,6 +201,30 @@ def test_a_raw_audio_log_names_its_audio_and_its_format(tmp_path):
     assert (source["sound_source"], source["audio_flavour"]) == ("audio", "raw")
 
 
+def test_raw_audio_it_cannot_read_and_a_log_of_sound_alone(tmp_path):
+    """Raw bytes without an AudioInfo, or coded as mp3: one line, nothing written. A log of
+    sound alone (no range sensor): the listener is base_link, learning from sound."""
+    raw = raw_audio_log(tmp_path)
+    out = tmp_path / "out"
+    no_info = rewrite(raw, tmp_path / "no-info.mcap", drop={"/audio/audio_info"})
+    _one_line(_init(out, no_info), "/audio/audio", "no audio_common_msgs/msg/AudioInfo")
+    mp3 = rewrite(raw, tmp_path / "mp3.mcap", drop={"/audio/audio_info"}, extra=[(
+        "/audio/audio_info", ros2.AUDIO_INFO, 1_700_000_000 * 10 ** 9,
+        ros2.encode_audio_info(1, AUDIO_RATE, "S16LE", 16 * AUDIO_RATE, "mp3"))])
+    line = _one_line(_init(out, mp3), "does not ingest", "'mp3'", "wave")
+    assert line.count(str(mp3)) == 1
+    assert not out.exists()
+    sound_only = rewrite(HALLWAY, tmp_path / "sound-only.mcap", drop={"/scan"})
+    res = _init(out, sound_only)
+    assert res.exit_code == 0, res.output
+    data = _config(out)
+    assert np.allclose(data["domain"]["patrol"]["hiding_spot"], [14.5, 1.5], atol=5e-3)
+    assert "the robot's base 'base_link'" in res.stderr
+    assert (data["learn"]["observation"], data["ingest"]["range_source"]) == ("sound", "none")
+    assert data["topics"]["scan"] == data["topics"]["range"] == ""
+    assert "is a guess" in res.stderr  # no motion seen: the epoch length is the starter's
+
+
 def test_the_simulator_s_robot_conventions(tmp_path, simulated):
     """LaserScans in base_laser through /tf_static (base_link mounted 0.2, 0.1 off the laser,
     turned 90 degrees), ground truth on /rirl/ground_truth, a Float32 level and raw audio."""

@@ -83,7 +83,12 @@ def pick_topics(survey: Survey, d: _Draft) -> dict[str, Channel | None]:
             others = ", ".join(f"{c.topic} ({c.messages} msgs)" for c in found[1:])
             d.checks.append(f"the log has other {ROLE_WORDS[role]} channels than "
                             f"{found[0].topic}: {others}; set topics.{role} to use another")
-    if roles["sound"] is None and roles["audio"] is None:
+    audio, info = roles["audio"], roles["audio_info"]
+    if roles["sound"] is None and audio is not None and "bytes" in audio.details and not info:
+        raise UserError(f"{survey.path}: the raw audio on {audio.topic} is {audio.type} (bytes) "
+                        "and the log has no audio_common_msgs/msg/AudioInfo to say how it is "
+                        "coded; record audio_capture's audio_info topic with it")
+    if roles["sound"] is None and audio is None:
         raise UserError(f"{survey.path}: no sound: the log has no std_msgs/msg/Float32 or "
                         "Float64 sound level and no audio_common_msgs audio (AudioStamped, "
                         "AudioData, AudioDataStamped) that decodes; rirl learns from sound "
@@ -199,8 +204,10 @@ def _range(roles: dict, d: _Draft) -> str:
     d.set("topics.scan", scan.topic if scan else "",
           f"log: {scan.type} in frame {scan.frame!r}" if scan else "none in the log")
     source = "sightings" if points is not None else ("scan" if scan is not None else "none")
-    d.set("ingest.range_source", source, f"log: the {ROLE_WORDS.get(points and 'range' or 'scan')}"
-          if source != "none" else "the log has no sightings and no LaserScans")
+    d.set("ingest.range_source", source, {"sightings": "log: the sightings",
+                                          "scan": "log: the LaserScans (no sightings)",
+                                          "none": "the log has no sightings and no LaserScans"
+                                          }[source])
     if points is not None:
         d.say("sightings", f"{points.topic} ({points.type}, {points.messages} msgs) in frame "
               f"{points.frame!r}")
@@ -244,14 +251,13 @@ def _frames(survey: Survey, roles: dict, listener: geo.Listener, map_frame: str,
           f"placed by {listener.placement.describe()}")
 
 
-def _ground_truth(survey: Survey, d: _Draft) -> bool:
+def _ground_truth(survey: Survey, d: _Draft) -> None:
     gt = [c for c in survey.channels.values()
           if c.encoding == "json" and "ground_truth" in c.topic and c.messages]
     d.set("topics.ground_truth", gt[0].topic if gt else "",
           "log: JSON ground truth" if gt else "none in the log (a real robot has none)")
     d.set("ingest.start", "auto" if gt else "first_message",
           "the ground truth's epoch 0" if gt else "epoch 0 starts at the first sensor message")
-    return bool(gt)
 
 
 def _domain(log: Path, folder: Path, occ, listener: geo.Listener, range_src: str,
@@ -260,9 +266,9 @@ def _domain(log: Path, folder: Path, occ, listener: geo.Listener, range_src: str
     try:
         cell, why, walk, hide = geo.pick_cell(occ, listener.xy)
     except ConfigError as exc:
-        raise UserError(f"{log}: the log's map cannot hold the listener as the model needs: "
-                        f"{exc}; check the map and /tf_static (rirl info {log} lists them)"
-                        ) from None
+        raise UserError(f"{log}: the map cannot hold the listener as the model needs: {exc}; "
+                        f"check the map and /tf_static (rirl info {log} lists the log's "
+                        "channels)") from None
     goal = geo.farthest_cell(occ, cell, walk, hide)
     d.set("domain.kind", "patrol")
     d.set("domain.name", log.stem)
@@ -358,6 +364,7 @@ def _ingest(text: str, log: Path):
                                              progress=said.append))
         except UserError as exc:
             msg = str(exc).replace(str(path), "the config rirl init would write")
+            msg = msg.removeprefix(f"{log}: ")
             raise UserError(f"{log}: the config filled from it does not ingest: {msg}") from None
     return result, [m.split("warning: ", 1)[1] for m in said if "warning: " in m]
 
@@ -382,23 +389,13 @@ def config_from_log(log: str | Path, folder: str | Path,
     first, first_warnings = _ingest(_text(log, d, PROVISIONAL_EPOCH_S, "provisional", True),
                                     log)
     speed = geo.typical_speed(*_sightings(first))
-    if speed is None:
-        epoch = PROVISIONAL_EPOCH_S
-        why = (f"suggested: the starter's {epoch:g} s; the log has too few sightings of the "
-               "patroller moving to estimate its speed")
-        d.checks.append(f"ingest.epoch_seconds {epoch:g} s is a guess: set how long one "
-                        "decision of the patroller takes (docs/own-robot.md, section 6)")
-    else:
-        epoch = geo.epoch_from_speed(cell, speed)
-        why = (f"suggested: cell size {cell:g} m / typical speed {speed.metres_per_second:.3g} "
-               f"m/s (the median speed over 1 s of the patroller's sightings while it moves: "
-               f"{speed.moving} of {speed.pairs} pairs)")
+    epoch, why = _epoch(cell, speed, d)
     d.say("epoch", f"{epoch:g} s: {why.removeprefix('suggested: ')}")
     text = _text(log, d, epoch, why)
     # the same values as the first ingest's config: its result stands; else ingest again
     result, warnings = ((first, first_warnings) if epoch == PROVISIONAL_EPOCH_S
                         else _ingest(_text(log, d, epoch, why, True), log))
-    suggested = _verdict(result, epoch, d)
+    suggested = _verdict(result, epoch, speed is not None, d)
     for w in warnings:
         if not (suggested and "epoch grid" in w):  # the clock check's, said by _verdict
             d.checks.append(f"rirl ingest warns: {w}")
@@ -407,7 +404,24 @@ def config_from_log(log: str | Path, folder: str | Path,
     return FromLog(text, d.lines, d.checks)
 
 
-def _verdict(result, epoch: float, d: _Draft) -> bool:
+def _epoch(cell: float, speed, d: _Draft) -> tuple[float, str]:
+    """The epoch length suggested (the cell size over the typical speed, else the starter's)
+    and why."""
+    if speed is None:
+        epoch = PROVISIONAL_EPOCH_S
+        why = (f"suggested: the starter's {epoch:g} s; the log has too few sightings of the "
+               "patroller moving to estimate its speed")
+        d.checks.append(f"ingest.epoch_seconds {epoch:g} s is a guess: set how long one "
+                        "decision of the patroller takes (docs/own-robot.md, section 6)")
+        return epoch, why
+    epoch = geo.epoch_from_speed(cell, speed)
+    return epoch, (f"suggested: cell size {cell:g} m / typical speed "
+                   f"{speed.metres_per_second:.3g} m/s (the median speed over 1 s of the "
+                   f"patroller's sightings while it moves: {speed.moving} of {speed.pairs} "
+                   "pairs)")
+
+
+def _verdict(result, epoch: float, from_motion: bool, d: _Draft) -> bool:
     """What the check ingest found, and the clock check's verdict on the suggested epochs;
     whether the clock check suggested another grid."""
     src = result.meta["sources"][0]
@@ -418,7 +432,8 @@ def _verdict(result, epoch: float, d: _Draft) -> bool:
           f"{clock.get('verdict', '-')}" + (f" ({clock['suggestion']})"
                                            if clock.get("suggestion") else ""))
     if clock.get("suggestion"):
-        d.checks.append(f"ingest.epoch_seconds: the patroller's motion suggests {epoch:g} s, "
+        source = "the patroller's motion suggests" if from_motion else "the guess is"
+        d.checks.append(f"ingest.epoch_seconds: {source} {epoch:g} s, "
                         f"but ingest's clock check fits another grid better "
                         f"({clock['suggestion']}); they disagree: check how long one decision "
                         "of the patroller takes (docs/clock.md)")
