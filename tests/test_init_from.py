@@ -318,6 +318,27 @@ def test_a_fine_map_s_cell_size_is_its_hallways_width(tmp_path):
     assert cell == 2.0 and "2 m wide" in why
 
 
+def test_a_log_written_by_rosbags(tmp_path):
+    """The simulator's sensor-frame log copied by a third-party writer (rosbags: its own
+    schema texts, rosbag2 metadata): the same topics, listener and suggestions."""
+    pytest.importorskip("rosbags")
+    from test_logs_interop import _rewrite_with_rosbags
+
+    from robust_irl_cli.logs.simulate import write_log
+
+    cfg = load_config(PATROL_YAML, ["simulate.sensor_frames=true", "range.laser_scan=true",
+                                    "topics.ground_truth="])
+    write_log(cfg, 4, tmp_path / "ours.mcap", epochs=100)
+    log = _rewrite_with_rosbags(tmp_path / "ours.mcap", tmp_path / "bag")
+    out = tmp_path / "mine"
+    res = _init(out, log)
+    assert res.exit_code == 0, res.output
+    data = _config(out)
+    assert (data["topics"]["sound"], data["topics"]["scan"]) == ("/rirl/sound_intensity", "/scan")
+    assert np.allclose(data["domain"]["patrol"]["hiding_spot"], [14.5, 1.5], atol=5e-3)
+    assert data["ingest"]["epoch_seconds"] == pytest.approx(2.0, abs=0.1)
+
+
 def test_bad_logs_get_one_line_and_exit_2(tmp_path):
     out = tmp_path / "out"
     _one_line(_init(out, tmp_path / "missing.mcap"), "missing.mcap", "no such file")
@@ -330,6 +351,15 @@ def test_bad_logs_get_one_line_and_exit_2(tmp_path):
     _one_line(_init(out, no_map), "no map", "map_file")
     no_tf = rewrite(HALLWAY, tmp_path / "no-tf.mcap", drop={"/tf_static"})
     _one_line(_init(out, no_tf), "no listener pose", "base_laser", "hiding_spot")
+    from robust_irl_cli.logs.tf import encode_tf_message
+    from robust_irl_cli.sensors.frames import Rigid
+
+    t0 = 1_700_000_000 * 10 ** 9
+    in_hallway = rewrite(HALLWAY, tmp_path / "in-hallway.mcap", drop={"/tf_static"}, extra=[(
+        "/tf_static", ros2.TF_MESSAGE, t0, encode_tf_message([
+            (t0, "map", "base_link", Rigid.from_pose(12.5, 1.5, 0.0)),
+            (t0, "base_link", "base_laser", Rigid.from_pose(0.0, 0.0, 0.25))]))])
+    _one_line(_init(out, in_hallway), "(12.5, 1.5) falls in a hallway cell", "--map")
     _one_line(runner.invoke(app, ["init", str(out), "--from", str(HALLWAY), "--domain",
                                   "corridor"]), "patrol")
     assert not out.exists()  # nothing written, not even the folder

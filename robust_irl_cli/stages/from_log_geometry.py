@@ -108,7 +108,9 @@ def hallway_grid(occ: OccupancyGrid, cell: float, xy) -> tuple[np.ndarray, tuple
         raise ConfigError(f"the listener {where} lies outside the map")
     if walkable[r, c]:
         raise ConfigError(f"the listener {where} falls in a hallway cell of {cell:g} m; the "
-                          "model's hiding spot is a non-hallway cell beside the hallway")
+                          "model's hiding spot is a non-hallway cell beside the hallway (a "
+                          "robot standing in the hallway: mark its spot occupied in a copy of "
+                          "the map and give it with --map)")
     labels, _ = ndimage.label(walkable)
     beside = [labels[r + dr, c + dc] for dr, dc in NEIGHBOURS
               if 0 <= r + dr < walkable.shape[0] and 0 <= c + dc < walkable.shape[1]
