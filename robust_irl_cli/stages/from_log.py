@@ -3,13 +3,16 @@
 :func:`config_from_log` surveys the log (:mod:`logs.survey`): the topics per role (a sound
 level, raw audio and its format, sightings, LaserScans, ``/tf_static``, ``/map``) with their
 types and frames; it places the listener by ``/tf_static``, takes the scanner's ``range_max``
-as the view range, suggests a cell size from the map and an epoch length from the cell size
-and the patroller's typical speed in its sightings (:mod:`stages.from_log_geometry`), and
-renders the config (:mod:`stages.from_log_text`). The text is then loaded and ingested with
-the log, as ``rirl ingest`` would, in a temporary folder: a config that would not load or
-ingest is never written (the ingest's own error is raised), and the ingest's warnings and
-its clock check's verdict on the suggested epochs are handed back with what was read,
-suggested and why (``lines``), and what the user must still check (``checks``).
+as the view range and the map from ``/map`` (or a map_server map given), suggests a cell size
+from the map (:mod:`stages.from_log_geometry`), and renders the config
+(:mod:`stages.from_log_text`). The text is then loaded and ingested with the log, as ``rirl
+ingest`` would, in a temporary folder, with the starter's epoch length first: a config that
+would not load or ingest is never written (the ingest's own error is raised). The ingest's
+sightings give the patroller's typical speed, and the epoch length suggested is the cell
+size over it; a config with another epoch length than the first is ingested again. The
+ingest's warnings and its clock check's verdict on the suggested epochs are handed back with
+what was read, suggested and why (``lines``), and what the user must still check
+(``checks``).
 """
 
 from __future__ import annotations
