@@ -111,3 +111,19 @@ def test_learning_curve_points_files_and_a_skipped_share(corridor, tmp_path):
     assert [p.name for p in paths] == ["curve.csv", "curve.json", "curve.png"]
     assert paths[2].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads(paths[1].read_text())[1]["epochs"] == 80
+
+
+def test_an_unconverged_sampler_is_said_and_more_rounds_are_drawn_first():
+    from robust_irl_cli.irl.posterior import PosteriorOptions, sample_posterior
+    from tests.test_posterior import tiny_problem
+
+    mdp, dense_e = tiny_problem(0)
+    strict = PosteriorOptions(prior_scale=1.5, ess_min=1e9, max_rounds=3, steps=20)
+    sample = sample_posterior(mdp, np.log(dense_e), np.zeros(2), strict)
+    assert not sample.converged and sample.rounds == 3 and sample.chain.shape[0] == 60
+    record = {"method": "robust", "credible": {
+        "computed": True, "converged": False, "rounds": 3,
+        "rhat": {"f": 1.2, "g": None}, "ess": {"f": 50.0, "g": 80.0}}}
+    (line,) = warnings_of(record)
+    assert "did not converge after 3 rounds" in line and "R-hat up to 1.200" in line
+    assert "ESS down to 50" in line
