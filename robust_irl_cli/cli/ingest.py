@@ -118,9 +118,8 @@ def _print_summary(meta: dict) -> None:
     else:
         typer.echo(f"ingest: {meta['epochs']} epochs in {meta['windows']} windows; no sound fit",
                    err=True)
-    for src in sources:
-        for note in src.get("notes", []):
-            typer.echo(f"ingest: warning: {src['path']}: {note}", err=True)
+    for line in _note_lines(sources):
+        typer.echo(line, err=True)
     for src in sources:
         for line in _dropped(src):
             typer.echo(f"ingest: warning: {src['path']}: {line}", err=True)
@@ -132,6 +131,15 @@ def _print_summary(meta: dict) -> None:
             h = src["health"]
             typer.echo(f"ingest: warning: salvaged {h['messages_read']} messages from "
                        f"{src['path']}: " + "; ".join(h["problems"]), err=True)
+
+
+def _note_lines(sources: list[dict]) -> list[str]:
+    """Each log's notes (warnings), then the clock check's lines that are no warning (a robot
+    that moves continuously: docs/clock.md)."""
+    lines = [f"ingest: warning: {src['path']}: {note}" for src in sources
+             for note in src.get("notes", [])]
+    return lines + [f"ingest: {src['path']}: {(src.get('clock_check') or {})['info']}"
+                    for src in sources if (src.get("clock_check") or {}).get("info")]
 
 
 def _dropped(src: dict) -> list[str]:

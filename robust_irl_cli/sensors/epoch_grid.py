@@ -284,7 +284,8 @@ def _block_tests(res: GridResiduals, z: float) -> tuple[np.ndarray, np.ndarray, 
 
 
 def grid_verdict(res: GridResiduals, grids: Grids, floor_var: float = math.nan,
-                 th: Thresholds = DEFAULT_THRESHOLDS) -> GridVerdict:
+                 th: Thresholds = DEFAULT_THRESHOLDS, prefer: float | None = None
+                 ) -> GridVerdict:
     """Compare every grid of ``res`` (``(G, B)``) with grid 0, the configured one, of
     ``grids`` (``(G,)``); ``floor_var`` is the noise floor's variance (:func:`noise_floor`
     squared).
@@ -301,10 +302,13 @@ def grid_verdict(res: GridResiduals, grids: Grids, floor_var: float = math.nan,
     The best of those: the ones that fit down to the noise floor (``excess <= th.fit``) if
     any (shorter epochs straddle fewer of the true boundaries, so on a wrong grid they fit
     better without being right); of them, those within ``th.tie`` of the least variance fit
-    equally well (epochs that halve the right ones fit as well as the right ones, and starts
-    that move no boundary across a sample cut the same epochs), and the best is the one whose
-    length is nearest the configured one, then the first (the simplest: the grids tried
-    first are whole fractions of an epoch away)."""
+    equally well (epochs that divide the right ones fit as well as the right ones, and starts
+    that move no boundary across a sample cut the same epochs), and the best is the one of
+    the longest length (a divisor of the right length fits as well only because each right
+    epoch is a few of its own; a longer wrong one straddles boundaries and does not tie), or
+    when ``prefer`` (``cell_size / speed``) is given the one nearest it within a factor 1.3,
+    then the first (the simplest: the grids tried first are whole fractions of an epoch
+    away)."""
     variance, wins, losses = _block_tests(res, th.z)
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = variance / variance[0]
@@ -316,9 +320,18 @@ def grid_verdict(res: GridResiduals, grids: Grids, floor_var: float = math.nan,
     if passes.any():
         pool = passes & (excess <= th.fit) if np.any(passes & (excess <= th.fit)) else passes
         good = np.flatnonzero(pool & (variance <= variance[pool].min() * (1.0 + th.tie)))
-        change = np.round(np.abs(np.log(grids.lengths[good] / grids.lengths[0])), 9)
-        best = int(good[np.argmin(change)])
+        best = int(good[_preferred(grids.lengths[good], prefer)])
     return GridVerdict(variance, ratio, excess, wins, losses, best)
+
+
+def _preferred(lengths: np.ndarray, prefer: float | None) -> int:
+    """Index of the length to name of equally good ``lengths``: the one nearest ``prefer``
+    within a factor 1.3 if given, else the longest; the first of equal ones."""
+    if prefer and prefer > 0:
+        off = np.round(np.abs(np.log(lengths / prefer)), 9)
+        if off.min() <= math.log(1.3):
+            return int(np.argmin(off))
+    return int(np.argmax(np.round(lengths, 9)))
 
 
 class GridScan(NamedTuple):
@@ -330,29 +343,30 @@ class GridScan(NamedTuple):
 
 
 def scan_grids(times: np.ndarray, values: np.ndarray, spans: np.ndarray, d: float, k: float,
-               floor: float, *, min_samples: int = 8,
-               th: Thresholds = DEFAULT_THRESHOLDS) -> GridScan:
+               floor: float, *, min_samples: int = 8, th: Thresholds = DEFAULT_THRESHOLDS,
+               extra: Grids | None = None, prefer: float | None = None) -> GridScan:
     """The clock check's scan: the configured grid ``(0, d)`` against :func:`nearby_grids`;
     if one fits clearly better, then around the best: its length from the other
     :data:`PHASES` of its epoch (when it is another length than ``d``: a log whose length
     and start are both off), then its start zoomed in on (:data:`ZOOMS`). ``times``
     ``(n,)`` seconds from the configured epoch 0's start, sorted; ``values`` ``(n,)``;
     ``spans`` ``(B, 2)`` the blocks (:func:`loud_blocks`); ``floor`` the noise floor's std
-    (:func:`noise_floor`)."""
+    (:func:`noise_floor`). ``extra`` grids (the search's: :mod:`.epoch_search`) are tried
+    with the nearby ones; ``prefer`` is :func:`grid_verdict`'s."""
     def scan(grids: Grids, res: GridResiduals | None = None) -> GridScan:
         done = 0 if res is None else res.rss.shape[0]
         new = grid_residuals(times, values, spans, grids.starts[done:], grids.lengths[done:],
                              k, min_samples=min_samples)
         if res is not None:
             new = GridResiduals(*(np.concatenate([a, e]) for a, e in zip(res, new)))
-        return GridScan(grids, new, grid_verdict(new, grids, floor ** 2, th))
+        return GridScan(grids, new, grid_verdict(new, grids, floor ** 2, th, prefer))
 
     def around(out: GridScan, shifts) -> GridScan:
         g, b = out.grids, out.verdict.best
         more = _shifted(g.starts[b], g.lengths[b], g.labels[b], shifts)
         return scan(g.joined(more), out.residuals)
 
-    out = scan(nearby_grids(d))
+    out = scan(nearby_grids(d) if extra is None else nearby_grids(d).joined(extra))
     if out.verdict.better and abs(out.grids.lengths[out.verdict.best] - d) > 1e-9 * d:
         out = around(out, PHASES)
     spacing = float(np.median(np.diff(times))) if times.size > 1 else 0.0

@@ -13,16 +13,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..logs.epochs import Stream
 from ..sensors.epoch_grid import (
     DEFAULT_THRESHOLDS,
+    Grids,
     GridScan,
+    grid_residuals,
+    grid_verdict,
     loud_blocks,
     noise_floor,
     scan_grids,
+)
+from ..sensors.epoch_search import (
+    LENGTHS,
+    NEIGHBOUR,
+    ClockSearch,
+    clock_search,
+    dip_ratio,
+    patroller_speed,
 )
 from ..settings import Config
 
@@ -38,28 +50,47 @@ FITS = "fits the noise"  # the configured grid fits to the noise floor: nothing 
 NO_BETTER = "no better grid"  # scanned, none fits clearly better
 BETTER = "another grid fits better"  # the warning, with the grid to use
 BETTER_NOT_NOISE = "another grid fits better, none to the noise"  # the warning, hedged
+DIVISOR = "the configured length divides the log's"  # the warning: the clock is a multiple
+CONTINUOUS = "continuous motion"  # no length fits markedly better than its neighbours: no
+# decision clock in the sound, said on one line that is no warning
+CLOCK_R = 0.5  # continuous motion is said only when a clock with this share of the sound's
+# motion boundaries on it would have been found
+SEARCH_GRIDS = 4  # the search's periods (longest first) tried with the nearby grids
+BLOCK_LONGEST = 4  # a block holds at least this many epochs of the longest length compared
 
 
 @dataclass(frozen=True)
 class ClockCheck:
-    """What the check found for one log: ``record`` (JSON-ready, for the ingest meta) and
+    """What the check found for one log: ``record`` (JSON-ready, for the ingest meta),
     ``note`` (the warning: another grid fits clearly better, or the configured one fits far
-    worse than the noise; else ``None``)."""
+    worse than the noise; else ``None``) and ``info`` (a line that is no warning: the motion
+    looks continuous, and the epoch length the cell size implies; else ``None``)."""
 
     record: dict
     note: str | None
+    info: str | None = None
 
 
 def check_clock(cfg: Config, t0_ns: int, d: float, n_epochs: int, sound: Stream,
-                fits: list) -> ClockCheck:
+                fits: list, sightings: Stream | None = None) -> ClockCheck:
     """Check the grid ``t0_ns + [i d, (i+1) d)`` (``n_epochs`` epochs) that cut the cleaned
-    ``sound`` stream, whose per-epoch fits are ``fits``."""
+    ``sound`` stream, whose per-epoch fits are ``fits``; ``sightings`` (the cleaned range
+    stream, metres) give the patroller's speed when there are enough."""
     th = DEFAULT_THRESHOLDS
     record = {"verdict": OFF, "thresholds": th._asdict(), "candidates": [], "suggestion": None}
     if not cfg.ingest.check_clock:
         return ClockCheck(record, None)
     values = sound.values[:, 0]
-    spans = loud_blocks(sound.epoch, values, n_epochs, d, BLOCKS, BLOCK_EPOCHS)
+    implied = _implied(cfg, sightings, d, record)
+    t_all = (sound.epoch + sound.tau) * d
+    step = float(np.median(np.diff(t_all))) if t_all.size > 1 else 0.0
+    shortest = max(LENGTHS[0], cfg.ingest.min_samples * step)  # fewer samples: no fit
+    search = clock_search(t_all, values, implied, (shortest, LENGTHS[1]))
+    record["search"] = _search_record(search)
+    extra = _search_grids(search)
+    longest = max([d, *extra.lengths.tolist()])
+    block_epochs = max(BLOCK_EPOCHS, math.ceil(BLOCK_LONGEST * longest / d - 1e-9))
+    spans = loud_blocks(sound.epoch, values, n_epochs, d, BLOCKS, block_epochs)
     times, y = _block_samples(sound, spans, d)
     floor = noise_floor(times, y)
     rss, dof = _configured_residual(fits, spans, d)
@@ -71,20 +102,143 @@ def check_clock(cfg: Config, t0_ns: int, d: float, n_epochs: int, sound: Stream,
         return ClockCheck(record, None)
     excess = rss / dof / floor ** 2
     record["excess"] = _num(excess)
-    if excess < th.gate:
-        record["verdict"] = FITS
-        return ClockCheck(record, None)
-    scan = scan_grids(times, y, spans, d, cfg.sound.k_move, floor,
-                      min_samples=cfg.ingest.min_samples, th=th)
+    blocks = _Blocks(times, y, spans, floor, cfg.sound.k_move, cfg.ingest.min_samples)
     t_first = float((sound.epoch[0] + sound.tau[0]) * d) if sound.epoch.size else 0.0
+    if excess < th.gate:
+        return _divisor_check(record, blocks, search, d, (t0_ns, t_first))
+    scan = scan_grids(times, y, spans, d, blocks.k, floor, min_samples=blocks.min_samples,
+                      th=th, extra=extra, prefer=implied)
     record["candidates"] = _candidates(scan, t0_ns, t_first)
-    if not scan.verdict.better:
+    v = scan.verdict
+    grid = (scan.grids.starts[v.best], scan.grids.lengths[v.best])
+    if not v.better and excess < th.misfit:
         record["verdict"] = NO_BETTER
-        return ClockCheck(record, _misfit_note(record) if excess >= th.misfit else None)
-    best = record["candidates"][scan.verdict.best]
-    record["verdict"] = BETTER if scan.verdict.fits_noise(th) else BETTER_NOT_NOISE
+        return ClockCheck(record, None)
+    record["dip_ratio"] = _num(dip_ratio(times, y, spans, *grid, blocks.k,
+                                         min_samples=blocks.min_samples))
+    if _continuous(record, search):
+        record["verdict"] = CONTINUOUS
+        record["info"] = _continuous_info(record, cfg, d)
+        return ClockCheck(record, None, record["info"])
+    if not v.better:
+        record["verdict"] = NO_BETTER
+        return ClockCheck(record, _misfit_note(record))
+    best = record["candidates"][v.best]
+    record["verdict"] = BETTER if v.fits_noise(th) else BETTER_NOT_NOISE
     record["suggestion"] = _suggestion(best, d)
     return ClockCheck(record, _note(record, best))
+
+
+class _Blocks(NamedTuple):
+    """The compared blocks' samples and what their fits take."""
+
+    times: np.ndarray
+    y: np.ndarray
+    spans: np.ndarray
+    floor: float
+    k: float
+    min_samples: int
+
+
+def _implied(cfg: Config, sightings: Stream | None, d: float, record: dict) -> float | None:
+    """``domain.cell_size / speed`` seconds, the speed from the sightings (``None``: too few);
+    both go into ``record``."""
+    speed = None
+    if sightings is not None and sightings.epoch.size:
+        speed = patroller_speed((sightings.epoch + sightings.tau) * d, sightings.values[:, :2])
+    implied = cfg.domain.cell_size / speed if speed else None
+    record.update({"speed_m_s": _num(speed) if speed else None,
+                   "implied_epoch_s": _num(implied) if implied else None})
+    return implied
+
+
+def _search_record(search: ClockSearch) -> dict:
+    """The search's findings, JSON-ready."""
+    return {"boundaries": search.boundaries, "span_s": round(search.span, 3),
+            "z_min": _num(search.z_min),
+            "lengths_that_fit": [{"epoch_seconds": round(p.length, 6),
+                                  "start_offset_s": round(p.start, 6), "r": round(p.r, 4),
+                                  "z": round(p.z, 2)} for p in search.periods],
+            "clock_s": round(search.clock.length, 6) if search.clock else None}
+
+
+def _search_grids(search: ClockSearch) -> Grids:
+    """The search's periods as grids (starts relative to the configured epoch 0's)."""
+    ps = search.periods[:SEARCH_GRIDS]
+    return Grids(np.array([p.start for p in ps], float), np.array([p.length for p in ps], float),
+                 tuple(f"search: epochs of {p.length:.6g} s" for p in ps))
+
+
+def _divisor_check(record: dict, b: _Blocks, search: ClockSearch, d: float,
+                   when: tuple[int, float]) -> ClockCheck:
+    """The configured grid fits to the noise: is it a divisor of the log's clock? When the
+    search's clock is ``m d`` (``m >= 2``), the grids of ``m d`` through the configured
+    boundaries (and the search's own) are compared with the configured one: one that fits as
+    well (within ``tie``), loses no block and fits markedly better than its neighbours'
+    lengths is the log's length, and the configured ``d`` only divides it."""
+    th = DEFAULT_THRESHOLDS
+    record["verdict"] = FITS
+    c = search.clock
+    m = int(round(c.length / d)) if c else 0
+    if m < 2 or abs(c.length / (m * d) - 1.0) > 0.015:
+        return ClockCheck(record, None)
+    grids = Grids(np.array([0.0, *(j * d for j in range(m)), c.start]),
+                  np.array([d, *([m * d] * m), c.length]),
+                  ("configured", *(f"epochs x {m}, start +{j} epoch" for j in range(m)),
+                   f"search: epochs of {c.length:.6g} s"))
+    res = grid_residuals(b.times, b.y, b.spans, grids.starts, grids.lengths, b.k,
+                         min_samples=b.min_samples)
+    v = grid_verdict(res, grids, b.floor ** 2, th)
+    scan = GridScan(grids, res, v)
+    record["candidates"] = _candidates(scan, *when)
+    i = 1 + int(np.nanargmin(v.variance[1:]))
+    if not (v.ratio[i] <= 1.0 + th.tie and v.losses[i] == 0):
+        return ClockCheck(record, None)
+    record["dip_ratio"] = _num(dip_ratio(b.times, b.y, b.spans, grids.starts[i],
+                                         grids.lengths[i], b.k, min_samples=b.min_samples))
+    if not record["dip_ratio"] or record["dip_ratio"] > 1.0 - th.margin:
+        return ClockCheck(record, None)
+    best = record["candidates"][i]
+    record["verdict"] = DIVISOR
+    record["suggestion"] = _suggestion(best, d)
+    return ClockCheck(record, (
+        f"the sound's motion boundaries keep a clock of {best['epoch_seconds']!r} s, {m} times "
+        f"the configured {d!r} s: its epochs fit one curve each as well (residual std "
+        f"{best['residual_std']:.3g} against {record['candidates'][0]['residual_std']:.3g} on "
+        f"the configured grid, noise floor {record['noise_floor_std']:.3g}), so the configured "
+        f"epochs divide the log's and the model, one cell per epoch, would see {m} moves in each "
+        f"of the patroller's decisions: "
+        f"ingest with {record['suggestion']} (docs/clock.md; --set ingest.check_clock=false "
+        "turns the check off)"))
+
+
+def _continuous(record: dict, search: ClockSearch) -> bool:
+    """No decision clock: the grid the scan found best (or the configured one) fits no
+    better than the lengths beside it, and the search, with enough motion boundaries to
+    have found a clock (:data:`CLOCK_R` of them on one would be significant), found none."""
+    dip = record.get("dip_ratio")
+    enough = search.boundaries * CLOCK_R ** 2 >= (search.z_min or math.inf)
+    return bool(search.clock is None and enough
+                and (dip is None or dip > 1.0 - DEFAULT_THRESHOLDS.margin))
+
+
+def _continuous_info(record: dict, cfg: Config, d: float) -> str:
+    """The line for a robot without a decision clock: what the cell size implies."""
+    cell, speed, implied = cfg.domain.cell_size, record["speed_m_s"], record["implied_epoch_s"]
+    head = ("clock check: no epoch length fits the sound markedly better than lengths "
+            f"{NEIGHBOUR:.0%} shorter and longer (residual variance ratio "
+            f"{record['dip_ratio'] or math.nan:.2f}): the patroller seems to move continuously, "
+            "without a decision clock, so the epoch length is the model's to choose")
+    if implied is None:
+        return (f"{head}: one cell per epoch means ingest.epoch_seconds = domain.cell_size "
+                f"({cell:g} m) / the patroller's speed (too few sightings to measure it); "
+                f"configured {d!r} s")
+    said = (f"{head}: one cell per epoch at the speed its sightings show ({speed:.3g} m/s) "
+            f"implies domain.cell_size / speed = {cell:g} / {speed:.3g} = {implied:.3g} s")
+    if abs(math.log(implied / d)) <= math.log(1.15):
+        return f"{said}, about the configured {d!r} s"
+    return (f"{said}, not the configured {d!r} s: ingest with --set "
+            f"ingest.epoch_seconds={implied:.3g}, or set domain.cell_size to {speed * d:.3g} m")
 
 
 def _note(record: dict, best: dict) -> str:
@@ -110,11 +264,14 @@ def _note(record: dict, best: dict) -> str:
 def _misfit_note(record: dict) -> str:
     """The warning when the configured grid fits far worse than the noise and no grid tried
     fits clearly better."""
+    found = record["search"]["boundaries"]
     return (f"the sound fits the configured epoch grid worse than its noise floor (residual std "
             f"{record['configured_std']:.3g} against {record['noise_floor_std']:.3g}) and no "
-            "nearby grid tried fits clearly better: the log's epochs may be of another length "
-            "than those tried, or the motion within an epoch not at constant velocity "
-            "(docs/clock.md; --set ingest.check_clock=false turns the check off)")
+            "grid tried fits clearly better; the search over epoch lengths of "
+            f"{LENGTHS[0]:g}-{LENGTHS[1]:g} s found no clock in the sound's {found} motion "
+            "boundaries (too few, or the motion within an epoch is not at constant velocity): "
+            "find the length from the robot's configuration (docs/clock.md; --set "
+            "ingest.check_clock=false turns the check off)")
 
 
 def _block_samples(sound: Stream, spans: np.ndarray, d: float

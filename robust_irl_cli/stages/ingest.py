@@ -211,10 +211,12 @@ def _read_one(index: int, src: dict, cfg: Config, views: _ViewRange, say, pool=N
     off = ep.offsets_of(sound.epoch, n_epochs)
     table = _epoch_columns(index, cfg, grid, off, fits, rng)
     notes = _notes(path, cfg, report, rsrc, logged_d, d, bool(col.gt), say)
-    clock = check_clock(cfg, grid.t0, grid.d, n_epochs, sound, fits)
+    clock = check_clock(cfg, grid.t0, grid.d, n_epochs, sound, fits, rng)
     if clock.note:
         notes.append(clock.note)
         say(f"{path}: warning: {clock.note}")
+    if clock.info:
+        say(f"{path}: {clock.info}")
     for note in frame_notes:  # frames, stamps and sightings left out (logs.frames)
         notes.append(note)
         say(f"{path}: warning: {note}")
