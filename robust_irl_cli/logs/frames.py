@@ -357,6 +357,43 @@ def _carry(places: dict[int, Placement | None], frame: np.ndarray, xy: np.ndarra
     return out
 
 
+LISTENER_CELLS = 2.0  # a range frame farther than this many cells from the listener: refused
+
+
+def _listener_key(cfg: Config) -> str:
+    """The config key that places the listener."""
+    if cfg.domain.kind == "corridor":
+        return "domain.corridor.listener"
+    return "domain.patrol.hiding_spot, or the map's 'H'"
+
+
+def _check_listener(path: str, cfg: Config, domain, role: str, sf: SensorFrames,
+                    places: dict[int, Placement | None]) -> None:
+    """Refuse a range frame that its transforms put far from the listener: the range finder
+    is the learner's and sits where it listens, so a frame more than :data:`LISTENER_CELLS`
+    cells (of ``domain.cell_size``) from the hiding spot (a mount's offset is centimetres)
+    means the hiding spot or the transform is wrong; taken as it is, most sightings would fall
+    out of view and be left out, and the rest be misplaced."""
+    listener = np.asarray(domain.geometry.listener, dtype=np.float64)
+    tolerance = LISTENER_CELLS * cfg.domain.cell_size
+    for placement in places.values():
+        if placement is None:
+            continue
+        x, y, _ = placement.transform.planar()
+        far = math.hypot(x - listener[0], y - listener[1])
+        if far <= tolerance:
+            continue
+        fix = (f"frames.static.{placement.frame}" if "config" in placement.via
+               else f"the transform on {cfg.topics.tf_static}")
+        raise UserError(
+            f"{path}: the {ROLE_WORDS[role]} on {getattr(cfg.topics, role)} are in frame "
+            f"{placement.frame!r}, which {placement.describe()} puts at ({x:.2f}, {y:.2f}) m in "
+            f"{cfg.frames.map_frame!r}, {far:.1f} m from the listener at ({listener[0]:g}, "
+            f"{listener[1]:g}) m ({_listener_key(cfg)}): the range finder sits where the learner "
+            f"listens (within {LISTENER_CELLS:g} cells of {cfg.domain.cell_size:g} m), so one of "
+            f"them is wrong: set the hiding spot to where the learner listened, or correct {fix}")
+
+
 def _left_out_note(cfg: Config, role: str, counts: dict[str, int], total: int) -> str:
     """The warning for sightings left out, by where they fell (``counts``)."""
     parts = [f"{counts[k]} {label}" for k, label in
@@ -382,6 +419,7 @@ def place_sightings(path: str, cfg: Config, domain, sf: SensorFrames, role: str,
     except UserError as exc:
         msg = str(exc)
         raise UserError(msg if msg.startswith(f"{path}: ") else f"{path}: {msg}") from None
+    _check_listener(path, cfg, domain, role, sf, places)
     stamp_note, stamps = _stamp_note(cfg, role, sf, d)
     notes += [stamp_note] if stamp_note else []
     xy_map = _carry(places, np.asarray(frame, dtype=np.int64), xy, z)

@@ -206,9 +206,12 @@ def _pixels(im, where: str) -> tuple[np.ndarray, float]:
     return np.asarray(im), 255.0
 
 
-def read_map_file(path: str | Path) -> OccupancyGrid:
-    """A map_server YAML and its image as an ``OccupancyGrid`` (frame ``map``)."""
+def read_map_file(path: str | Path, free_thresh: float | None = None) -> OccupancyGrid:
+    """A map_server YAML and its image as an ``OccupancyGrid`` (frame ``map``); ``free_thresh``
+    replaces the YAML's (None: the YAML's)."""
     params = read_map_yaml(path)
+    if free_thresh is not None:
+        params = {**params, "free_thresh": min(float(free_thresh), params["free_thresh"])}
     where = f"{KEY}: {Path(path)}"
     data = image_occupancy(params["image"], where, params)
     return OccupancyGrid(data, params["resolution"], params["origin"], "map")
@@ -234,7 +237,38 @@ def load_map(cfg: Config, base_dir: str | Path | None = None
     if path is None:
         return cfg, None
     occ = read_map_file(path)
-    return with_occupancy(cfg, occ, source=f"map file {path}"), occ
+    try:
+        return with_occupancy(cfg, occ, source=f"map file {path}"), occ
+    except ConfigError as exc:
+        cause = _unknown_read_free(cfg, path, str(exc))
+        if cause:
+            raise ConfigError(f"{exc}{cause}") from None
+        raise
+
+
+ROS_FREE_THRESH = 0.196  # map_server's convention (occupied_thresh 0.65): map_saver's unknown
+# grey 205 (occupancy (255 - 205) / 255 = 0.196) stays unknown; some map_saver versions write
+# free_thresh 0.25, which reads it as free
+
+
+def _unknown_read_free(cfg: Config, path: Path, message: str) -> str:
+    """When the hiding spot fell in a hallway cell only because the map's ``free_thresh``
+    reads unknown pixels as free (with map_server's 0.196 the map resolves, or at least the
+    hiding spot's cell is not hallway): the clause naming that cause and the fix; else ''."""
+    if "hiding_spot" not in message or "falls in a hallway cell" not in message:
+        return ""
+    free_t = read_map_yaml(path)["free_thresh"]
+    if free_t <= ROS_FREE_THRESH + 1e-9:
+        return ""
+    try:
+        with_occupancy(cfg, read_map_file(path, ROS_FREE_THRESH), source=f"map file {path}")
+    except ConfigError as again:
+        if "falls in a hallway cell" in str(again):
+            return ""
+    return (f"; the map's free_thresh {free_t:g} reads unknown pixels (map_saver's grey 205, "
+            f"occupancy {50 / 255:.3f}) as free, and the hiding spot's cell is unknown in the "
+            f"map: set free_thresh: {ROS_FREE_THRESH:g} in {path.name} (map_server's "
+            "convention, with occupied_thresh 0.65; some map_saver versions write 0.25)")
 
 
 def resolve_map_file(cfg: Config, base_dir: str | Path | None = None) -> Config:
