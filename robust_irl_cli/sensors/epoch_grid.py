@@ -342,6 +342,37 @@ class GridScan(NamedTuple):
     verdict: GridVerdict
 
 
+MULTIPLES = 8  # the best grid's length times 2 .. this (up to the longest searched) tried next
+
+
+def multiples_of(start: float, length: float, longest: float) -> Grids:
+    """The grids of ``m length`` (``m = 2 ..`` :data:`MULTIPLES`, at most ``longest``) through
+    the boundaries of ``(start, length)``: each from ``start + j length``, ``j < m``. When the
+    best grid is a divisor of the log's, one of them is the log's and fits as well."""
+    starts, lengths, labels = [], [], []
+    for m in range(2, MULTIPLES + 1):
+        if m * length > longest * (1 + 1e-9):
+            break
+        for j in range(m):
+            starts.append(start + j * length)
+            lengths.append(m * length)
+            labels.append(f"x {m} of the best, start +{j}")
+    return Grids(np.array(starts, float), np.array(lengths, float), tuple(labels))
+
+
+def extend_scan(out: GridScan, more: Grids, times: np.ndarray, values: np.ndarray,
+                spans: np.ndarray, k: float, floor: float, *, min_samples: int = 8,
+                th: Thresholds = DEFAULT_THRESHOLDS, prefer: float | None = None) -> GridScan:
+    """``out`` with the grids ``more`` tried too, and the verdict taken again."""
+    if not more.labels:
+        return out
+    new = grid_residuals(times, values, spans, more.starts, more.lengths, k,
+                         min_samples=min_samples)
+    res = GridResiduals(*(np.concatenate([a, e]) for a, e in zip(out.residuals, new)))
+    grids = out.grids.joined(more)
+    return GridScan(grids, res, grid_verdict(res, grids, floor ** 2, th, prefer))
+
+
 def scan_grids(times: np.ndarray, values: np.ndarray, spans: np.ndarray, d: float, k: float,
                floor: float, *, min_samples: int = 8, th: Thresholds = DEFAULT_THRESHOLDS,
                extra: Grids | None = None, prefer: float | None = None) -> GridScan:

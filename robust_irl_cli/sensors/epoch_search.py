@@ -36,6 +36,7 @@ KEEP = 0.5  # lengths whose R is at least this share of the strongest's fit too
 BIN_S = 0.01  # the spike train's time bins
 PAD = 4  # zero padding of the FFT (finer frequencies)
 TOP = 16  # spectrum peaks refined
+PROPOSALS = 4  # of them, the strongest proposed to the residual scan, significant or not
 MAX_SAMPLES = 200_000  # denser sound is thinned evenly for the search
 
 
@@ -135,13 +136,27 @@ class Period(NamedTuple):
 class ClockSearch(NamedTuple):
     """What :func:`clock_search` found: ``boundaries`` (how many), ``span`` seconds they
     cover, ``z_min`` (the significance threshold), ``periods`` (the significant peaks,
-    longest first), ``clock`` (the one chosen, or ``None``: no period stands out)."""
+    longest first), ``clock`` (the one chosen, or ``None``: no period stands out),
+    ``proposals`` (the strongest peaks, significant or not, longest first: grids worth
+    trying on the residuals) and ``times`` (the boundaries, seconds)."""
 
     boundaries: int
     span: float
     z_min: float
     periods: tuple[Period, ...]
     clock: Period | None
+    proposals: tuple[Period, ...] = ()
+    times: np.ndarray = np.zeros(0)
+
+    def at(self, length: float) -> Period:
+        """The boundaries' resultant at one length given beforehand (no search: its ``z``
+        needs no allowance for the lengths tried), its grid fitted as the search's are."""
+        b = self.times
+        if b.size < 2:
+            return Period(length, 0.0, 0.0, 0.0)
+        res = complex(_resultant(b, np.array([1.0 / length]))[0])
+        start = (math.atan2(res.imag, res.real) / (2 * math.pi)) * length
+        return Period(length, float(start % length), abs(res), float(b.size * abs(res) ** 2))
 
 
 def _peaks(b: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, int]:
@@ -203,21 +218,24 @@ def clock_search(times: np.ndarray, values: np.ndarray, implied: float | None = 
     b = boundary_times(t, y)
     span = float(b.max() - b.min()) if b.size > 1 else 0.0
     if b.size < 8 or span < 2.0 * lengths[1]:
-        return ClockSearch(int(b.size), span, math.nan, (), None)
+        return ClockSearch(int(b.size), span, math.nan, (), None, (), b)
     freqs, independent = _peaks(b, *lengths)
     z_min = math.log(independent) + Z_MIN
-    found = []
+    every = []
     for f in freqs:
         f, res = _refine(b, float(f), span)
         r = abs(res)
-        if b.size * r * r >= z_min:
-            length = 1.0 / f
-            start = (math.atan2(res.imag, res.real) / (2 * math.pi)) * length
-            length, start, _ = _fit_grid(b, length, start)
-            found.append(Period(length, float(start % length), r, float(b.size * r * r)))
+        length = 1.0 / f
+        start = (math.atan2(res.imag, res.real) / (2 * math.pi)) * length
+        length, start, _ = _fit_grid(b, length, start)
+        if lengths[0] <= length <= lengths[1]:
+            every.append(Period(length, float(start % length), r, float(b.size * r * r)))
+    found = [p for p in every if p.z >= z_min]
     best = max((p.r for p in found), default=0.0)
     periods = tuple(sorted((p for p in found if p.r >= KEEP * best), key=lambda p: -p.length))
-    return ClockSearch(int(b.size), span, z_min, _distinct(periods), _choose(periods, implied))
+    proposals = _distinct(tuple(sorted(every, key=lambda p: -p.z)[:PROPOSALS]))
+    return ClockSearch(int(b.size), span, z_min, _distinct(periods), _choose(periods, implied),
+                       proposals, b)
 
 
 def _distinct(periods: tuple[Period, ...]) -> tuple[Period, ...]:

@@ -22,16 +22,20 @@ from ..sensors.epoch_grid import (
     DEFAULT_THRESHOLDS,
     Grids,
     GridScan,
+    extend_scan,
     grid_residuals,
     grid_verdict,
     loud_blocks,
+    multiples_of,
     noise_floor,
     scan_grids,
 )
 from ..sensors.epoch_search import (
     LENGTHS,
     NEIGHBOUR,
+    Z_MIN,
     ClockSearch,
+    _distinct,
     clock_search,
     dip_ratio,
     patroller_speed,
@@ -50,6 +54,7 @@ FITS = "fits the noise"  # the configured grid fits to the noise floor: nothing 
 NO_BETTER = "no better grid"  # scanned, none fits clearly better
 BETTER = "another grid fits better"  # the warning, with the grid to use
 BETTER_NOT_NOISE = "another grid fits better, none to the noise"  # the warning, hedged
+NOT_FOUND = "another grid fits better, no clock found"  # the warning, with no suggestion
 DIVISOR = "the configured length divides the log's"  # the warning: the clock is a multiple
 CONTINUOUS = "continuous motion"  # no length fits markedly better than its neighbours: no
 # decision clock in the sound, said on one line that is no warning
@@ -106,8 +111,7 @@ def check_clock(cfg: Config, t0_ns: int, d: float, n_epochs: int, sound: Stream,
     t_first = float((sound.epoch[0] + sound.tau[0]) * d) if sound.epoch.size else 0.0
     if excess < th.gate:
         return _divisor_check(record, blocks, search, d, (t0_ns, t_first))
-    scan = scan_grids(times, y, spans, d, blocks.k, floor, min_samples=blocks.min_samples,
-                      th=th, extra=extra, prefer=implied)
+    scan = _scan(blocks, d, extra, implied)
     record["candidates"] = _candidates(scan, t0_ns, t_first)
     v = scan.verdict
     grid = (scan.grids.starts[v.best], scan.grids.lengths[v.best])
@@ -116,7 +120,8 @@ def check_clock(cfg: Config, t0_ns: int, d: float, n_epochs: int, sound: Stream,
         return ClockCheck(record, None)
     record["dip_ratio"] = _num(dip_ratio(times, y, spans, *grid, blocks.k,
                                          min_samples=blocks.min_samples))
-    if _continuous(record, search):
+    clock = bool(record["dip_ratio"] and record["dip_ratio"] <= 1.0 - th.margin)
+    if not clock and _continuous(record, search):
         record["verdict"] = CONTINUOUS
         record["info"] = _continuous_info(record, cfg, d)
         return ClockCheck(record, None, record["info"])
@@ -124,6 +129,9 @@ def check_clock(cfg: Config, t0_ns: int, d: float, n_epochs: int, sound: Stream,
         record["verdict"] = NO_BETTER
         return ClockCheck(record, _misfit_note(record))
     best = record["candidates"][v.best]
+    if not clock:  # fits better, but no better than its neighbours: no clock, not suggested
+        record["verdict"] = NOT_FOUND
+        return ClockCheck(record, _not_found_note(record, best))
     record["verdict"] = BETTER if v.fits_noise(th) else BETTER_NOT_NOISE
     record["suggestion"] = _suggestion(best, d)
     return ClockCheck(record, _note(record, best))
@@ -152,6 +160,19 @@ def _implied(cfg: Config, sightings: Stream | None, d: float, record: dict) -> f
     return implied
 
 
+def _scan(b: _Blocks, d: float, extra: Grids, implied: float | None) -> GridScan:
+    """The scan of the nearby and the search's grids, then of the multiples of the best (a
+    divisor of the log's length fits as well as the log's, and is not named when one of its
+    multiples does)."""
+    kw = {"min_samples": b.min_samples, "th": DEFAULT_THRESHOLDS, "prefer": implied}
+    scan = scan_grids(b.times, b.y, b.spans, d, b.k, b.floor, extra=extra, **kw)
+    if not scan.verdict.better:
+        return scan
+    i = scan.verdict.best
+    more = multiples_of(scan.grids.starts[i], scan.grids.lengths[i], LENGTHS[1])
+    return extend_scan(scan, more, b.times, b.y, b.spans, b.k, b.floor, **kw)
+
+
 def _search_record(search: ClockSearch) -> dict:
     """The search's findings, JSON-ready."""
     return {"boundaries": search.boundaries, "span_s": round(search.span, 3),
@@ -163,8 +184,9 @@ def _search_record(search: ClockSearch) -> dict:
 
 
 def _search_grids(search: ClockSearch) -> Grids:
-    """The search's periods as grids (starts relative to the configured epoch 0's)."""
-    ps = search.periods[:SEARCH_GRIDS]
+    """The search's periods and its strongest other peaks as grids (starts relative to the
+    configured epoch 0's): the residual scan decides which fit."""
+    ps = _distinct(search.periods[:SEARCH_GRIDS] + search.proposals)
     return Grids(np.array([p.start for p in ps], float), np.array([p.length for p in ps], float),
                  tuple(f"search: epochs of {p.length:.6g} s" for p in ps))
 
@@ -178,10 +200,10 @@ def _divisor_check(record: dict, b: _Blocks, search: ClockSearch, d: float,
     lengths is the log's length, and the configured ``d`` only divides it."""
     th = DEFAULT_THRESHOLDS
     record["verdict"] = FITS
-    c = search.clock
-    m = int(round(c.length / d)) if c else 0
-    if m < 2 or abs(c.length / (m * d) - 1.0) > 0.015:
+    c = _multiple(search, d)
+    if c is None:
         return ClockCheck(record, None)
+    m = int(round(c.length / d))
     grids = Grids(np.array([0.0, *(j * d for j in range(m)), c.start]),
                   np.array([d, *([m * d] * m), c.length]),
                   ("configured", *(f"epochs x {m}, start +{j} epoch" for j in range(m)),
@@ -210,6 +232,19 @@ def _divisor_check(record: dict, b: _Blocks, search: ClockSearch, d: float,
         f"of the patroller's decisions: "
         f"ingest with {record['suggestion']} (docs/clock.md; --set ingest.check_clock=false "
         "turns the check off)"))
+
+
+def _multiple(search: ClockSearch, d: float):
+    """The search's clock when it is ``m d`` (``m >= 2``), else the longest ``m d`` (up to the
+    search's range) at which the boundaries keep a period, tested at that length alone
+    (``z >= Z_MIN``, ``r >= 1/2``): None when neither."""
+    c = search.clock
+    m = int(round(c.length / d)) if c else 0
+    if m >= 2 and abs(c.length / (m * d) - 1.0) <= 0.015:
+        return c
+    tried = [search.at(m * d) for m in range(2, 5) if m * d <= LENGTHS[1]]
+    kept = [p for p in tried if search.boundaries >= 8 and p.z >= Z_MIN and p.r >= CLOCK_R]
+    return max(kept, key=lambda p: p.length, default=None)
 
 
 def _continuous(record: dict, search: ClockSearch) -> bool:
@@ -259,6 +294,20 @@ def _note(record: dict, best: dict) -> str:
             f"of another length or start than those tried: find them (docs/clock.md); the "
             f"nearest tried is {record['suggestion']} (--set ingest.check_clock=false turns "
             "the check off)")
+
+
+def _not_found_note(record: dict, best: dict) -> str:
+    """The warning when another grid fits clearly better but is no decision clock either."""
+    return (f"the sound fits the configured epoch grid worse than another (start "
+            f"{best['start_time']} s, epochs of {best['epoch_seconds']!r} s: residual std "
+            f"{best['residual_std']:.3g} against {record['candidates'][0]['residual_std']:.3g}), "
+            f"but that one fits no better than lengths {NEIGHBOUR:.0%} shorter and longer "
+            f"(variance ratio {record['dip_ratio'] or math.nan:.2f}), so it is no decision "
+            "clock either, and the search over epoch lengths of "
+            f"{LENGTHS[0]:g}-{LENGTHS[1]:g} s found none in the sound's "
+            f"{record['search']['boundaries']} motion boundaries: the log's epochs are likely of "
+            "another length or start; find them from the robot's configuration (docs/clock.md; "
+            "--set ingest.check_clock=false turns the check off)")
 
 
 def _misfit_note(record: dict) -> str:
