@@ -33,72 +33,59 @@ WINDOW_SAMPLES = (6, 20)  # ... in samples at least, at most
 F_MIN = 20.0  # a boundary: the two-curve F statistic (3, 2m - 6 dof) at least this
 Z_MIN = 5.0  # a significant period: Rayleigh z = n R^2 above ln(frequencies tried) + this
 KEEP = 0.5  # lengths whose R is at least this share of the strongest's fit too
-BIN_S = 0.01  # the spike train's time bins
+BIN_S = 0.05  # the spike train's time bins (the peaks are then refined on the exact times)
 PAD = 4  # zero padding of the FFT (finer frequencies)
 TOP = 16  # spectrum peaks refined
 PROPOSALS = 4  # of them, the strongest proposed to the residual scan, significant or not
-MAX_SAMPLES = 200_000  # denser sound is thinned evenly for the search
+MAX_SAMPLES = 60_000  # denser (or longer) sound is thinned evenly for the search
 
 
-def _windows(t: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+def _even_windows(t: np.ndarray, m: int) -> np.ndarray:
     """Candidate indices ``i`` (a boundary just before sample ``i``) whose ``m`` samples on
-    each side are evenly spaced (no gap), and the ``(C, 2m)`` window indices."""
+    each side hold no gap (no step above 3 times the median)."""
     n = t.size
     i = np.arange(m, n - m + 1)
-    idx = i[:, None] + np.arange(-m, m)[None, :]
     dt = np.diff(t)
     step = float(np.median(dt)) if dt.size else 0.0
     gap = np.concatenate([dt > 3.0 * step, [False]])  # gap after sample j
     cum = np.concatenate([[0], np.cumsum(gap)])
-    ok = cum[i + m - 1] - cum[i - m] == 0
-    return i[ok], idx[ok]
+    return i[cum[i + m - 1] - cum[i - m] == 0]
 
 
-def _poly_rss(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
-    """``(C,)`` residual sums of squares of least-squares polynomials of ``degree``, one per
-    row of ``x``, ``y`` ``(C, w)`` (``x`` centred and scaled per row)."""
-    a = np.stack([x ** j for j in range(degree + 1)], axis=-1)
-    ata = np.einsum("cwi,cwj->cij", a, a) + 1e-9 * np.eye(degree + 1)
-    aty = np.einsum("cwi,cw->ci", a, y)
-    beta = np.linalg.solve(ata, aty[..., None])[..., 0]
-    return np.maximum(np.einsum("cw,cw->c", y, y) - np.einsum("ci,ci->c", beta, aty), 0.0)
-
-
-def _poly_rss(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
-    """``(C,)`` residual sums of squares of least-squares polynomials of ``degree``, one per
-    row of ``x``, ``y`` ``(C, w)`` (``x`` centred and scaled per row)."""
-    a = np.stack([x ** j for j in range(degree + 1)], axis=-1)
-    ata = np.einsum("cwi,cwj->cij", a, a) + 1e-9 * np.eye(degree + 1)
-    aty = np.einsum("cwi,cw->ci", a, y)
-    beta = np.linalg.solve(ata, aty[..., None])[..., 0]
-    return np.maximum(np.einsum("cw,cw->c", y, y) - np.einsum("ci,ci->c", beta, aty), 0.0)
+def _poly_rss(windows: np.ndarray, degree: int) -> np.ndarray:
+    """``(C,)`` residual sums of squares of least-squares polynomials of ``degree`` fitted to
+    each row of ``windows`` ``(C, w)``, over evenly spaced abscissae (the windows hold no
+    gap, so the samples are about evenly spaced): one projection for every window."""
+    w = windows.shape[1]
+    x = np.linspace(-1.0, 1.0, w)
+    q, _ = np.linalg.qr(np.vander(x, degree + 1))
+    fitted = windows @ q
+    return np.maximum(np.einsum("cw,cw->c", windows, windows)
+                      - np.einsum("cp,cp->c", fitted, fitted), 0.0)
 
 
 def boundary_scores(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Per candidate boundary (between two neighbouring samples): its time ``(C,)``, the F
     statistic of two local quadratics (``m`` samples each side, about :data:`WINDOW_S`)
-    against one ``(C,)``, and ``m``. Each window's own residual is its noise, so the
-    statistic is scale-free; a quadratic is the sound curve's local shape (quick: no
-    iterative fit), so a loud peak's curvature scores a little too, but at no period."""
+    against one cubic over both ``(C,)``, and ``m``. Each window's own residual is its
+    noise, so the statistic is scale-free; a low polynomial is the sound curve's local shape
+    (quick: no iterative fit, one projection for all windows), so a loud peak's bend scores
+    a little too, but at no period."""
     t = np.asarray(times, dtype=np.float64)
     y = np.asarray(values, dtype=np.float64)
     if t.size < 2 * WINDOW_SAMPLES[0] + 2:
         return np.zeros(0), np.zeros(0), WINDOW_SAMPLES[0]
     step = float(np.median(np.diff(t)))
     m = int(np.clip(round(WINDOW_S / step) if step > 0 else 0, *WINDOW_SAMPLES))
-    i, idx = _windows(t, m)
+    i = _even_windows(t, m)
     if i.size == 0:
         return np.zeros(0), np.zeros(0), m
-    centre = 0.5 * (t[i - 1] + t[i])
-    x = (t[idx] - centre[:, None]) / (m * step)
-    yw = y[idx]
-    scale = np.maximum(np.std(yw, axis=1, keepdims=True), 1e-300)
-    yw = (yw - yw.mean(axis=1, keepdims=True)) / scale
-    both = _poly_rss(x, yw, 3)
-    split = _poly_rss(x[:, :m], yw[:, :m], 2) + _poly_rss(x[:, m:], yw[:, m:], 2)
+    win = np.lib.stride_tricks.sliding_window_view(y, 2 * m)[i - m]
+    both = _poly_rss(win, 3)
+    split = _poly_rss(win[:, :m], 2) + _poly_rss(win[:, m:], 2)
     with np.errstate(invalid="ignore", divide="ignore"):
         f = ((both - split) / 2.0) / (split / (2 * m - 6))
-    return centre, np.where(np.isfinite(f), f, 0.0), m
+    return 0.5 * (t[i - 1] + t[i]), np.where(np.isfinite(f), f, 0.0), m
 
 
 def boundary_times(times: np.ndarray, values: np.ndarray, f_min: float | None = None) -> np.ndarray:
