@@ -1,12 +1,16 @@
 """The ingest's clock check: does the sound fit the configured epoch grid (start, length)?
 
-One call from the ingest per log (:func:`check_clock`). On the loudest blocks of the run
-(:func:`..sensors.epoch_grid.loud_blocks`) it compares the configured grid's residual
-variance with a grid-free noise floor (second differences of neighbouring samples); only when
-the grid fits worse than the floor does it scan nearby grids
-(:func:`..sensors.epoch_grid.scan_grids`), and it warns, with the ``--set`` to use, when one
-of them fits clearly better. Its record goes into ``meta["sources"][i]["clock_check"]``;
-docs/clock.md says how it decides.
+One call from the ingest per log (:func:`check_clock`). It first searches the sound for the
+period its motion boundaries keep (:func:`..sensors.epoch_search.clock_search`, grid-free).
+On the loudest blocks of the run (:func:`..sensors.epoch_grid.loud_blocks`) it compares the
+configured grid's residual variance with a grid-free noise floor (second differences of
+neighbouring samples). When the grid fits to the floor it only asks whether the configured
+length divides the log's clock; else it scans nearby grids, the search's and the best one's
+multiples (:func:`..sensors.epoch_grid.scan_grids`), tests the best for a clock (it fits
+markedly better than lengths 6% off: :func:`..sensors.epoch_search.dip_ratio`), and warns,
+with the ``--set`` to use, when one fits clearly better, or says, on a line that is no
+warning, that the motion looks continuous. Its record goes into
+``meta["sources"][i]["clock_check"]``; docs/clock.md says how it decides.
 """
 
 from __future__ import annotations
