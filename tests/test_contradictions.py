@@ -80,3 +80,19 @@ def test_a_hiding_spot_in_a_mapped_hallway_cell_names_no_threshold(tmp_path):
     res = runner.invoke(app, ["domain", str(tmp_path / "cfg.yaml")])
     assert res.exit_code == 2 and "falls in a hallway cell" in res.output
     assert "free_thresh" not in res.output
+
+
+def test_sightings_beyond_the_view_range_name_the_scanners_reach():
+    import numpy as np
+
+    from robust_irl_cli.stages.ingest import _beyond_view_note
+
+    note = ("sightings left out, farther than frames.view_margin (0.25 m) from every cell the "
+            "range finder sees: 3 in hallway cells out of its view (of 10 from /scan); a "
+            "wrong frame or map?")
+    counts = {"off_map": 0, "on_wall": 0, "out_of_view": 3}
+    said = _beyond_view_note(note, 2.5, counts, np.array([3.0, 3.5, 4.0]), reach=8.0)
+    assert "3 of the 3 out of view lie beyond the view range of 2.5 m" in said
+    assert said.endswith("; the scanner reaches 8 m (its LaserScans' range_max): set "
+                         "domain.patrol.view_range to it, or leave view_range unset to follow it")
+    assert "wrong frame" not in said

@@ -338,7 +338,8 @@ def _place(path: str, cfg: Config, viewing, col: LogCollector, rsrc: str, sighti
     if rec is None or not rec["left_out"].get("out_of_view") or view is None:
         return kept_t, kept_xy, notes, rec
     dist = _out_of_view_distances(path, cfg, domain, col, rsrc, (rt, rxy), d)
-    notes = [_beyond_view_note(n, view, rec["left_out"], dist)
+    reach = col.scans.range_max_used() if rsrc == "scan" else None
+    notes = [_beyond_view_note(n, view, rec["left_out"], dist, reach)
              if n.startswith("sightings left out") else n for n in notes]
     return kept_t, kept_xy, notes, rec
 
@@ -356,11 +357,13 @@ def _out_of_view_distances(path, cfg, domain, col, rsrc, sightings, d) -> np.nda
     return np.hypot(*(out - np.asarray(g.listener, dtype=np.float64)).T)
 
 
-def _beyond_view_note(note: str, view: float, counts: dict, dist: np.ndarray) -> str:
+def _beyond_view_note(note: str, view: float, counts: dict, dist: np.ndarray,
+                      reach: float | None = None) -> str:
     """``note`` (the sightings left out) saying how many out of view lie beyond the view
     range ``view`` (``dist``: their distances from the listener); when they all do, and none
     fell off the map or on walls, it no longer suggests a wrong frame or map but a view
-    range shorter than the sensor's reach."""
+    range shorter than the sensor's reach (``reach``: the scans' range_max, named when
+    known)."""
     beyond = dist[dist > view]
     if not beyond.size:
         return note
@@ -372,6 +375,9 @@ def _beyond_view_note(note: str, view: float, counts: dict, dist: np.ndarray) ->
               f"range of {view:g} m, {beyond.min():.2f}-{beyond.max():.2f} m from the listener")
     advice = ("; does the range finder reach farther? set domain.patrol.view_range to its reach"
               if all_beyond else sep)
+    if all_beyond and reach is not None and reach > view:
+        advice = (f"; the scanner reaches {_f32(reach):g} m (its LaserScans' range_max): set "
+                  "domain.patrol.view_range to it, or leave view_range unset to follow it")
     return head + clause + advice
 
 
