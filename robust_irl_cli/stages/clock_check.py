@@ -64,6 +64,8 @@ CONTINUOUS = "continuous motion"  # no length fits markedly better than its neig
 # decision clock in the sound, said on one line that is no warning
 CLOCK_R = 0.5  # continuous motion is said only when a clock with this share of the sound's
 # motion boundaries on it would have been found
+LENGTH_DRIFT = 0.25  # a length is rounded when that moves the run's last boundary by at most
+# this many sampling intervals
 SEARCH_GRIDS = 4  # the search's periods (longest first) tried with the nearby grids
 BLOCK_LONGEST = 4  # a block holds at least this many epochs of the longest length compared
 
@@ -111,12 +113,13 @@ def check_clock(cfg: Config, t0_ns: int, d: float, n_epochs: int, sound: Stream,
         return ClockCheck(record, None)
     excess = rss / dof / floor ** 2
     record["excess"] = _num(excess)
-    blocks = _Blocks(times, y, spans, floor, cfg.sound.k_move, cfg.ingest.min_samples)
+    blocks = _Blocks(times, y, spans, floor, cfg.sound.k_move, cfg.ingest.min_samples,
+                     LENGTH_DRIFT * step / max(n_epochs * d, 1e-9))
     t_first = float((sound.epoch[0] + sound.tau[0]) * d) if sound.epoch.size else 0.0
     if excess < th.gate:
         return _divisor_check(record, blocks, search, d, (t0_ns, t_first))
     scan = _scan(blocks, d, extra, implied)
-    record["candidates"] = _candidates(scan, t0_ns, t_first)
+    record["candidates"] = _candidates(scan, t0_ns, t_first, blocks.tol)
     v = scan.verdict
     grid = (scan.grids.starts[v.best], scan.grids.lengths[v.best])
     if not v.better and excess < th.misfit:
@@ -150,6 +153,7 @@ class _Blocks(NamedTuple):
     floor: float
     k: float
     min_samples: int
+    tol: float  # a length within this (relative) moves no boundary of the run by much
 
 
 def _implied(cfg: Config, sightings: Stream | None, d: float, record: dict) -> float | None:
@@ -216,7 +220,7 @@ def _divisor_check(record: dict, b: _Blocks, search: ClockSearch, d: float,
                          min_samples=b.min_samples)
     v = grid_verdict(res, grids, b.floor ** 2, th)
     scan = GridScan(grids, res, v)
-    record["candidates"] = _candidates(scan, *when)
+    record["candidates"] = _candidates(scan, *when, b.tol)
     i = 1 + int(np.nanargmin(v.variance[1:]))
     if not (v.ratio[i] <= 1.0 + th.tie and v.losses[i] == 0):
         return ClockCheck(record, None)
@@ -352,9 +356,10 @@ def _configured_residual(fits: list, spans: np.ndarray, d: float) -> tuple[float
     return rss, dof
 
 
-def _candidates(scan: GridScan, t0_ns: int, t_first: float) -> list[dict]:
+def _candidates(scan: GridScan, t0_ns: int, t_first: float, tol: float = 0.0) -> list[dict]:
     """One JSON-ready row per grid tried. A grid's start is given as the one of its epoch
-    starts that opens the epoch of the first sample (the same cuts: the least change)."""
+    starts that opens the epoch of the first sample (the same cuts: the least change); its
+    length as the roundest decimal within ``tol`` (relative) of it (:func:`_round_length`)."""
     g, v = scan.grids, scan.verdict
     rows = []
     for i, label in enumerate(g.labels):
@@ -362,11 +367,22 @@ def _candidates(scan: GridScan, t0_ns: int, t_first: float) -> list[dict]:
         start = float(g.starts[i]) + length * math.floor((t_first - g.starts[i]) / length)
         start = 0.0 if i == 0 else start
         rows.append({"grid": label, "start_time": _seconds(t0_ns + int(round(start * NS))),
-                     "start_offset_s": round(start, 9), "epoch_seconds": round(length, 9),
+                     "start_offset_s": round(start, 9),
+                     "epoch_seconds": _round_length(length, tol),
                      "residual_std": _num(math.sqrt(v.variance[i])),
                      "variance_ratio": _num(v.ratio[i]), "excess": _num(v.excess[i]),
                      "blocks_better": int(v.wins[i]), "blocks_worse": int(v.losses[i])})
     return rows
+
+
+def _round_length(length: float, tol: float) -> float:
+    """The decimal with the fewest digits (up to 9) within ``tol`` (relative) of ``length``:
+    the search's 3.000008 s is 3.0 s when the data cannot tell them apart."""
+    for digits in range(1, 10):
+        r = round(length, digits)
+        if abs(r - length) <= tol * length:
+            return r
+    return round(length, 9)
 
 
 def _suggestion(best: dict, d: float) -> str:
