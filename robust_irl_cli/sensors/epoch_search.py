@@ -220,12 +220,12 @@ def clock_search(times: np.ndarray, values: np.ndarray, implied: float | None = 
     found = [p for p in every if p.z >= z_min]
     best = max((p.r for p in found), default=0.0)
     periods = tuple(sorted((p for p in found if p.r >= KEEP * best), key=lambda p: -p.length))
-    proposals = _distinct(tuple(sorted(every, key=lambda p: -p.z)[:PROPOSALS]))
-    return ClockSearch(int(b.size), span, z_min, _distinct(periods), _choose(periods, implied),
-                       proposals, b)
+    proposals = distinct_periods(tuple(sorted(every, key=lambda p: -p.z)[:PROPOSALS]))
+    return ClockSearch(int(b.size), span, z_min, distinct_periods(periods),
+                       _choose(periods, implied), proposals, b)
 
 
-def _distinct(periods: tuple[Period, ...]) -> tuple[Period, ...]:
+def distinct_periods(periods: tuple[Period, ...]) -> tuple[Period, ...]:
     """Of peaks within 1% of each other's length, the strongest."""
     out: list[Period] = []
     for p in sorted(periods, key=lambda p: -p.r):

@@ -39,9 +39,9 @@ from ..sensors.epoch_search import (
     NEIGHBOUR,
     Z_MIN,
     ClockSearch,
-    _distinct,
     clock_search,
     dip_ratio,
+    distinct_periods,
     patroller_speed,
 )
 from ..settings import Config
@@ -194,7 +194,7 @@ def _search_record(search: ClockSearch) -> dict:
 def _search_grids(search: ClockSearch) -> Grids:
     """The search's periods and its strongest other peaks as grids (starts relative to the
     configured epoch 0's): the residual scan decides which fit."""
-    ps = _distinct(search.periods[:SEARCH_GRIDS] + search.proposals)
+    ps = distinct_periods(search.periods[:SEARCH_GRIDS] + search.proposals)
     return Grids(np.array([p.start for p in ps], float), np.array([p.length for p in ps], float),
                  tuple(f"search: epochs of {p.length:.6g} s" for p in ps))
 
