@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.mdp import TabularMDP
-from . import kernels
+from . import kernels, mixing
 from .checkpoint import run_calls
 from .smoothing import Emissions, Posterior, _log_inputs, _prepare, _scaled_inputs
 from .summary import (
@@ -59,12 +59,31 @@ class StartProfile(NamedTuple):
 def best_start(log_b: np.ndarray, allowed: np.ndarray, guess: np.ndarray | None = None,
                tol: float = 1e-10, max_iter: int = 5_000) -> np.ndarray:
     """``argmax_p sum_w log sum_s p(s) b_w(s)`` over distributions on ``allowed (S,)`` bool,
-    from ``log_b (W, S)``. The EM fixed point ``p <- p * mean_w b_w / (p . b_w)`` (monotone),
-    accelerated by SQUAREM (Varadhan and Roland 2008: two fixed-point steps, an
-    extrapolation along them, one more step; kept only where it does not lower the
-    objective), from ``guess`` (uniform on ``allowed`` if None or outside it), until a
-    step gains less than ``tol`` nats. The problem is concave, so this is the maximum.
-    Returns ``(S,)``."""
+    from ``log_b (W, S)``: the mixture-weight problem (concave), by sequential quadratic
+    programming (``mixing.sqp_weights``: a non-negative least squares per step, Newton's
+    step near the maximum) from ``guess`` (uniform on ``allowed`` if None, outside it, or
+    zero on every start some window can have come from), until the maximum is certified
+    within ``tol`` nats (``mixing.certified_gap``: ``W log max_s g_s`` with the gradient
+    ``g_s = mean_w b_w(s) / (p . b_w)``, which is 1 where ``p > 0`` and at most 1 elsewhere
+    at the maximum) or rounding stops the ascent. At most ``max_iter`` steps. Returns
+    ``(S,)``."""
+    b, p = _mixture_inputs(log_b, allowed, guess)
+    return _on_allowed(log_b, allowed, mixing.sqp_weights(b, p, tol, max_iter))
+
+
+def _best_start_squarem(log_b: np.ndarray, allowed: np.ndarray,
+                        guess: np.ndarray | None = None, tol: float = 1e-10,
+                        max_iter: int = 5_000) -> np.ndarray:
+    """``best_start`` by the accelerated EM fixed point it used before
+    (``mixing.squarem_weights``), for comparison (tests, benchmarks/bench_start_profile.py):
+    stops when a SQUAREM step gains less than ``tol`` nats. Returns ``(S,)``."""
+    b, p = _mixture_inputs(log_b, allowed, guess)
+    return _on_allowed(log_b, allowed, mixing.squarem_weights(b, p, tol, max_iter))
+
+
+def _mixture_inputs(log_b, allowed, guess) -> tuple[np.ndarray, np.ndarray]:
+    """``b (W, n)`` on the ``n`` allowed states, each row scaled to maximum 1, and the
+    start ``p (n,)`` from ``guess`` (see ``best_start``)."""
     allowed = np.asarray(allowed, dtype=bool)
     if not allowed.any():
         raise ValueError("best_start: no allowed start state")
@@ -78,52 +97,16 @@ def best_start(log_b: np.ndarray, allowed: np.ndarray, guess: np.ndarray | None 
     p = None if guess is None else np.asarray(guess, dtype=np.float64)[allowed]
     if p is None or not np.all(p >= 0) or p.sum() <= 0 or np.any(b @ p <= 0):
         # (a warm start whose zeros cover every start some window can have come from
-        # explains that window with probability 0: the fixed point cannot leave it)
+        # explains that window with probability 0: the objective is -inf there)
         p = np.full(b.shape[1], 1.0 / b.shape[1])
-    p = p / p.sum()
-    for _ in range(b.shape[1] + 1):
-        p = _squarem(b, p, tol, max_iter)
-        # KKT: a zero weight must not want to grow (its gradient mean_w b/(p.b) <= 1);
-        # the guess's zeros stay zero under the fixed point, so revive those that do
-        grow = (p == 0) & ((b / (b @ p)[:, None]).mean(axis=0) > 1 + 1e-9)
-        if not grow.any():
-            break
-        p = np.where(grow, 1e-6, p)
-        p /= p.sum()
+    return b, p / p.sum()
+
+
+def _on_allowed(log_b: np.ndarray, allowed: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``p (n,)`` on the allowed states as ``(S,)``, zero elsewhere."""
     out = np.zeros(log_b.shape[1])
-    out[allowed] = p
+    out[np.asarray(allowed, dtype=bool)] = p
     return out
-
-
-def _squarem(b: np.ndarray, p: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
-    """SQUAREM on the mixture-weight fixed point (see ``best_start``); ``b (W, n)``."""
-
-    def step(q):
-        q = q * (b / (b @ q)[:, None]).mean(axis=0)
-        q[q < 1e-250] = 0.0  # no subnormals: a weight this small is zero for good
-        return q / q.sum()
-
-    def value(q):
-        return float(np.sum(np.log(b @ q)))
-
-    f = value(p)
-    for _ in range(max_iter):
-        p1 = step(p)
-        p2 = step(p1)
-        r, v = p1 - p, p2 - 2 * p1 + p
-        norm_v = np.linalg.norm(v)
-        q, fq = p2, value(p2)
-        if norm_v > 0:
-            a = min(-np.linalg.norm(r) / norm_v, -1.0)
-            jump = np.maximum(p - 2 * a * r + a * a * v, 0.0)
-            if np.all(b @ jump > 0):  # clipping may zero every start of some window
-                jump = step(jump / jump.sum())
-                if (fj := value(jump)) > fq:
-                    q, fq = jump, fj
-        if fq - f < tol:
-            return q if fq >= f else p
-        p, f = q, fq
-    return p
 
 
 def _scaled_backward(b, le, shift, pi, beta, stored, ok) -> tuple[np.ndarray, np.ndarray]:
