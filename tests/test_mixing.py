@@ -124,3 +124,17 @@ def test_the_certified_gap_bounds_the_distance_to_the_maximum():
         q = rng.dirichlet(np.full(10, 0.5))
         gap = mixing.certified_gap(b, q)
         assert gap >= 0 and best - mixing.mixture_value(b, q) <= gap + 1e-9
+
+
+def test_a_warm_start_with_a_weight_of_1e_177_where_the_maximum_wants_most():
+    """The fit's last p0 can hold such weights. The old fixed point multiplies one by at most
+    its gradient per step, so each step gains ~1e-177 nats and it stopped at once, 3.3 nats
+    short here (on a patrol log 0.73 nats short of max_p0 J: L-BFGS took it for a maximum)."""
+    log_b = np.log(np.array([[1.0, 0.1, 0.3], [0.1, 1.0, 0.3], [0.1, 1.0, 0.3],
+                             [0.1, 1.0, 0.2]]))
+    allowed = np.ones(3, dtype=bool)
+    guess = np.array([0.5, 1e-177, 0.5])
+    p = best_start(log_b, allowed, guess)
+    np.testing.assert_allclose(p, [7 / 36, 29 / 36, 0], atol=1e-12)
+    np.testing.assert_allclose(p, best_start(log_b, allowed), atol=1e-12)
+    assert _value(log_b, _best_start_squarem(log_b, allowed, guess)) < _value(log_b, p) - 3
