@@ -169,8 +169,9 @@ def _flat_corridor(seed: int, tmp_path):
 def test_the_default_fit_reaches_the_maximum_on_a_flat_likelihood(seed, tmp_path):
     """The default fit (from theta = 0, its own p0, the configured ridge) ends within 0.01
     nats of the best of four starts, the truth among them. (EM from 0 stopped 0.17-0.56
-    nats short on such logs; benchmarks/bench_fit.py --flat runs six seeds, one of which
-    has two maxima 0.016 nats apart.)"""
+    nats short on such logs; benchmarks/bench_fit.py --flat runs six seeds. Its seed 0 seemed
+    to have two maxima 0.016 nats apart: the lower was a stop of the old fixed point for p0,
+    where the exact gradient is 24 times L-BFGS's tolerance.)"""
     from robust_irl_cli.irl.fit import robust_irl
     from robust_irl_cli.irl.options import FitOptions
 
