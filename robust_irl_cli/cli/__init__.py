@@ -11,6 +11,7 @@ from typing import Annotated, Optional  # noqa: F401  (typer evaluates the annot
 import typer
 
 from .. import __version__
+from . import _threads  # noqa: F401  (first: before numpy loads)
 from . import attack as attack_cmd
 from . import cache as cache_cmd
 from . import domain as domain_cmd
