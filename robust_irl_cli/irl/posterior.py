@@ -63,7 +63,7 @@ class PosteriorOptions:
         seed: seeds everything the sampler draws.
     """
 
-    prior_scale: float = 10.0
+    prior_scale: float = 3.0
     walkers: int = 0
     burn_in: int = 100
     steps: int = 100

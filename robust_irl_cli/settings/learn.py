@@ -49,8 +49,10 @@ class LearnConfig:
         "its credible intervals and policy stability come with it)"
     )
     prior_scale: float = spec(
-        10.0, help="estimate posterior_mean: the prior's standard deviation of each weight "
-        "(the likelihood barely fixes theta's scale, so the prior sets it)", min_exclusive=0
+        3.0, help="estimate posterior_mean: the prior's standard deviation of each weight "
+        "(the likelihood barely fixes theta's scale, so the prior sets it; 3 was no worse "
+        "than the maximum in every setting of benchmarks/posterior_decision.py, 10 and 30 "
+        "were worse on the floor with a zone feature)", min_exclusive=0
     )
     credible_level: float = spec(0.95, help="estimate posterior_mean: the credible "
                                  "intervals' level", min_exclusive=0, max=0.999)
