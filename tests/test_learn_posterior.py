@@ -51,13 +51,13 @@ def test_posterior_mean_is_the_mean_of_the_stored_draws(corridor):
 
 def test_map_keeps_its_cache_entry_whatever_the_prior(corridor):
     first, entry, _ = _robust(corridor, ["learn.estimate=map"])
-    again, entry2, hit = _robust(corridor, ["learn.estimate=map", "learn.prior_scale=3"])
+    again, entry2, hit = _robust(corridor, ["learn.estimate=map", "learn.prior_scale=7"])
     assert hit and entry == entry2  # prior_scale is not read by the maximum
     assert first["credible"] == {"computed": False, "why": "learn.estimate is map"}
     other, entry3, hit3 = _robust(corridor, ["learn.estimate=posterior_mean",
-                                             "learn.prior_scale=3"])
+                                             "learn.prior_scale=7"])
     assert not hit3 and entry3 != entry
-    assert other["credible"]["prior_scale"] == 3
+    assert other["credible"]["prior_scale"] == 7
 
 
 def test_a_tighter_prior_pulls_the_mean_in(corridor):
