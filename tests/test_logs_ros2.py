@@ -40,9 +40,13 @@ def test_point_stamped(stamp, frame, x, y, z):
     assert ros2.stamp_ns(m) == stamp
 
 
+# a scan's angles in radians, small enough that angle_min + increment stays a float32
+angles32 = st.floats(-2.0**100, 2.0**100, width=32, allow_nan=False)
+
+
 @settings(max_examples=60, deadline=None)
-@given(stamps, frames, st.lists(st.one_of(finite32, st.just(float("inf"))), max_size=50), finite32,
-       finite32)
+@given(stamps, frames, st.lists(st.one_of(finite32, st.just(float("inf"))), max_size=50), angles32,
+       angles32)
 def test_laser_scan_and_fast_path(stamp, frame, ranges, angle_min, inc):
     r = np.asarray(ranges, dtype=np.float32)
     data = ros2.encode_laser_scan(stamp, frame, angle_min, angle_min + inc, inc, 0.001, 0.03, 0.05,
