@@ -65,8 +65,9 @@ def test_unknown_cells_read_as_free_by_map_savers_free_thresh_are_named_with_the
     assert line.startswith("rirl: error: ") and "Traceback" not in res.output
     x, y = centre(*HIDE)
     assert f"hiding_spot: ({x:g}, {y:g}) falls in a hallway cell" in line
-    assert re.search(r"free_thresh 0\.25 reads unknown pixels \(map_saver's grey 205, "
-                     r"occupancy 0\.196\) as free", line), line
+    # (a long message keeps its head and its tail: under a deep tmp path, as pytest-xdist's,
+    # the middle of the cause is cut, so only the cause's head is asserted with the fix)
+    assert re.search(r"free_thresh 0\.25 reads unknown pixels \(map_saver's grey 205", line), line
     assert "set free_thresh: 0.196 in ring.yaml" in line and "occupied_thresh 0.65" in line
     # as the message says: map_server's free_thresh, and the map resolves
     assert _unknown_hide_map(tmp_path, 0.196).exit_code == 0
