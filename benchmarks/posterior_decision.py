@@ -35,6 +35,7 @@ from robust_irl_cli.core.metrics import score
 from robust_irl_cli.core.planning import value_iteration
 from robust_irl_cli.domains import build_domain
 from robust_irl_cli.inference.smoothing import prepare_emissions
+from robust_irl_cli.irl.decision import posterior_decision
 from robust_irl_cli.irl.posterior import PosteriorOptions, sample_posterior
 from robust_irl_cli.logs.simulate import write_log
 from robust_irl_cli.settings import load_config
@@ -85,15 +86,12 @@ def one_log(args) -> dict:
     for s in scales:
         sample = sample_posterior(mdp, em, theta_map, PosteriorOptions(prior_scale=s,
                                                                        seed=seed))
-        mean = sample.draws.mean(axis=0)
-        decision = value_iteration(mdp, mean, domain.discount).policy
-        picks = sample.draws[np.linspace(0, len(sample.draws) - 1, 100).astype(int)]
-        same = [np.array_equal(value_iteration(mdp, t, domain.discount).policy, decision)
-                for t in picks]
-        row[f"s{s}"] = {"ile": score(mdp, truth, mean, domain.discount).ile,
+        decision = posterior_decision(
+            sample.draws, lambda t: value_iteration(mdp, t, domain.discount).policy)
+        row[f"s{s}"] = {"ile": score(mdp, truth, decision.theta, domain.discount).ile,
                         "seconds": sample.seconds, "evaluations": sample.evaluations,
                         "rhat": float(np.max(sample.rhat)), "ess": float(np.min(sample.ess)),
-                        "converged": sample.converged, "stability": float(np.mean(same))}
+                        "converged": sample.converged, "stability": decision.stability}
     return row
 
 

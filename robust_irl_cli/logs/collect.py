@@ -80,13 +80,13 @@ def _typed_samples(typed: dict) -> tuple[np.ndarray | None, str]:
     return None, ""
 
 
-def _find(obj, keys: tuple[str, ...]):
+def find_dict(obj, keys: tuple[str, ...]):
     """The first dict (depth first) holding any of ``keys``."""
     if isinstance(obj, dict):
         if any(k in obj for k in keys):
             return obj
         for v in obj.values():
-            found = _find(v, keys)
+            found = find_dict(v, keys)
             if found is not None:
                 return found
     return None
@@ -423,10 +423,10 @@ class LogCollector:
         if msg is None:
             return
         stamp = ros2.stamp_ns(msg)
-        typed = _find(msg, tuple(k for k, _ in TYPED_AUDIO) + ("uint8_data",))
+        typed = find_dict(msg, tuple(k for k, _ in TYPED_AUDIO) + ("uint8_data",))
         if typed is not None:
             self.audio_kind = "typed"
-            info = _find(msg, ("rate", "sample_rate")) or {}
+            info = find_dict(msg, ("rate", "sample_rate")) or {}
             rate = int(info.get("rate", info.get("sample_rate", 0)) or self.cfg.sound.audio_rate_hz)
             channels = max(int(info.get("channels", 1) or 1), 1)
             x, name = _typed_samples(typed)
@@ -435,7 +435,7 @@ class LogCollector:
                 return
             self._add_chunk(stamp, t, x, channels, rate, sound_health.full_scale_count(x, name))
             return
-        raw = _find(msg, ("data",))
+        raw = find_dict(msg, ("data",))
         if raw is None or not isinstance(raw.get("data"), bytes):
             self.undecodable[topic] += 1
             return

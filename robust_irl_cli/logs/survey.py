@@ -17,7 +17,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from . import ros2
-from .collect import AUDIO_INFO_TYPES, AUDIO_TYPES, RANGE_TYPES, SCAN_TYPES, SOUND_TYPES
+from .collect import (
+    AUDIO_INFO_TYPES,
+    AUDIO_TYPES,
+    RANGE_TYPES,
+    SCAN_TYPES,
+    SOUND_TYPES,
+    find_dict,
+)
 from .frames import StaticTransform
 from .mcap_read import scan_log
 from .tf import NonFiniteTransform, transform_of
@@ -167,30 +174,18 @@ def _audio_details(rec: Channel, msg: dict) -> None:
     bytes."""
     if rec.details:
         return
-    info = _find(msg, ("rate", "sample_rate"))
+    info = find_dict(msg, ("rate", "sample_rate"))
     if info is not None:
         rec.details.update({k: v for k, v in info.items() if not isinstance(v, (dict, list))})
-    typed = _find(msg, ("int16_data", "float32_data", "int32_data", "uint8_data"))
+    typed = find_dict(msg, ("int16_data", "float32_data", "int32_data", "uint8_data"))
     if typed is not None:
         arrays = {k: len(v) for k, v in typed.items() if hasattr(v, "__len__") and len(v)}
         if arrays:
             rec.details["array"], rec.details["samples"] = next(iter(arrays.items()))
         return
-    raw = _find(msg, ("data",))
+    raw = find_dict(msg, ("data",))
     if raw is not None and isinstance(raw.get("data"), bytes):
         rec.details["bytes"] = len(raw["data"])
-
-
-def _find(obj, keys: tuple[str, ...]):
-    """The first dict (depth first) holding any of ``keys``."""
-    if isinstance(obj, dict):
-        if any(k in obj for k in keys):
-            return obj
-        for v in obj.values():
-            found = _find(v, keys)
-            if found is not None:
-                return found
-    return None
 
 
 def survey_log(path) -> Survey:
