@@ -83,3 +83,23 @@ def test_the_ideal_model_was_confidently_wrong_there(tmp_path):
     s = _learn("hallway-s1", tmp_path / "ideal")
     assert s["cell"]["hit"] < 0.2
     assert not s["route"]["true_loop"]
+
+
+def test_with_outliers_the_office_loop_is_learned(tmp_path):
+    """On the office rendering the room model alone learns a reward that penalises turning
+    too much (the loop fails from many of the patroller's states); with the outlier
+    component (its share learned) the epochs a robot starting from rest makes are left to
+    the background and the learned loop is the true one (README, "Sensors in a real
+    room")."""
+    without = _learn("office-s1", tmp_path / "room", "--set", "sound.model=room")
+    assert not without["route"]["true_loop"]
+    s = _learn("office-s1", tmp_path / "outliers", "--set", "sound.model=room",
+               "--set", "sound.outliers=null")
+    assert s["route"]["true_loop"]
+    assert s["ile"] == pytest.approx(0.0, abs=1e-9)
+    assert s["cell"]["hit_sighted"] >= 0.9
+    room = json.loads((Path(s["entry"]) / "result.json").read_text())
+    share = room["sound_calibration"]["room"]["outlier"]
+    assert 1e-4 < share < 0.5  # learned, inside its bounds
+    check = room["model_check"]
+    assert check["computed"] and check["logs"][0]["inside_band"] > 0.9

@@ -127,7 +127,8 @@ def _room_note(room: dict) -> str:
             f"exponent {room['exponent']:.3g}, walls pass {room['wall']:.3g} (direct) and "
             f"{room['reverb_wall']:.3g} (reverberant), noise {room['noise']:.3g} within an "
             f"epoch, {room['epoch_noise']:.3g} per epoch, trend {room['trend_noise']:.3g} "
-            f"({room['law']} law, {units})")
+            f"({room['law']} law, {units}), {room.get('outlier', 0.0):.1%} of epochs left to "
+            "the background (no motion explains them)")
 
 
 def warn_unconverged(results: list[dict], max_iter: int, say) -> None:

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..core.mdp import TabularMDP
 from ..inference.motion_form import MotionLogEmissions
+from ..sensors.sound_outliers import with_outliers
 from ..sensors.sound_room import (
     RoomPaths,
     RoomSound,
@@ -85,6 +86,9 @@ class RoomEmissionModel(NamedTuple):
         windows: W.
         geometries: the dense evaluation's blocks gathered once (``with_geometry``), or
             None (gathered at each evaluation).
+        background: ``(W * L,)`` each epoch's ``log p_bg`` (``sensors.sound_outliers``),
+            mixed in at the room's ``outlier`` share; None: no background (``outlier``
+            must then be 0).
     """
 
     samples: SoundSamples
@@ -93,11 +97,21 @@ class RoomEmissionModel(NamedTuple):
     index: np.ndarray
     windows: int
     geometries: tuple | None = None
+    background: np.ndarray | None = None
+
+    def sound_log_likelihood(self, room: RoomSound) -> np.ndarray:
+        """``(W * L, M)`` ``log p(y_i | u)`` of the sound alone under ``room``, the
+        background mixed in."""
+        ll = room_log_likelihood(self.samples, self.paths, room, self.geometries)
+        if room.outlier > 0:
+            if self.background is None:
+                raise ValueError("a room with an outlier share needs the background density")
+            ll = with_outliers(ll, self.background[:, None], room.outlier)
+        return ll
 
     def log_emissions(self, room: RoomSound) -> MotionLogEmissions:
         """``(W, L, nnz)`` log-emissions under ``room``, per motion."""
-        per_motion = room_log_likelihood(self.samples, self.paths, room,
-                                         self.geometries) + self.other
+        per_motion = self.sound_log_likelihood(room) + self.other
         return MotionLogEmissions(per_motion.reshape(self.windows, -1, len(self.paths.kind)),
                                   self.index)
 
@@ -160,7 +174,7 @@ def _moved(old: RoomSound, new: RoomSound, tol: float) -> bool:
     if np.any(np.abs(now - rel) > tol * np.maximum(np.abs(rel), 1e-300)):
         return True
     return any(abs(getattr(new, k) - getattr(old, k)) > tol
-               for k in ("exponent", "wall", "reverb_wall"))
+               for k in ("exponent", "wall", "reverb_wall", "outlier"))
 
 
 def alternate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
@@ -183,7 +197,8 @@ def alternate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
             break
         posterior = fit_motion_posterior(mdp, model.motion_posterior, fit, log_e)
         step = room_m_step(model.samples, model.paths, room, posterior, options.free,
-                           options.min_mass, SHAPE_STARTS if rounds == 0 else ())
+                           options.min_mass, SHAPE_STARTS if rounds == 0 else (),
+                           background=model.background)
         rounds += 1
         after = fit_objective(mdp, model.log_emissions(step.room), fit, fit_options.l2)
         if not after >= objective[-1] - 1e-9 * max(1.0, abs(objective[-1])):
@@ -206,16 +221,17 @@ def alternate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
 
 
 def room_start(samples: SoundSamples, gains: np.ndarray, exponent: float | None,
-               wall: float | None) -> RoomSound:
+               wall: float | None, outlier: float = 0.0) -> RoomSound:
     """The room the calibration starts from (under the samples' noise law): the configured
     ``gains``, ``sound_room_fit.floor_start``'s floor, a reverberant share of 1% of the gain
     (``rho = 0.01``: a direct path at 10 m), the exponent and the walls' transmission given
     or 2 and 0.5, the within-epoch scatter from successive differences and the epoch's
-    model error and its trend as large (all in the law's units)."""
+    model error and its trend as large (all in the law's units), the ``outlier`` share
+    given (EM cannot move a share that starts at 0: a learned one starts at 5%)."""
     from ..sensors.sound_room_fit import floor_start, noise_start
 
     s = noise_start(samples, samples.law)
     return RoomSound(tuple(float(g) for g in gains), floor=floor_start(samples),
                      reverb=0.01, exponent=2.0 if exponent is None else float(exponent),
                      wall=0.5 if wall is None else float(wall), noise=s, epoch_noise=s,
-                     trend_noise=s, law=samples.law)
+                     trend_noise=s, outlier=float(outlier), law=samples.law)

@@ -23,6 +23,13 @@ few pairs per epoch. The standardised residual ``(z - E z) / sd z`` uses the mix
 mean and variance; binned by the posterior mean distance to the listener it shows a
 distance law the model lacks (a floor, a wrong exponent: a trend across the bins).
 
+With an outlier share ``eps`` (``sensors.sound_outliers``) a reading's marginal given the
+motion is the emission's own mixture, ``(1 - eps) N(m_ij(u), v_ij) + eps N(level, s_bg^2 +
+spread^2 + slope^2 c_ij^2)``: the motions keep ``(1 - eps) xi_i(u)`` and the background
+gets ``eps`` per epoch (not the background's responsibility for the readings, which would
+use the readings to predict themselves a second time). Its distance, for the residuals'
+bins only, is the epoch's first motion's (the background has none).
+
 The readings of one epoch share its model error, so the share's spread over a log is
 wider than a binomial's; and the posterior has seen the readings it predicts (a posterior,
 not a prior, predictive), which makes the check lenient: a share well below 95% is strong
@@ -36,6 +43,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.special import ndtr
 
+from .sound_outliers import Background
 from .sound_room import RoomPaths, RoomSound, SoundSamples, pair_geometry, pair_mean
 
 BAND = 0.95  # the central predictive band checked
@@ -194,10 +202,37 @@ def law_values(samples: SoundSamples) -> np.ndarray:
     return np.where(samples.valid, samples.y, 0.0)
 
 
+def with_background(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
+                    background: Background, pairs: PosteriorPairs, pred: Predictive
+                    ) -> tuple[PosteriorPairs, Predictive]:
+    """The pairs and predictive with the background's component per epoch (module
+    docstring) appended, sorted by epoch."""
+    geom = pair_geometry(samples, paths, pairs.epoch, pairs.motion)
+    eps = room.outlier
+    epochs = np.unique(pairs.epoch)
+    first = np.searchsorted(pairs.epoch, epochs)  # the epoch's first pair lends its distance
+    c = geom.centred[first]
+    bg = Predictive(np.where(pred.ok[first], background.level, 0.0),
+                    np.sqrt(background.noise ** 2 + background.spread ** 2
+                            + background.slope ** 2 * c * c),
+                    pred.distance[first], pred.ok[first],
+                    np.sqrt(background.noise ** 2 / np.maximum(geom.count[first], 1)
+                            + background.spread ** 2))
+    epoch = np.concatenate([pairs.epoch, epochs])
+    order = np.argsort(epoch, kind="stable")
+    joined = PosteriorPairs(epoch[order], np.concatenate([pairs.motion, np.full(len(epochs),
+                                                                                -1)])[order],
+                            np.concatenate([pairs.weight * (1 - eps),
+                                            np.full(len(epochs), eps)])[order])
+    return joined, Predictive(*(np.concatenate([a, b])[order] for a, b in zip(pred, bg)))
+
+
 def predictive_check(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
-                     posterior: np.ndarray, min_mass: float = MIN_MASS) -> ReadingCheck:
+                     posterior: np.ndarray, min_mass: float = MIN_MASS,
+                     background: Background | None = None) -> ReadingCheck:
     """The check of ``samples (L, N)`` under ``room`` and the motion posterior
-    ``posterior (L, M)`` (rows summing to 1), with the motions of mass ``>= min_mass``."""
+    ``posterior (L, M)`` (rows summing to 1), with the motions of mass ``>= min_mass``;
+    ``background``: the outlier component's model, used when ``room.outlier > 0``."""
     if room.law != samples.law:
         raise ValueError(f"the room's law {room.law} is not the samples' {samples.law}")
     pairs = posterior_pairs(posterior, min_mass)
@@ -208,6 +243,10 @@ def predictive_check(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
         allowed[pairs.epoch[infeasible], pairs.motion[infeasible]] = False
         pairs = posterior_pairs(posterior, min_mass, allowed)
         pred = room_predictive(samples, paths, room, pairs.epoch, pairs.motion)
+    if room.outlier > 0:
+        if background is None:
+            raise ValueError("a room with an outlier share needs its background model")
+        pairs, pred = with_background(samples, paths, room, background, pairs, pred)
     return mixture_check(law_values(samples), samples.valid, pairs, pred)
 
 

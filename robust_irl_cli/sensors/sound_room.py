@@ -91,6 +91,8 @@ class RoomSound:
         epoch_noise: ``tau >= 0``, the model's error per epoch (same units).
         trend_noise: ``kappa >= 0``, the spread of a trend across the epoch (same units per
             epoch length).
+        outlier: ``eps`` in [0, 1), the share of epochs that no motion explains
+            (``sensors.sound_outliers``; the caller mixes the background in).
         law: ``"power"`` or ``"additive"``.
     """
 
@@ -103,6 +105,7 @@ class RoomSound:
     noise: float = 1.0
     epoch_noise: float = 0.0
     trend_noise: float = 0.0
+    outlier: float = 0.0
     law: Literal["power", "additive"] = "power"
 
     def __post_init__(self) -> None:
@@ -118,6 +121,7 @@ class RoomSound:
             "noise": math.isfinite(self.noise) and self.noise > 0,
             "epoch_noise": math.isfinite(self.epoch_noise) and self.epoch_noise >= 0,
             "trend_noise": math.isfinite(self.trend_noise) and self.trend_noise >= 0,
+            "outlier": 0.0 <= self.outlier < 1.0,
             "law": self.law in LAWS,
         }
         bad = [k for k, ok in checks.items() if not ok]

@@ -7,7 +7,10 @@ the M-step maximises the expected complete-data log-likelihood of the sound::
     Qbar(phi) = sum_i sum_u xi_i(u) log p(y_i | u; phi),
     phi = (g_move, g_turn, g_stop, n0, rho, alpha, w, v, s, tau, kappa)
 
-over the parameters named free. ``Qbar`` has no closed form once the floor, the
+over the parameters named free. With the outlier share ``eps`` (``sensors.sound_outliers``)
+free, the background's responsibility ``gamma_i(u)`` at the current parameters splits each
+pair: ``phi`` is fitted with the weights ``xi (1 - gamma)`` and ``eps`` is EM's closed form
+``sum xi gamma / sum xi``. ``Qbar`` has no closed form once the floor, the
 reverberation and the epoch's model error enter; it is a smooth function of a few
 parameters, maximised by L-BFGS-B on bounded transforms (logs of the positive ones) from
 the current values, and the step is kept only if it raises ``Qbar`` (a generalised EM step:
@@ -25,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.optimize
 
+from .sound_outliers import outlier_responsibility
 from .sound_room import (
     EpochSums,
     PairGeometry,
@@ -33,6 +37,7 @@ from .sound_room import (
     SoundSamples,
     epoch_log_density,
     epoch_parts,
+    geometry_log_likelihood,
     pair_geometry,
     pair_mean,
     pair_residuals,
@@ -43,7 +48,10 @@ KINDS = 3
 # what the calibration learns by default: everything but the walls' transmission when the
 # map has no walls between any path and the listener (callers drop "wall" then)
 FREE = ("gains", "floor", "reverb", "exponent", "wall", "reverb_wall", "noise", "epoch_noise",
-        "trend_noise")
+        "trend_noise", "outlier")
+# the outlier share's range: EM's closed-form step is clipped into it (a share at 0 could
+# never move again; above one half the background would be the model)
+OUTLIER_BOUNDS = (1e-4, 0.5)
 
 
 class RoomStep(NamedTuple):
@@ -87,7 +95,7 @@ def _layout(room: RoomSound, free: tuple[str, ...], free_gains: np.ndarray,
             names.append(f"gain{m}")
             bounds.append((-big, big))
     for name in FREE[1:]:
-        if name in free:
+        if name in free and name in spec:
             names.append(name)
             bounds.append(spec[name])
     return _Layout(tuple(names), tuple(bounds))
@@ -207,9 +215,23 @@ def _objective(x: np.ndarray, geom: PairGeometry, weights: np.ndarray, room: Roo
 SHAPE_STARTS = tuple((rho, alpha) for rho in (1e-3, 1e-2, 0.1, 0.5) for alpha in (1.3, 2.0))
 
 
+def _outlier_split(geom: PairGeometry, weights: np.ndarray, room: RoomSound,
+                   background: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """The weights the room model keeps, ``xi (1 - gamma)`` ``(P,)``, and the outlier
+    share's EM step (module docstring); ``background (P,)``: the pairs' ``log p_bg``."""
+    if background is None:
+        raise ValueError("a room with an outlier share needs the background density")
+    gamma = outlier_responsibility(geometry_log_likelihood(geom, room), background,
+                                   room.outlier)
+    total = float(weights.sum())
+    eps = float(weights @ gamma) / total if total > 0 else room.outlier
+    return weights * (1.0 - gamma), float(np.clip(eps, *OUTLIER_BOUNDS))
+
+
 def room_m_step(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
                 posterior: np.ndarray, free: tuple[str, ...] = FREE,
-                min_mass: float = 2.0, shape_starts: tuple = ()) -> RoomStep:
+                min_mass: float = 2.0, shape_starts: tuple = (),
+                background: np.ndarray | None = None) -> RoomStep:
     """Maximise ``Qbar`` (module docstring) over the ``free`` parameters, from ``room`` and
     from ``room`` with each ``(reverb, exponent)`` of ``shape_starts`` (the best wins).
 
@@ -218,13 +240,20 @@ def room_m_step(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
         paths: ``RoomPaths`` of the M motions.
         posterior: ``(L, M)`` ``xi_i(u)``, rows summing to 1.
         free: the parameter names to learn (``FREE`` order); a kind's gain is learned
-            only with ``min_mass`` epochs of posterior mass.
+            only with ``min_mass`` epochs of posterior mass the room model keeps.
+        background: ``(L,)`` each epoch's ``log p_bg`` (``sound_outliers``), needed when
+            the room's outlier share is above 0 (learned when ``"outlier"`` is free).
     """
     epochs, motions, weights, dropped = posterior_pairs(posterior, samples.count)
     geom = pair_geometry(samples, paths, epochs, motions)
     keep = geom.feasible
     geom = PairGeometry(*(x[keep] for x in geom))
-    weights = weights[keep]
+    weights, epochs = weights[keep], epochs[keep]
+    if room.outlier > 0:  # the room model is fitted to the epochs it explains
+        weights, eps = _outlier_split(geom, weights, room,
+                                      None if background is None else background[epochs])
+        if "outlier" in free:
+            room = replace(room, outlier=eps)
     mass = np.bincount(geom.kind, weights=weights, minlength=KINDS)
     free_gains = mass >= min_mass
     scale = float(np.median(samples.y[samples.valid])) if samples.valid.any() else 1.0

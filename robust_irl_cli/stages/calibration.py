@@ -118,6 +118,7 @@ def room_emission_model(domain: Domain, ing: IngestResult, cfg: Config, observat
     """The room model's padded samples, the motions' paths with their walls, and the other
     sensors' per-motion log-emissions for the epochs ``rows``."""
     from ..irl.calibrate_room import RoomEmissionModel
+    from ..sensors.sound_outliers import background_log_density, background_model
     from ..sensors.sound_room import pad_samples, room_paths
     from .ingest_result import CLIPPED, SILENT
 
@@ -130,20 +131,32 @@ def room_emission_model(domain: Domain, ing: IngestResult, cfg: Config, observat
     padded = pad_samples([s[0] for s in samples], [s[1] for s in samples], law, flags)
     paths = room_paths(motion_curve(motions.start, motions.end, listener), motions.kind,
                        motion_walls(domain, motions, listener))
-    return RoomEmissionModel(padded, paths, other, motions.index, windows)
+    bg = background_model(padded) if cfg.sound.outliers != 0 else None
+    background = background_log_density(padded, bg) if bg is not None else None
+    return RoomEmissionModel(padded, paths, other, motions.index, windows,
+                             background=background)
 
 
 def _calibrate_room(domain: Domain, cfg: Config, model, fit_options: FitOptions):
     from ..irl.calibrate_room import RoomCalibrationOptions, calibrate_room, room_start
+    from ..sensors.sound_outliers import OUTLIER_START
     from ..sensors.sound_room_fit import FREE
 
     s = cfg.sound
     walls = bool(model.paths.walls.any())
+    if model.background is None and s.outliers:
+        raise UserError(f"sound.outliers: {s.outliers} needs a background model of the sound, "
+                        "and this log has fewer than 3 epochs with 3 sound readings; set "
+                        "sound.outliers: 0")
+    learned_outliers = s.outliers is None and model.background is not None
     free = tuple(n for n in FREE if not (n == "exponent" and s.exponent is not None)
                  and not (n == "wall" and (s.wall_transmission is not None or not walls))
-                 and not (n == "reverb_wall" and not walls))
+                 and not (n == "reverb_wall" and not walls)
+                 and not (n == "outlier" and not learned_outliers))
+    outlier = (OUTLIER_START if learned_outliers
+               else (s.outliers or 0.0) if model.background is not None else 0.0)
     start = room_start(model.samples, configured_gains(cfg), s.exponent,
-                       s.wall_transmission if model.paths.walls.any() else 1.0)
+                       s.wall_transmission if model.paths.walls.any() else 1.0, outlier)
     options = RoomCalibrationOptions(max_rounds=s.calibrate_max_rounds, tol=s.calibrate_tol,
                                      free=free)
     return calibrate_room(domain.mdp, model, start, fit_options, options)

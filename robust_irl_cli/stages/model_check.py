@@ -36,6 +36,7 @@ from ..irl.calibrate import fit_motion_posterior
 from ..sensors import model_check as mc
 from ..sensors.observation import support_motions
 from ..sensors.sound import motion_curve
+from ..sensors.sound_outliers import background_model
 from ..sensors.sound_room import pad_samples, room_paths
 from ..settings import Config
 from .calibration import Calibration, configured_gains, room_emission_model
@@ -51,12 +52,14 @@ def _motion_sum(index: np.ndarray, m_count: int):
 
 def _sound_model(domain: Domain, ing: IngestResult, cfg: Config, rows: np.ndarray,
                  windows: int, calibration: Calibration | None):
-    """``(samples, paths, room, name)``: the learned sound model with its readings, or
-    None when there is no noise to score with."""
+    """``(samples, paths, room, name, background)``: the learned sound model with its
+    readings (and the outlier component's background model, or None), or None when there
+    is no noise to score with."""
     result = calibration.result if calibration is not None else None
     if result is not None and result.room is not None:
         model = room_emission_model(domain, ing, cfg, "sound", rows, windows, lambda m: None)
-        return model.samples, model.paths, result.room, "room"
+        bg = background_model(model.samples) if result.room.outlier > 0 else None
+        return model.samples, model.paths, result.room, "room", bg
     if result is not None:
         gains, sigma = result.gains, float(result.sigma)
     else:
@@ -69,7 +72,7 @@ def _sound_model(domain: Domain, ing: IngestResult, cfg: Config, rows: np.ndarra
     flags = [~ing.sound_usable(int(r)) for r in rows]  # clipped, silent (<= 0 is additive's)
     samples = pad_samples([s[0] for s in sound], [s[1] for s in sound], "additive", flags)
     paths = room_paths(motion_curve(motions.start, motions.end, listener), motions.kind)
-    return samples, paths, mc.ideal_room(gains, sigma), "ideal"
+    return samples, paths, mc.ideal_room(gains, sigma), "ideal", None
 
 
 def check_record(domain: Domain, ing: IngestResult, cfg: Config, rows: np.ndarray,
@@ -86,7 +89,7 @@ def check_record(domain: Domain, ing: IngestResult, cfg: Config, rows: np.ndarra
     model = _sound_model(domain, ing, cfg, rows, windows, calibration)
     if model is None:
         return {"computed": False, "why": "no sound noise estimate"}
-    samples, paths, room, name = model
+    samples, paths, room, name, background = model
     if calibration is not None:
         fit = calibration.result.fit
     else:
@@ -94,7 +97,7 @@ def check_record(domain: Domain, ing: IngestResult, cfg: Config, rows: np.ndarra
                               initial=initial)
     to_motion = _motion_sum(support_motions(domain).index, len(paths.kind))
     posterior = fit_motion_posterior(domain.mdp, to_motion, fit, log_emissions)
-    check = mc.predictive_check(samples, paths, room, posterior)
+    check = mc.predictive_check(samples, paths, room, posterior, background=background)
     log_of_row = ing.epochs["log"].to_numpy()[rows]
     readings = np.diff(ing.sound_offsets)[rows]
     sources = ing.meta.get("sources") or []

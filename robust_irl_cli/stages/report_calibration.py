@@ -58,6 +58,7 @@ def _row(r: dict) -> dict:
         "noise_std": _num(cal["noise_std"] if cal.get("calibrated")
                           else r.get("noise_std_config")),
         "room_floor": _num(room.get("floor")),
+        "outlier_share": _num(room.get("outlier")),
         "ingest_floor": _ingest_floor(meta),
         "calibration_rounds": int(cal["rounds"]) if cal.get("calibrated") else 0,
         "calibration_fit_iterations": int(sum(steps)),
