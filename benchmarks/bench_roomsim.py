@@ -5,9 +5,9 @@ For every ``{scene}-s{seed}.truth.json`` in ``--logs`` and each sound variant (`
 a sound-level node's Float32 mean square per chunk; ``audio``: raw S16LE audio, reduced to
 the same mean squares by ingest), it runs ``rirl learn LOG -c LOG.yaml -m robust`` with the
 sound model ``ideal`` (k / r^2 with additive noise, calibrated with the reward: the previous
-release's best), ``room`` (``sound.model: room``) or ``room-outliers`` (the room with its
-outlier component, the share learned: ``sound.outliers: null``), each in its own cache, then
-scores the
+release's best), ``room`` (``sound.model: room``, its outlier share learned) or
+``room-no-outliers`` (``sound.outliers: 0``, the previous release's room), each in its own
+cache, then scores the
 learn entry with ``benchmarks.roomsim.score``: the share of epochs whose most probable cell
 (the learned model's smoothed posterior) is the true one, over all and over the sighted
 epochs, whether the learned greedy loop is the true one from every state the patroller
@@ -37,8 +37,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 MODELS = {"ideal": [], "room": ["--set", "sound.model=room"],
-          # with the outlier component, its share learned (sensors/sound_outliers.py)
-          "room-outliers": ["--set", "sound.model=room", "--set", "sound.outliers=null"]}
+          # without the outlier component (sensors/sound_outliers.py): the previous release's
+          "room-no-outliers": ["--set", "sound.model=room", "--set", "sound.outliers=0"]}
 
 
 def _run(job: tuple[Path, str, str, Path]) -> dict:

@@ -34,8 +34,14 @@ def _learn(stem: str, cache: Path, *extra: str) -> dict:
     return score(LOGS / f"{stem}.truth.json", cache / "learn")
 
 
+ROOM_ALONE = ("--set", "sound.model=room", "--set", "sound.outliers=0")
+
+
 def test_the_room_model_finds_the_patroller_and_its_loop(tmp_path):
-    s = _learn("hallway-s1", tmp_path / "room", "--set", "sound.model=room")
+    """Without its outlier component (with it, the default, the posterior puts the
+    patroller's first epoch two cells back on this log: README, "Sensors in a real room";
+    ``test_with_outliers_the_office_loop_is_learned`` runs the default)."""
+    s = _learn("hallway-s1", tmp_path / "room", *ROOM_ALONE)
     assert s["cell"]["hit"] >= 0.6  # chance 1/32
     assert s["cell"]["hit_package_posterior"] == pytest.approx(s["cell"]["hit"])  # the report's
     assert s["cell"]["hit_sighted"] >= 0.9
@@ -49,7 +55,7 @@ def test_the_room_model_finds_the_patroller_and_its_loop(tmp_path):
     # the same learn again (a cache hit) as a user reads it: the room's line and its check
     proc = subprocess.run([*RIRL, "learn", str(LOGS / "hallway-s1-intensity.mcap"), "-c",
                            str(LOGS / "hallway-s1-intensity.yaml"), "-m", "robust",
-                           "--set", "learn.bootstrap=0", "--set", "sound.model=room"],
+                           "--set", "learn.bootstrap=0", *ROOM_ALONE],
                           capture_output=True, text=True,
                           env={**os.environ, "RIRL_CACHE_DIR": str(tmp_path / "room")})
     assert proc.returncode == 0, proc.stderr
@@ -88,13 +94,12 @@ def test_the_ideal_model_was_confidently_wrong_there(tmp_path):
 def test_with_outliers_the_office_loop_is_learned(tmp_path):
     """On the office rendering the room model alone learns a reward that penalises turning
     too much (the loop fails from many of the patroller's states); with the outlier
-    component (its share learned) the epochs a robot starting from rest makes are left to
+    component (its share learned, the default) the epochs a robot starting from rest makes are left to
     the background and the learned loop is the true one (README, "Sensors in a real
     room")."""
-    without = _learn("office-s1", tmp_path / "room", "--set", "sound.model=room")
+    without = _learn("office-s1", tmp_path / "room", *ROOM_ALONE)
     assert not without["route"]["true_loop"]
-    s = _learn("office-s1", tmp_path / "outliers", "--set", "sound.model=room",
-               "--set", "sound.outliers=null")
+    s = _learn("office-s1", tmp_path / "outliers", "--set", "sound.model=room")
     assert s["route"]["true_loop"]
     assert s["ile"] == pytest.approx(0.0, abs=1e-9)
     assert s["cell"]["hit_sighted"] >= 0.9

@@ -58,7 +58,10 @@ renderings (README, "Sensors in a real room") the learned reward still penalises
 too much, and not for want of search: on one of them the calibration's maximum (exponent
 at its bound 1, about 40% of the true moves read as stops, which a large trend lets mimic
 a move's ramp) was more likely, by about 130 nats, than where the alternation ends when
-started from the room fitted at the true motions (exponent 2.0, the true kinds).
+started from the room fitted at the true motions (exponent 2.0, the true kinds). The outlier
+component (``sensors.sound_outliers``, learned by default) leaves the epochs no motion
+explains to a motion-free background, and there the office loops are learned; the position
+posterior between sightings is then less often right (README, "Sensors in a real room").
 """
 
 from __future__ import annotations

@@ -92,12 +92,11 @@ class SoundConfig:
         max=1,
     )
     outliers: float | None = spec(
-        0.0, help="room model: the share of epochs whose sound no motion explains (a robot "
+        None, help="room model: the share of epochs whose sound no motion explains (a robot "
         "starting from rest, a door, a voice), read by a background model that knows no "
-        "motion so that one such epoch cannot veto the patroller's true motion; 0: off (every "
-        "epoch is the room model's; the default, see the README's \"Sensors in a real room\" "
-        "for what it changes); a share: fixed; empty (null): learned in [1e-4, 0.5]",
-        min=0, max=0.5,
+        "motion so that one such epoch cannot veto the patroller's true motion; empty (null): "
+        "learned in [1e-4, 0.5]; a share: fixed; 0: off, every epoch the room model's (the "
+        "README's \"Sensors in a real room\" measures both)", min=0, max=0.5,
     )
 
 
