@@ -94,9 +94,9 @@ def test_the_ideal_model_was_confidently_wrong_there(tmp_path):
 def test_with_outliers_the_office_loop_is_learned(tmp_path):
     """On the office rendering the room model alone learns a reward that penalises turning
     too much (the loop fails from many of the patroller's states); with the outlier
-    component (its share learned, the default) the epochs a robot starting from rest makes are left to
-    the background and the learned loop is the true one (README, "Sensors in a real
-    room")."""
+    component (its share learned, the default) the epochs a robot starting from rest makes
+    are left to the background and the learned loop is the true one (README, "Sensors in a
+    real room")."""
     without = _learn("office-s1", tmp_path / "room", *ROOM_ALONE)
     assert not without["route"]["true_loop"]
     s = _learn("office-s1", tmp_path / "outliers", "--set", "sound.model=room")
