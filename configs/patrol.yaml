@@ -53,6 +53,7 @@ sound:                    # microphone at the listener: k / r^2 + Gaussian noise
   noise_law: auto         # room model: power (log-normal) | additive | auto
   exponent: null          # room model: distance exponent; null: learned in [1, 3]
   wall_transmission: null # room model: power share through one wall; null: learned
+  outliers: null          # room model: share of epochs no motion explains; null: learned; 0: off
 range:                    # range finder at the listener
   enabled: true
   rate_hz: 5.0            # sightings (or scans) per second
