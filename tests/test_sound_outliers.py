@@ -5,6 +5,7 @@ mixture likelihood's maximum, and the predictive check stays calibrated with it.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -107,7 +108,7 @@ def test_em_share_is_the_mixture_likelihoods_maximum():
     def mixture(eps):
         return float(with_outliers(truth_ll, bg_ll, eps).sum())
 
-    room, values = ROOM.__class__(**{**ROOM.as_dict(), "gains": ROOM.gains, "outlier": 0.05}), []
+    room, values = replace(ROOM, outlier=0.05), []
     for _ in range(200):
         values.append(mixture(room.outlier))
         room = room_m_step(samples, paths, room, post, free=("outlier",), background=bg_ll).room
@@ -134,7 +135,7 @@ def test_check_with_the_background_is_calibrated_where_the_mixture_is_right():
          + rng.normal(0, bg.slope, (l_count, 1)) * c + rng.normal(0, bg.noise, c.shape))
     y = np.where(out[:, None], np.exp(z), samples.y)
     samples = pad_samples(list(samples.tau), list(y), "power")
-    room = RoomSound(**{**ROOM.as_dict(), "gains": ROOM.gains, "outlier": 0.25})
+    room = replace(ROOM, outlier=0.25)
     mixed = summarise(predictive_check(samples, paths, room, post, background=bg))
     assert 0.93 <= mixed.inside <= 0.97
     without = summarise(predictive_check(samples, paths, ROOM, post))
