@@ -44,7 +44,15 @@ import numpy as np
 from scipy.special import ndtr
 
 from .sound_outliers import Background
-from .sound_room import RoomPaths, RoomSound, SoundSamples, pair_geometry, pair_mean
+from .sound_room import (
+    RoomPaths,
+    RoomSound,
+    SoundSamples,
+    centred_times,
+    law_values,
+    pair_geometry,
+    pair_mean,
+)
 
 BAND = 0.95  # the central predictive band checked
 MIN_MASS = 1e-4  # motions with less posterior mass in an epoch are left out
@@ -194,29 +202,21 @@ def _epoch_pit(z: np.ndarray, valid: np.ndarray, pairs: PosteriorPairs, pred: Pr
     return np.where(usable & (count[starts] > 0), out, np.nan)
 
 
-def law_values(samples: SoundSamples) -> np.ndarray:
-    """``z (L, N)``: the readings as the samples' law reads them (``log y`` or ``y``), 0 where
-    not valid."""
-    if samples.law == "power":
-        return np.where(samples.valid, np.log(np.where(samples.valid, samples.y, 1.0)), 0.0)
-    return np.where(samples.valid, samples.y, 0.0)
-
-
-def with_background(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
-                    background: Background, pairs: PosteriorPairs, pred: Predictive
+def with_background(samples: SoundSamples, room: RoomSound, background: Background,
+                    pairs: PosteriorPairs, pred: Predictive
                     ) -> tuple[PosteriorPairs, Predictive]:
     """The pairs and predictive with the background's component per epoch (module
     docstring) appended, sorted by epoch."""
-    geom = pair_geometry(samples, paths, pairs.epoch, pairs.motion)
     eps = room.outlier
     epochs = np.unique(pairs.epoch)
     first = np.searchsorted(pairs.epoch, epochs)  # the epoch's first pair lends its distance
-    c = geom.centred[first]
+    count = samples.count[epochs]
+    c = centred_times(samples.tau[epochs], samples.valid[epochs], count)
     bg = Predictive(np.where(pred.ok[first], background.level, 0.0),
                     np.sqrt(background.noise ** 2 + background.spread ** 2
                             + background.slope ** 2 * c * c),
                     pred.distance[first], pred.ok[first],
-                    np.sqrt(background.noise ** 2 / np.maximum(geom.count[first], 1)
+                    np.sqrt(background.noise ** 2 / np.maximum(count, 1)
                             + background.spread ** 2))
     epoch = np.concatenate([pairs.epoch, epochs])
     order = np.argsort(epoch, kind="stable")
@@ -246,8 +246,9 @@ def predictive_check(samples: SoundSamples, paths: RoomPaths, room: RoomSound,
     if room.outlier > 0:
         if background is None:
             raise ValueError("a room with an outlier share needs its background model")
-        pairs, pred = with_background(samples, paths, room, background, pairs, pred)
-    return mixture_check(law_values(samples), samples.valid, pairs, pred)
+        pairs, pred = with_background(samples, room, background, pairs, pred)
+    return mixture_check(law_values(samples.y, samples.valid, samples.law), samples.valid,
+                         pairs, pred)
 
 
 class CheckSummary(NamedTuple):

@@ -35,7 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .sound_room import EpochSums, SoundSamples, epoch_log_density
+from .sound_room import EpochSums, SoundSamples, centred_times, epoch_log_density, law_values
 
 # where a learned share starts (EM cannot move a share that starts at 0)
 OUTLIER_START = 0.05
@@ -60,13 +60,8 @@ class Background(NamedTuple):
 def _readings(samples: SoundSamples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(z, c, scc)``: the readings in the law's units ``(L, N)`` (0 where not valid), the
     samples' times less their epoch's mean ``(L, N)``, and ``sum c^2`` ``(L,)``."""
-    v = samples.valid
-    y = np.where(v, samples.y, 1.0)
-    z = np.where(v, np.log(y) if samples.law == "power" else y, 0.0)
-    n = np.maximum(samples.count, 1)
-    mean_tau = np.where(v, samples.tau, 0.0).sum(axis=1) / n
-    c = np.where(v, samples.tau - mean_tau[:, None], 0.0)
-    return z, c, (c * c).sum(axis=1)
+    c = centred_times(samples.tau, samples.valid, samples.count)
+    return law_values(samples.y, samples.valid, samples.law), c, (c * c).sum(axis=1)
 
 
 def background_model(samples: SoundSamples) -> Background | None:

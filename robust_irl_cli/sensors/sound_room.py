@@ -187,6 +187,21 @@ def pad_samples(taus: Sequence[np.ndarray], values: Sequence[np.ndarray], law: s
     return SoundSamples(tau, y, valid, count, jac, law)
 
 
+def law_values(y: np.ndarray, valid: np.ndarray, law: str) -> np.ndarray:
+    """The readings ``y (..., N)`` as ``law`` reads them: ``log y`` (power) or ``y``
+    (additive); 0 where not ``valid``."""
+    if law == "power":
+        return np.where(valid, np.log(np.where(valid, y, 1.0)), 0.0)
+    return np.where(valid, y, 0.0)
+
+
+def centred_times(tau: np.ndarray, valid: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """``c (..., N)``: the valid samples' times ``tau`` less their epoch's mean (``count``
+    ``(...,)`` valid samples per epoch), 0 elsewhere."""
+    mean_tau = np.where(valid, tau, 0.0).sum(axis=-1) / np.maximum(count, 1)
+    return np.where(valid, tau - mean_tau[..., None], 0.0)
+
+
 class RoomPaths(NamedTuple):
     """Each motion's path as the sound sees it.
 
@@ -322,11 +337,9 @@ def pair_geometry(samples: SoundSamples, paths: RoomPaths, epochs: np.ndarray,
     walls = np.take_along_axis(paths.walls[motions], point, axis=1).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         log_d2 = np.where(ok, np.log(np.where(ok, d2, 1.0)), 0.0)
-    y = samples.y[epochs]
-    z = np.where(valid, np.log(np.where(valid, y, 1.0)) if samples.law == "power" else y, 0.0)
+    z = law_values(samples.y[epochs], valid, samples.law)
     count = samples.count[epochs]
-    mean_tau = np.where(valid, tau, 0.0).sum(axis=1) / np.maximum(count, 1)
-    centred = np.where(valid, tau - mean_tau[:, None], 0.0)
+    centred = centred_times(tau, valid, count)
     return PairGeometry(log_d2, np.where(valid, walls, 0.0), z, valid, paths.kind[motions],
                         feasible, count, samples.log_jacobian[epochs], centred,
                         (centred * centred).sum(axis=1))
