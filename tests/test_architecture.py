@@ -151,15 +151,18 @@ def _clear():
 
 
 def _version_after_touching(copy: Path, module: str, stage: str) -> str:
+    """The stage's version with a comment appended to ``module``. A comment changes no
+    import, so the import graph's caches stay as they are (parsing every module again per
+    touch made this test take minutes); only the versions' cache is cleared."""
     path = source.module_path(module)
     original = path.read_bytes()
     path.write_bytes(original + b"\n# touched\n")
-    _clear()
+    source.code_version.cache_clear()
     try:
         return source.code_version(stage)
     finally:
         path.write_bytes(original)
-        _clear()
+        source.code_version.cache_clear()
 
 
 @pytest.mark.parametrize("stage", ["ingest", "learn", "attack"])
