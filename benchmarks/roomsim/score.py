@@ -91,6 +91,20 @@ def cell_scores(entry: Path, truth: dict) -> dict:
     ``stages.posterior.position_posterior``, the report's (at the emissions the entry
     learned from too, so the two agree; it used the configured gains once)."""
     probs, rows, table, dom = posterior(entry)
+    out = hit_rates(probs, rows, table, dom, truth)
+    j = truth_epochs(table, rows, truth)
+    ok = j >= 0
+    cells = np.asarray(truth["cells"])
+    pkg = position_posterior(entry, max_epochs=10 ** 9)
+    labels = np.asarray(pkg.place_labels)[pkg.probs.argmax(axis=1)]
+    pkg_hit = labels == np.array([f"r{r}c{c}" for r, c in cells[j]])
+    return {**out, "hit_package_posterior": float(pkg_hit[ok].mean())}
+
+
+def hit_rates(probs: np.ndarray, rows: np.ndarray, table: pd.DataFrame, dom,
+              truth: dict) -> dict:
+    """The share of epochs whose most probable cell under the state posterior ``probs
+    (T, S)`` (of the epochs-table ``rows (T,)``) is the true one, all and sighted."""
     cell_id = dom.cells[:, 0] * 10_000 + dom.cells[:, 1]
     ids, inv = np.unique(cell_id, return_inverse=True)
     cell_probs = np.zeros((probs.shape[0], len(ids)))
@@ -101,14 +115,10 @@ def cell_scores(entry: Path, truth: dict) -> dict:
     true_id = cells[j, 0] * 10_000 + cells[j, 1]
     hit = (ids[cell_probs.argmax(axis=1)] == true_id) & ok
     seen = (table["n_range"].to_numpy()[rows] > 0) & ok
-    pkg = position_posterior(entry, max_epochs=10 ** 9)
-    labels = np.asarray(pkg.place_labels)[pkg.probs.argmax(axis=1)]
-    pkg_hit = labels == np.array([f"r{r}c{c}" for r, c in cells[j]])
     return {"epochs": int(ok.sum()), "hit": float(hit[ok].mean()),
             "sighted_epochs": int(seen.sum()),
             "hit_sighted": float(hit[seen].mean()) if seen.any() else None,
-            "chance": 1.0 / len(ids),
-            "hit_package_posterior": float(pkg_hit[ok].mean())}
+            "chance": 1.0 / len(ids)}
 
 
 def _cycle_key(cycle: list[tuple[int, int]]) -> frozenset:
