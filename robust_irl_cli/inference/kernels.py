@@ -116,6 +116,22 @@ def _motion_exp(le: MotionLogEmissions, shift: np.ndarray, i: int, out: np.ndarr
 # smooth() computes every epoch's D_i once (forward and backward share them) when they
 # fit in this many bytes, else twice, in the pass that needs it
 STORE_BYTES = 2**29
+# a fit keeps them for all its E-steps (they do not depend on theta) within this share of
+# the memory available when it starts (``factor_budget``)
+FACTOR_SHARE = 1 / 3
+
+
+def factor_budget() -> int:
+    """Bytes a fit may keep its factors in: ``FACTOR_SHARE`` of the memory available now
+    (Linux's MemAvailable), at least ``STORE_BYTES`` (also where it cannot be read)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return max(STORE_BYTES, int(int(line.split()[1]) * 1024 * FACTOR_SHARE))
+    except (OSError, ValueError, IndexError):
+        pass
+    return STORE_BYTES
 
 
 def factors(b: Blocks, le, shift: np.ndarray, limit: int | None = None) -> np.ndarray | None:

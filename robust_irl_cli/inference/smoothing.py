@@ -97,13 +97,16 @@ class Emissions(NamedTuple):
     blocks: kernels.Blocks
 
 
-def prepare_emissions(mdp: TabularMDP, log_emissions: np.ndarray | Emissions) -> Emissions:
-    """``log_emissions`` (any form ``smooth`` takes) checked and factored once."""
+def prepare_emissions(mdp: TabularMDP, log_emissions: np.ndarray | Emissions,
+                      store_bytes: int | None = None) -> Emissions:
+    """``log_emissions`` (any form ``smooth`` takes) checked and factored once: the factors
+    ``(L, W, nnz)`` are kept when they fit ``store_bytes`` (default ``kernels.STORE_BYTES``;
+    a fit passes ``kernels.factor_budget()``). The same values either way."""
     if isinstance(log_emissions, Emissions):
         return log_emissions
     le, batched, shift = _support_form(mdp, log_emissions)
     b = kernels.blocks(mdp, le.shape[0])
-    return Emissions(le, batched, shift, kernels.factors(b, le, shift), b)
+    return Emissions(le, batched, shift, kernels.factors(b, le, shift, store_bytes), b)
 
 
 class _Prepared(NamedTuple):

@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.mdp import TabularMDP
+from ..core.parallel import ordered_map
 from ..core.planning import soft_backup
 from ..core.rollout import check_trajectories as _trajectories
 from ..core.rollout import feature_counts  # noqa: F401  (part of this module's API)
@@ -98,17 +99,21 @@ def oracle(
 CHUNK_ENTRIES = 2**22  # log-emission entries per chunk of windows (32 MiB of float64)
 
 
-def _epoch_best_pairs(mdp: TabularMDP, le) -> np.ndarray:
+def _epoch_best_pairs(mdp: TabularMDP, le, jobs: int = 1) -> np.ndarray:
     """``argmax_{s,a} last_epoch_log_factor`` per window and epoch, ``(W, L)`` int (the flat
     ``s * A + a``, ties to the lowest), of ``le (W, L, nnz)`` (or ``MotionLogEmissions``).
     The scores ``(W, L, S*A)`` are made and reduced chunk by chunk of whole windows of at
     least ``CHUNK_ENTRIES`` entries, so that neither they nor their temporaries (several
     copies of the input) outgrow a chunk's. Each chunk is large enough to take the same
-    summation path as the whole, so the scores, hence the pairs, are the same bit for bit."""
+    summation path as the whole, so the scores, hence the pairs, are the same bit for bit;
+    the chunks run in ``jobs`` forked processes (``core.parallel``)."""
     w_count, length, nnz = le.shape
     per = max(1, CHUNK_ENTRIES // max(1, length * nnz))
-    return np.concatenate([np.argmax(last_epoch_log_factor(mdp, np.asarray(le[w:w + per])),
-                                     axis=2) for w in range(0, w_count, per)])
+
+    def chunk(w: int) -> np.ndarray:
+        return np.argmax(last_epoch_log_factor(mdp, np.asarray(le[w:w + per])), axis=2)
+
+    return np.concatenate(ordered_map(chunk, range(0, w_count, per), jobs))
 
 
 def most_likely_trajectory(
@@ -117,9 +122,11 @@ def most_likely_trajectory(
     horizon: int | None = None,
     *,
     l2: float = DEFAULT_L2,
+    jobs: int = 1,
     **maxent_kwargs,
 ) -> BaselineResult:
-    """The paper's baseline: per epoch ``argmax_{s,a} log sum_s' T(s'|s,a) e_i(s,a,s')``.
+    """The paper's baseline: per epoch ``argmax_{s,a} log sum_s' T(s'|s,a) e_i(s,a,s')``
+    (decoded in ``jobs`` forked processes: the same pairs for any number).
 
     Ties go to the lowest ``s * A + a``. An epoch whose log-emission row is all zeros
     ("no observation") is *skipped*: its pair is ``(-1, -1)`` and it does not enter
@@ -129,13 +136,29 @@ def most_likely_trajectory(
     is the empirical one over the windows whose epoch 0 was observed (``mdp.initial``
     if none was).
     """
+    best, observed = epoch_pairs(mdp, log_emissions, jobs)
+    return mlt_from_pairs(mdp, best, observed, horizon, l2=l2, **maxent_kwargs)
+
+
+def epoch_pairs(mdp: TabularMDP, log_emissions: np.ndarray,
+                jobs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """``most_likely_trajectory``'s decoding: each epoch's best flat pair ``s * A + a``
+    ``(W, L)`` and whether it was observed ``(W, L)`` bool, in ``jobs`` processes. Window by
+    window: the pairs of a subset of windows are these rows (the bootstrap's refits index
+    them)."""
     le, _ = support_log_emissions(mdp, log_emissions, motion_form=True)  # read by window
-    w_count, length, _ = le.shape
+    return _epoch_best_pairs(mdp, le, jobs), observed_epochs(le)
+
+
+def mlt_from_pairs(mdp: TabularMDP, best: np.ndarray, observed: np.ndarray,
+                   horizon: int | None = None, *, l2: float = DEFAULT_L2,
+                   **maxent_kwargs) -> BaselineResult:
+    """``most_likely_trajectory`` from its decoding ``epoch_pairs``: ``best (W, L)`` flat
+    pairs, ``observed (W, L)`` bool; ``horizon`` defaults to L."""
+    length = best.shape[1]
     horizon = length if horizon is None else horizon
-    observed = observed_epochs(le)  # (W, L)
     if not observed.any():
         raise ValueError("most_likely_trajectory: no epoch has an observation")
-    best = _epoch_best_pairs(mdp, le)  # (W, L): argmax_{s,a} log P(o_i | s, a)
     states = np.where(observed, best // mdp.num_actions, -1)
     actions = np.where(observed, best % mdp.num_actions, -1)
     phi = mdp.features[best // mdp.num_actions, best % mdp.num_actions]  # (W, L, K)

@@ -12,7 +12,8 @@ greedy policy equals the estimate's in every state.
 A refit that stops at its iteration limit makes the interval too narrow (it stays near the
 warm start): such refits are counted (``unconverged``) and kept, so the caller can say so.
 Resamples are drawn from one ``numpy.random.default_rng(seed)`` up front and each refit's
-result lands in its own row, so the output is the same for any number of threads.
+result (and its policy's agreement with the estimate's) lands in its own row, so the output
+is the same for any number of threads or worker processes (``core.parallel.ordered_map``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from ..core.parallel import ordered_map
+
 
 @dataclass(frozen=True)
 class BootstrapOptions:
@@ -33,6 +36,8 @@ class BootstrapOptions:
         level: the intervals' coverage, in (0, 1).
         seed: seeds the resampling.
         threads: refits run in this many threads (same result for any number).
+        jobs: refits run in this many forked worker processes when ``threads`` is 1 (same
+            result for any number; ``core.parallel``).
         interval: ``"t"`` (the default): ``estimate -+ t_{W-1} sd sqrt(W / (W - 1))``, the
             refits' standard deviation ``sd`` widened by the bootstrap's known shrinkage of a
             mean over W windows and a Student quantile (``t_interval``); ``"percentile"``: the
@@ -46,13 +51,14 @@ class BootstrapOptions:
     seed: int = 0
     threads: int = 1
     interval: Literal["t", "percentile"] = "t"
+    jobs: int = 1
 
     def __post_init__(self) -> None:
         if self.interval not in ("t", "percentile"):
             raise ValueError(f"interval: expected 't' or 'percentile', got {self.interval!r}")
-        if self.resamples < 0 or self.threads < 1:
-            raise ValueError(f"resamples must be >= 0 and threads >= 1, got "
-                             f"{self.resamples} and {self.threads}")
+        if self.resamples < 0 or self.threads < 1 or self.jobs < 1:
+            raise ValueError(f"resamples must be >= 0, threads and jobs >= 1, got "
+                             f"{self.resamples}, {self.threads} and {self.jobs}")
         if not 0 < self.level < 1:
             raise ValueError(f"level: must be in (0, 1), got {self.level}")
 
@@ -69,7 +75,7 @@ class BootstrapResult(NamedTuple):
         stability: share of refits whose greedy policy equals the estimate's.
         unconverged: refits that stopped at their iteration limit.
         level: the intervals' coverage.
-        seconds: wall time of all refits.
+        seconds: wall time of all refits (and their greedy policies).
     """
 
     theta_draws: np.ndarray
@@ -109,20 +115,28 @@ def bootstrap(refit: Refit, w_count: int, greedy: Callable[[np.ndarray], np.ndar
 
     Args:
         refit: the method on a resample (``Refit``), warm-started at ``estimate``.
-        greedy: ``theta -> greedy policy (S,)`` for the stability.
+        greedy: ``theta -> greedy policy (S,)`` for the stability (run beside each refit).
         estimate: the fit on all windows ``(K,)``.
     """
     if options.resamples < 1:
         raise ValueError("bootstrap: resamples must be >= 1")
     rows = resample_windows(w_count, options.resamples, options.seed)
     t0 = time.perf_counter()
+    base = np.asarray(greedy(estimate))
+
+    def one(b: int) -> tuple[np.ndarray, bool, bool]:
+        """Refit ``b``: its theta, whether it converged, whether its policy is the base's."""
+        theta, ok = refit(rows[b])
+        theta = np.asarray(theta, dtype=np.float64)
+        return theta, bool(ok), bool(np.array_equal(greedy(theta), base))
+
     if options.threads > 1:
         with ThreadPoolExecutor(options.threads) as pool:
-            fits = list(pool.map(refit, rows))
+            fits = list(pool.map(one, range(len(rows))))
     else:
-        fits = [refit(r) for r in rows]
+        fits = ordered_map(one, range(len(rows)), options.jobs)
     seconds = time.perf_counter() - t0
-    draws = np.stack([np.asarray(theta, dtype=np.float64) for theta, _ in fits])
+    draws = np.stack([theta for theta, _, _ in fits])
     unit = directions(draws)
     if options.interval == "t":
         lo, hi = t_interval(estimate, draws, w_count, options.level)
@@ -130,9 +144,8 @@ def bootstrap(refit: Refit, w_count: int, greedy: Callable[[np.ndarray], np.ndar
     else:
         lo, hi = percentile_interval(draws, options.level)
         dlo, dhi = percentile_interval(unit, options.level)
-    base = np.asarray(greedy(estimate))
-    stable = float(np.mean([np.array_equal(greedy(theta), base) for theta in draws]))
-    unconverged = int(sum(not ok for _, ok in fits))
+    stable = float(np.mean([same for _, _, same in fits]))
+    unconverged = int(sum(not ok for _, ok, _ in fits))
     return BootstrapResult(draws, unit, lo, hi, dlo, dhi, stable, unconverged,
                            options.level, seconds)
 

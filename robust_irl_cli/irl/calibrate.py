@@ -41,6 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..core.mdp import TabularMDP
+from ..core.parallel import ordered_map
 from ..core.planning import soft_backup
 from ..inference.motion_form import MotionLogEmissions
 from ..inference.smoothing import log_likelihood, pair_marginals
@@ -64,6 +65,8 @@ class CalibrationOptions:
             default): ``scale_search.search_scale``'s decades, then eighth-decades.
         starts: how many basins of the screen the alternation runs from (the best
             factor of each).
+        jobs: the alternations from the starts run in this many forked worker processes
+            (``core.parallel.ordered_map``; the same result for any number).
     """
 
     max_rounds: int = 50
@@ -71,14 +74,15 @@ class CalibrationOptions:
     min_mass: float = 2.0
     scales: tuple[float, ...] | None = None
     starts: int = 2
+    jobs: int = 1
 
     def __post_init__(self) -> None:
         if self.max_rounds < 1 or not self.tol > 0 or not self.min_mass >= 0:
             raise ValueError("max_rounds must be >= 1, tol > 0, min_mass >= 0")
         if self.scales is not None and (not self.scales or min(self.scales) <= 0):
             raise ValueError("scales: at least one, all > 0")
-        if self.starts < 1:
-            raise ValueError("starts must be >= 1")
+        if self.starts < 1 or self.jobs < 1:
+            raise ValueError("starts and jobs must be >= 1")
 
 
 class SoundEmissionModel(NamedTuple):
@@ -178,17 +182,30 @@ def calibrate_gains(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarra
     """Maximise ``J`` over the reward, the start distribution, the gains and sigma: the
     configured ``gains (3,)`` screened by scale, then the alternation of the reward step
     and the gain step from the best ``options.starts`` scales, at ``sigma`` (module
-    docstring). ``callback(round, gains, sigma)`` is called after each gain step."""
+    docstring). ``callback(round, gains, sigma)`` is called after each gain step (in the
+    worker processes when ``options.jobs > 1``)."""
     options = options or CalibrationOptions()
     if fit_options.estep != "exact":
         raise ValueError("calibrating the gains needs the exact E-step (estep='exact')")
     gains = np.asarray(gains, dtype=np.float64)
     search = screen_search(mdp, model, gains, sigma, options.scales, options.starts)
-    runs = [alternate(mdp, model, c * gains, sigma, fit_options, options, callback)._replace(
-                start_scale=c, screen=search.scores, screen_factors=search.factors,
-                scale_on_edge=search.on_edge)
-            for c in sorted(search.starts)]
+
+    starts = sorted(search.starts)
+    inner = one_thread_each(fit_options, options.jobs, len(starts))
+
+    def run(c: float) -> CalibrationResult:
+        return alternate(mdp, model, c * gains, sigma, inner, options, callback)
+
+    runs = [r._replace(start_scale=c, screen=search.scores, screen_factors=search.factors,
+                       scale_on_edge=search.on_edge)
+            for c, r in zip(starts, ordered_map(run, starts, options.jobs))]
     return max(runs, key=lambda r: r.objective[-1])
+
+
+def one_thread_each(fit_options: FitOptions, jobs: int, starts: int) -> FitOptions:
+    """The fits' options when ``starts`` alternations run in ``jobs`` processes: one E-step
+    thread each then (the processes have the cores), else as given."""
+    return replace(fit_options, threads=1) if min(jobs, starts) > 1 else fit_options
 
 
 def screen_search(mdp: TabularMDP, model: SoundEmissionModel, gains: np.ndarray,

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.mdp import TabularMDP
+from ..core.parallel import ordered_map
 from ..inference.motion_form import MotionLogEmissions
 from ..sensors.sound_room import (
     RoomPaths,
@@ -39,6 +40,7 @@ from .calibrate import (
     fit_motion_posterior,
     fit_objective,
     motion_sums,
+    one_thread_each,
     uniform_policy_score,
 )
 from .fit import robust_irl
@@ -57,6 +59,8 @@ class RoomCalibrationOptions:
         min_mass: epochs of posterior mass a kind needs for its gain to be learned.
         free: the parameters learned (``sound_room_fit.FREE``'s names).
         starts: basins of the scale search the alternation runs from.
+        jobs: the alternations from the starts run in this many forked worker processes
+            (``core.parallel.ordered_map``; the same result for any number).
     """
 
     max_rounds: int = 50
@@ -64,13 +68,14 @@ class RoomCalibrationOptions:
     min_mass: float = 2.0
     free: tuple[str, ...] = FREE
     starts: int = 2
+    jobs: int = 1
 
     def __post_init__(self) -> None:
         if self.max_rounds < 1 or not self.tol > 0 or not self.min_mass >= 0:
             raise ValueError("max_rounds must be >= 1, tol > 0, min_mass >= 0")
         unknown = set(self.free) - set(FREE)
-        if unknown or self.starts < 1:
-            raise ValueError(f"free: unknown {sorted(unknown)}; starts must be >= 1")
+        if unknown or self.starts < 1 or self.jobs < 1:
+            raise ValueError(f"free: unknown {sorted(unknown)}; starts and jobs must be >= 1")
 
 
 class RoomEmissionModel(NamedTuple):
@@ -128,16 +133,23 @@ def calibrate_room(mdp: TabularMDP, model: RoomEmissionModel, room: RoomSound,
                    ) -> CalibrationResult:
     """Maximise ``J`` over the reward, the start distribution and the room: the gains'
     scale searched (``scale_search``), then the alternation from the best of each basin;
-    the best final J wins. ``CalibrationResult.room`` holds the room."""
+    the best final J wins (the alternations in ``options.jobs`` processes; ``callback`` is
+    called in them then). ``CalibrationResult.room`` holds the room."""
     options = options or RoomCalibrationOptions()
     if fit_options.estep != "exact":
         raise ValueError("calibrating the sound needs the exact E-step (estep='exact')")
     model = with_geometry(model)
     search = room_scale_search(mdp, model, room, options.starts)
-    runs = [alternate_room(mdp, model, room.scaled(c), fit_options, options, callback)
-            ._replace(start_scale=c, screen=search.scores, screen_factors=search.factors,
-                      scale_on_edge=search.on_edge)
-            for c in sorted(search.starts)]
+
+    starts = sorted(search.starts)
+    inner = one_thread_each(fit_options, options.jobs, len(starts))
+
+    def run(c: float) -> CalibrationResult:
+        return alternate_room(mdp, model, room.scaled(c), inner, options, callback)
+
+    runs = [r._replace(start_scale=c, screen=search.scores, screen_factors=search.factors,
+                       scale_on_edge=search.on_edge)
+            for c, r in zip(starts, ordered_map(run, starts, options.jobs))]
     return max(runs, key=lambda r: r.objective[-1])
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core.mdp import TabularMDP
 from ..core.planning import check_initial
+from ..inference.kernels import factor_budget
 from ..inference.smoothing import Emissions, prepare_emissions
 from .em import em_fit
 from .marginal import lbfgs_fit
@@ -48,7 +49,8 @@ def robust_irl(
         callback: called with a ``FitProgress`` after every iteration.
     """
     options = options or FitOptions()
-    emissions = prepare_emissions(mdp, log_emissions)
+    emissions = prepare_emissions(mdp, log_emissions, factor_budget()
+                                  if options.factor_bytes is None else options.factor_bytes)
     k = mdp.num_features
     first = np.zeros(k) if theta0 is None else np.asarray(theta0, dtype=np.float64).copy()
     if first.shape != (k,) or not np.all(np.isfinite(first)):

@@ -67,7 +67,8 @@ def run_method(
 ) -> MethodOutcome:
     """Learn ``theta`` from ``log_emissions (W, L, nnz)`` with one method.
 
-    ``options`` are robust-IRL's (the baselines use its ``l2``);
+    ``options`` are robust-IRL's (the baselines use its ``l2``; ``mlt`` decodes in
+    ``options.threads`` processes);
     ``truth = (states (W, L+1), actions (W, L))`` is needed by ``oracle`` only.
     """
     start = time.perf_counter()
@@ -76,7 +77,7 @@ def run_method(
         return robust_outcome(res, time.perf_counter() - start)
     l2 = options.l2
     if method == "mlt":
-        res = baselines.most_likely_trajectory(mdp, log_emissions, l2=l2)
+        res = baselines.most_likely_trajectory(mdp, log_emissions, l2=l2, jobs=options.threads)
     elif method == "viterbi":
         res = baselines.viterbi_irl(mdp, log_emissions, l2=l2)
     elif method == "oracle":
@@ -112,7 +113,8 @@ def method_refit(mdp: TabularMDP, log_emissions: np.ndarray, method: str,
                  estimate: np.ndarray) -> Refit:
     """The bootstrap's refit of ``method`` on a resample of the windows (``bootstrap.Refit``):
     robust-IRL warm-started at ``estimate`` (one start, the E-step in one thread: the
-    bootstrap's threads run whole refits), the baselines as they run."""
+    bootstrap's threads run whole refits), the baselines as they run; ``mlt``'s decoding is
+    window by window, so it is done once and each refit takes its windows' rows of it."""
     if method == "robust":
         once = replace(options, restarts=0, threads=1)
 
@@ -120,6 +122,13 @@ def method_refit(mdp: TabularMDP, log_emissions: np.ndarray, method: str,
             res = robust_irl(mdp, log_emissions[rows], once, theta0=estimate)
             return res.theta, bool(res.converged)
         return refit
+    if method == "mlt":
+        best, observed = baselines.epoch_pairs(mdp, log_emissions, options.threads)
+
+        def refit_mlt(rows: np.ndarray) -> tuple[np.ndarray, bool]:
+            res = baselines.mlt_from_pairs(mdp, best[rows], observed[rows], l2=options.l2)
+            return res.theta, bool(res.fit.converged)
+        return refit_mlt
 
     def refit_baseline(rows: np.ndarray) -> tuple[np.ndarray, bool]:
         part = None if truth is None else (truth[0][rows], truth[1][rows])

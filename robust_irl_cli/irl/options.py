@@ -57,6 +57,11 @@ class FitOptions:
         gibbs_threshold, gibbs_burn_in, gibbs_max_sweeps: the samplers' stopping rule.
         threads: the exact E-step's windows split among this many threads
             (``inference.summary``); the fit is the same to the last bit for any number.
+        factor_bytes: the E-step's factors ``T exp(log e)`` ``(L, W, nnz)`` float64 do not
+            depend on theta, so a fit computes them once and keeps them for all its
+            E-steps when they fit this many bytes, else every E-step computes them in both
+            passes; None (the default): ``inference.kernels.factor_budget()``, a third of
+            the memory available when the fit starts. The same fit either way.
     """
 
     optimizer: Optimizer = "auto"
@@ -76,6 +81,7 @@ class FitOptions:
     gibbs_burn_in: int = 20
     gibbs_max_sweeps: int = 20_000
     threads: int = 1
+    factor_bytes: int | None = None
 
     def __post_init__(self) -> None:
         _one_of("optimizer", self.optimizer, ("auto", "lbfgs", "em"))
@@ -94,6 +100,8 @@ class FitOptions:
             raise ValueError("tol, mstep_tol and gibbs_threshold must be > 0")
         if self.threads < 1:
             raise ValueError(f"threads: must be >= 1, got {self.threads}")
+        if self.factor_bytes is not None and self.factor_bytes < 0:
+            raise ValueError(f"factor_bytes: must be >= 0 or None, got {self.factor_bytes}")
         if self.restart_scale < 0 or self.gibbs_burn_in < 0 or self.gibbs_max_sweeps < 2:
             raise ValueError("restart_scale, gibbs_burn_in must be >= 0, gibbs_max_sweeps >= 2")
 

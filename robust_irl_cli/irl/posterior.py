@@ -42,6 +42,7 @@ import numpy as np
 
 from ..core.mdp import TabularMDP
 from ..inference.batched import soft_policies, start_log_likelihoods
+from ..inference.kernels import factor_budget
 from ..inference.smoothing import Emissions, prepare_emissions
 from .mcmc_diagnostics import effective_sample_size, split_rhat
 
@@ -156,7 +157,8 @@ def sample_posterior(mdp: TabularMDP, log_emissions: np.ndarray | Emissions,
     ``theta_start (K,)`` (e.g. the fit's maximum). ``log_emissions``: as ``robust_irl``."""
     options = options or PosteriorOptions()
     t0 = time.perf_counter()
-    model = _Model(mdp, prepare_emissions(mdp, log_emissions), options.prior_scale)
+    model = _Model(mdp, prepare_emissions(mdp, log_emissions, factor_budget()),
+                   options.prior_scale)
     rng = np.random.default_rng(options.seed)
     k = mdp.num_features
     count = options.walker_count(k)

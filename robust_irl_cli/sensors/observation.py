@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.special import log_ndtr
 
+from ..core.parallel import ordered_map
 from ..domains import Domain, motion_kinds
 from .sound import expected_fit_params, log_likelihood_params, log_likelihood_samples
 
@@ -85,19 +86,28 @@ def sound_samples_emissions(
 def sound_samples_motion_emissions(motions: Motions, listener: np.ndarray,
                                    loudness: Sequence[float], taus: Sequence[np.ndarray],
                                    intensities: Sequence[np.ndarray],
-                                   sigma: float) -> np.ndarray:
+                                   sigma: float, jobs: int = 1) -> np.ndarray:
     """``sound_samples_emissions`` per distinct motion, ``(L, M)``, before the scatter to the
-    support (``motions.scatter``), in ``M / nnz`` of the memory."""
+    support (``motions.scatter``), in ``M / nnz`` of the memory. Epoch by epoch, so spans
+    of epochs can run in ``jobs`` forked processes (``core.parallel``): the same rows."""
     from .sound import motion_curve
 
     params = motion_curve(motions.start, motions.end, listener)
     k = np.asarray(loudness, dtype=np.float64)[motions.kind]
-    out = np.zeros((len(taus), len(motions.kind)))
-    for i, (tau, y) in enumerate(zip(taus, intensities)):
-        if len(tau) == 0:
-            continue
-        out[i] = log_likelihood_samples(tau, y, params, k, sigma)
-    return out
+
+    def rows(span: tuple[int, int]) -> np.ndarray:
+        out = np.zeros((span[1] - span[0], len(motions.kind)))
+        for i in range(*span):
+            if len(taus[i]):
+                out[i - span[0]] = log_likelihood_samples(taus[i], intensities[i], params, k,
+                                                          sigma)
+        return out
+
+    length = len(taus)
+    if jobs <= 1 or length < 2:
+        return rows((0, length))
+    cuts = np.linspace(0, length, min(length, 4 * jobs) + 1).astype(int)
+    return np.concatenate(ordered_map(rows, list(zip(cuts[:-1], cuts[1:])), jobs))
 
 
 def sound_params_emissions(

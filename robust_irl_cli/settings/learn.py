@@ -81,6 +81,13 @@ class LearnConfig:
         "the direction theta/|theta|'s and the policy stability (0: none; the paper's sweeps "
         "set 0: one interval per sweep point would multiply their cost)", min=0,
     )
+    jobs: int = spec(
+        0, help="worker processes for the bootstrap's refits, the sound calibration's starts, "
+        "the sound emissions and the baseline's decoding, and threads for robust-IRL's E-step "
+        "(0: one per core; `rirl run/learn --jobs N` with N > 1 learns the methods side by "
+        "side instead, one process each); the results are the same for any number, so it is "
+        "not part of the cache key", min=0,
+    )
     bootstrap_level: float = spec(0.95, help="the bootstrap intervals' coverage",
                                   min_exclusive=0, max=0.999)
     bootstrap_interval: Literal["t", "percentile"] = spec(

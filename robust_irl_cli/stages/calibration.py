@@ -10,6 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.parallel import resolve_jobs
 from ..domains import Domain, Motion
 from ..errors import UserError
 from ..irl.calibrate import (
@@ -145,7 +146,7 @@ def _calibrate_room(domain: Domain, cfg: Config, model, fit_options: FitOptions)
     start = room_start(model.samples, configured_gains(cfg), s.exponent,
                        s.wall_transmission if model.paths.walls.any() else 1.0)
     options = RoomCalibrationOptions(max_rounds=s.calibrate_max_rounds, tol=s.calibrate_tol,
-                                     free=free)
+                                     free=free, jobs=resolve_jobs(cfg.learn.jobs))
     return calibrate_room(domain.mdp, model, start, fit_options, options)
 
 
@@ -190,7 +191,7 @@ def calibrate(domain: Domain, ing: IngestResult, cfg: Config, model,
         raise UserError(f"{ing.path}: no sound noise estimate (no epoch could be fitted); "
                         "cannot calibrate the sound")
     options = CalibrationOptions(max_rounds=cfg.sound.calibrate_max_rounds,
-                                 tol=cfg.sound.calibrate_tol)
+                                 tol=cfg.sound.calibrate_tol, jobs=resolve_jobs(cfg.learn.jobs))
     t0 = time.perf_counter()
     result = calibrate_gains(domain.mdp, model, configured_gains(cfg), sigma, fit_options,
                              options)

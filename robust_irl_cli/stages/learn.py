@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.parallel import resolve_jobs
 from ..core.planning import soft_backup, value_iteration
 from ..domains import Domain, build_domain
 from ..errors import UserError
@@ -226,8 +227,8 @@ def epoch_motion_log_emissions(domain: Domain, ing: IngestResult, cfg: Config,
                                 "cannot use the samples likelihood")
             samples = [ing.sound(int(r)) for r in rows]
             log_m += sound_samples_motion_emissions(
-                motions, listener, loud, [s[0] for s in samples], [s[1] for s in samples], sigma
-            )
+                motions, listener, loud, [s[0] for s in samples], [s[1] for s in samples], sigma,
+                resolve_jobs(cfg.learn.jobs))
         else:
             params = df[["a", "b", "c"]].to_numpy(dtype=float)[rows]
             cov = _covariances(df)[rows]
@@ -295,17 +296,21 @@ POSTERIOR_KEYS = ("prior_scale", "credible_level")
 
 
 def fit_options(cfg: Config) -> FitOptions:
-    """Robust-IRL's options from the ``learn`` section, field by field by name."""
-    return FitOptions.from_mapping(to_mapping(cfg.learn))
+    """Robust-IRL's options from the ``learn`` section, field by field by name; the E-step
+    in ``learn.jobs`` threads (the same fit for any number)."""
+    mapping = dict(to_mapping(cfg.learn), threads=resolve_jobs(cfg.learn.jobs))
+    return FitOptions.from_mapping(mapping)
 
 
 def config_part(cfg: Config, method: str) -> dict:
     """The settings this stage's output depends on (the cache key's config): the sections it
     reads (domain, learn, sound, range) whole, but for what a method cannot use: the
     baselines do not run robust-IRL's fit (every ``FitOptions`` field but ``l2`` dropped),
-    the oracle reads no observations, and ``methods`` only lists what to run."""
+    the oracle reads no observations, ``methods`` only lists what to run, and ``jobs`` only
+    how many processes compute the same result."""
     learn = to_mapping(cfg.learn)
     learn.pop("methods")
+    learn.pop("jobs")
     if method != "robust" or cfg.learn.estimate == "map":
         for name in POSTERIOR_KEYS:  # only robust-IRL's posterior mean reads them
             learn.pop(name)

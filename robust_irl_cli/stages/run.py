@@ -104,12 +104,16 @@ def _learn_in_processes(input_path, cfg, methods, cache, jobs, force, method_don
 
 
 def _learn_one(input_path, cfg, method, root, force):
-    """One method in a worker: its result and the warnings it raised (category, text)."""
+    """One method in a worker: its result and the warnings it raised (category, text). The
+    cores are the methods' now: its bootstrap and calibration run in this process
+    (``learn.jobs`` 1, which the result does not depend on)."""
+    import dataclasses
     import warnings
 
     from .cache import Cache
     from .learn import learn
 
+    cfg = dataclasses.replace(cfg, learn=dataclasses.replace(cfg.learn, jobs=1))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         [result] = learn(input_path, cfg, [method], Cache(root), force=force)

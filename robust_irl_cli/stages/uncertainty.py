@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.parallel import resolve_jobs
 from ..core.planning import value_iteration
 from ..domains.base import Domain
 from ..irl.bootstrap import BootstrapOptions, BootstrapResult
@@ -112,12 +113,13 @@ def warnings_of(result: dict) -> list[str]:
 
 def bootstrap_run(domain: Domain, cfg: Config, options: FitOptions, log_emissions: np.ndarray,
                   truth, method: str, outcome: MethodOutcome) -> BootstrapResult | None:
-    """The bootstrap over windows of ``learn.bootstrap`` refits, or None when it is 0 or
-    there is one window (nothing to resample)."""
+    """The bootstrap over windows of ``learn.bootstrap`` refits in ``learn.jobs`` processes,
+    or None when it is 0 or there is one window (nothing to resample)."""
     if cfg.learn.bootstrap < 1 or log_emissions.shape[0] < 2:
         return None
     boot = BootstrapOptions(resamples=cfg.learn.bootstrap, level=cfg.learn.bootstrap_level,
-                            seed=cfg.learn.seed, interval=cfg.learn.bootstrap_interval)
+                            seed=cfg.learn.seed, interval=cfg.learn.bootstrap_interval,
+                            jobs=resolve_jobs(cfg.learn.jobs))
     return bootstrap_method(domain.mdp, log_emissions, method, options, outcome,
                             domain.discount, boot, truth)
 
