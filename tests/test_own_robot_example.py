@@ -77,3 +77,23 @@ def test_it_learns_the_robot_s_loudness_frames_and_reward(own_run):
     assert frames["frames"]["base_laser"]["placed_by"] == \
         "map -> base_link -> base_laser (/tf_static)"
     assert frames["left_out"] == {"off_map": 0, "on_wall": 0, "out_of_view": 0}
+
+
+def test_the_writer_s_raw_audio_is_read_as_audio(tmp_path):
+    """write_log.py --raw-audio (benchmarks/bench_phases.py's log): AudioStamped chunks on
+    /mic/audio in place of the loudness, every chunk read, and the loudness they carry."""
+    log = tmp_path / "audio.mcap"
+    subprocess.run([sys.executable, str(EXAMPLE / "write_log.py"), str(log), "--epochs", "24",
+                    "--raw-audio"], check=True, capture_output=True)
+    proc = subprocess.run([*RIRL, "ingest", str(log), "-c", str(EXAMPLE / "config.yaml"),
+                           "--set", "topics.audio=/mic/audio", "--cache-dir",
+                           str(tmp_path / "cache"), "-q"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    from robust_irl_cli.stages.ingest import load_ingest
+
+    ing = load_ingest(proc.stdout.strip().splitlines()[-1])
+    health = ing.meta["sound_health"]
+    assert health["samples"] == int(24 * 2.5 * 16000 / 512)  # every chunk, 1875
+    assert health["silent_chunks"] == health["non_positive"] > 0  # negative readings: silence
+    assert ing.epochs["n_sound"].sum() == health["samples"]
+    assert ing.epochs["rmse"].median() < 0.1  # the loudness curve fits the chunks' levels
