@@ -15,6 +15,7 @@ visited, and the ILE against the true reward.
 
     python benchmarks/bench_roomsim.py --jobs 2                   # every log found
     python benchmarks/bench_roomsim.py --logs tests/data/roomsim --variants intensity
+    python benchmarks/bench_roomsim.py --variants intensity --models room --diagnose
 
 Render the logs first (``python -m benchmarks.roomsim --scene hallway --seed 1 2 3 --minutes
 12 --out benchmarks/roomsim/logs``, and ``--scene office``; needs ``pip install
@@ -41,8 +42,8 @@ MODELS = {"ideal": [], "room": ["--set", "sound.model=room"],
           "room-no-outliers": ["--set", "sound.model=room", "--set", "sound.outliers=0"]}
 
 
-def _run(job: tuple[Path, str, str, Path]) -> dict:
-    truth_path, variant, model, cache = job
+def _run(job: tuple[Path, str, str, Path, bool]) -> dict:
+    truth_path, variant, model, cache, diagnose = job
     stem = truth_path.name.replace(".truth.json", "")
     log = truth_path.parent / f"{stem}-{variant}.mcap"
     cfg = truth_path.parent / f"{stem}-{variant}.yaml"
@@ -61,7 +62,44 @@ def _run(job: tuple[Path, str, str, Path]) -> dict:
     return {**row, "hit": s["cell"]["hit"], "hit_sighted": s["cell"]["hit_sighted"],
             "chance": s["cell"]["chance"], "true_loop": s["route"]["true_loop"],
             "loop_from": f"{s['route']['true_loop_from']}/{s['route']['states']}",
-            "ile": s["ile"], "theta": s["theta"]}
+            "ile": s["ile"], "theta": s["theta"],
+            **({"diagnosis": _diagnosis(truth_path, Path(env["RIRL_CACHE_DIR"]) / "learn")}
+               if diagnose and model != "ideal" else {})}
+
+
+def _diagnosis(truth_path: Path, learn: Path) -> dict:
+    """``benchmarks.roomsim.diagnose``'s figures the table prints."""
+    from benchmarks.roomsim.diagnose import diagnose
+
+    d = diagnose(truth_path, learn)
+    o = d["objective"]
+    return {"veto_learned": d["veto"]["learned"],
+            "veto_at_truth": d["veto"]["room_alone_at_true_motions"],
+            **{f"{room}_{sensor}": d["ceiling"][room][sensor]["hit"]
+               for room in ("room_alone", "room_outliers") for sensor in ("fused", "sound",
+                                                                           "range")},
+            "dj_alone": o["room_alone"] - o["learned"],
+            "dj_outliers": o["room_outliers"] - o["learned"]}
+
+
+def _diagnosis_table(rows: list[dict]) -> str:
+    lines = ["diagnosis (benchmarks/roomsim/diagnose.py): veto = epochs whose true motion lies "
+             ">12 nats below the best, under the calibrated room and the room alone at the "
+             "true motions; cell under a sharp true policy with the room fitted at the true "
+             "motions, alone and with outliers (fused/sound/range); dJ = J there less J at "
+             "the calibrated room",
+             f"{'log':<11} {'sound':<9} {'model':<16} {'veto':>11} {'alone f/s/r':>17} "
+             f"{'outliers f/s/r':>17} {'dJ alone':>9} {'dJ outl.':>9}"]
+    for r in rows:
+        d = r.get("diagnosis")
+        if not d:
+            continue
+        alone = "/".join(f"{d[f'room_alone_{k}']:.0%}" for k in ("fused", "sound", "range"))
+        outl = "/".join(f"{d[f'room_outliers_{k}']:.0%}" for k in ("fused", "sound", "range"))
+        lines.append(f"{r['log']:<11} {r['variant']:<9} {r['model']:<16} "
+                     f"{d['veto_learned']:>5.1%}/{d['veto_at_truth']:<5.1%} {alone:>17} "
+                     f"{outl:>17} {d['dj_alone']:>9.1f} {d['dj_outliers']:>9.1f}")
+    return "\n".join(lines)
 
 
 def _table(rows: list[dict]) -> str:
@@ -101,12 +139,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--json", type=Path, help="also write the rows to this file")
+    ap.add_argument("--diagnose", action="store_true",
+                    help="also run benchmarks/roomsim/diagnose.py on every room-model run")
     args = ap.parse_args(argv)
     truths = sorted(args.logs.glob("*.truth.json"))
     if not truths:
         raise SystemExit(f"{args.logs}: no *.truth.json (render the logs first: see --help)")
     with tempfile.TemporaryDirectory(prefix="bench-roomsim-") as tmp:
-        jobs = [(t, v, m, Path(tmp)) for t in truths for v in args.variants for m in args.models
+        jobs = [(t, v, m, Path(tmp), args.diagnose)
+                for t in truths for v in args.variants for m in args.models
                 if (t.parent / t.name.replace(".truth.json", f"-{v}.mcap")).is_file()]
         t0 = time.perf_counter()
         with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
@@ -114,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         wall = time.perf_counter() - t0
     print(_table(rows))
     print(_means(rows))
+    if args.diagnose:
+        print(_diagnosis_table(rows))
     print(f"{len(rows)} runs in {wall:.0f} s with {args.jobs} jobs on {platform.node()} "
           f"({platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
           f"Python {platform.python_version()})")

@@ -2,11 +2,12 @@
 
 ``python -m benchmarks.roomsim.diagnose TRUTH.json LEARN [--method robust] [--veto 12]``,
 ``LEARN`` a learn entry of ``sound.model: room`` (or a folder of them, as ``score``). Prints
-JSON with two diagnoses the README's "Sensors in a real room" quotes:
+JSON with the diagnoses the README's "Sensors in a real room" quotes:
 
 * ``veto``: under the room the entry calibrated (its outlier share as learned, and with it
-  set to 0), the share of epochs whose true motion's sound log-likelihood lies more than
-  ``--veto`` nats below the best motion's: one such epoch breaks the chain of positions
+  set to 0) and under the room alone fitted at the true motions (below), the share of
+  epochs whose true motion's sound log-likelihood lies more than ``--veto`` nats below
+  the best motion's: one such epoch breaks the chain of positions
   between two sightings.
 * ``ceiling``: the most probable cell against the true one (``score.hit_rates``) when the
   room is fitted at the true motions (``sound_room_fit.room_m_step`` with the truth's
@@ -139,16 +140,16 @@ def diagnose(truth_path: Path, learn: Path, method: str = "robust", veto: float 
     truth_u = true_motions(dom, truth, j)
     ok = truth_u >= 0
     alone = replace(learned, outlier=0.0)
-    vetoes = {"nats": veto, "epochs": int(ok.sum()), "outlier_share": learned.outlier,
-              "learned": veto_share(model.sound_log_likelihood(learned), truth_u, veto),
-              "learned_outliers_off": veto_share(model.sound_log_likelihood(alone), truth_u,
-                                                 veto)}
     onehot = np.zeros((int(ok.sum()), len(model.paths.kind)))
     onehot[np.arange(len(onehot)), truth_u[ok]] = 1.0
     known = SoundSamples(*(x[ok] for x in model.samples[:5]), model.samples.law)
     rooms = {"room_alone": at_true_motions(known, model, onehot, alone, ok),
              "room_outliers": at_true_motions(known, model, onehot,
                                               replace(learned, outlier=OUTLIER_START), ok)}
+    vetoes = {"nats": veto, "epochs": int(ok.sum()), "outlier_share": learned.outlier,
+              **{name: veto_share(model.sound_log_likelihood(room), truth_u, veto)
+                 for name, room in (("learned", learned), ("learned_outliers_off", alone),
+                                    ("room_alone_at_true_motions", rooms["room_alone"]))}}
     theta = np.array([truth["reward"][f] for f in dom.mdp.feature_names])
     policy = sharp_policy(dom, theta)
     ceiling = {name: hit_by_sensor(dom, model, room, policy, rows, ing, truth, len(full))

@@ -4,11 +4,11 @@ The room model (``sensors.sound_room``) bounds an epoch's evidence by its model 
 ``tau`` (offset) and ``kappa`` (trend), both Gaussian. Real epochs break it in ways no
 Gaussian of one scale covers: a robot that starts from rest after a turn ramps its motor up
 in the first second (a knee, not a trend), a door, a voice. Under a Gaussian such an epoch
-vetoes its true motion by tens of nats (on a room-acoustics rendering of the hallway ring,
-``benchmarks/roomsim`` hallway-s2, the true motion lay more than 12 nats below the best in
-10% of epochs, almost all of it the within-epoch shape), and one veto breaks the chain of
-positions between two sightings. The joint fit then bends the room to explain those epochs
-(loud stops, a distance exponent at its bound).
+vetoes its true motion by tens of nats (on the room-acoustics renderings of
+``benchmarks/roomsim``, the room alone fitted at the true motions puts the true motion
+more than 12 nats below the best in 1.9-10% of epochs: ``benchmarks/roomsim/diagnose.py``),
+and one veto breaks the chain of positions between two sightings. The joint fit then bends
+the room to explain those epochs (loud stops, a distance exponent at its bound).
 
 So each epoch's readings are a mixture: with probability ``1 - eps`` the room model at the
 epoch's motion, with probability ``eps`` a background model that knows no motion::
