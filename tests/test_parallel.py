@@ -147,20 +147,21 @@ def test_learn_jobs_is_not_in_the_cache_key():
 
 @needs_fork
 def test_rirl_learn_gives_the_same_result_with_one_and_two_jobs(tmp_path):
-    """The whole learn stage (sound calibration from two starts, the fit, 20 refits of each
-    method) with learn.jobs 1 and 2, each in a cache of its own."""
+    """The whole learn stage (sound calibration from two starts, the fit, 8 refits of each
+    method, more than the two workers so each takes several) with learn.jobs 1 and 2, each
+    in a cache of its own."""
     import json
 
     from paths import PATROL_YAML, RIRL
 
     log = tmp_path / "loud.mcap"
     subprocess.run([*RIRL, "simulate", "-c", PATROL_YAML, "-o", str(log), "--seed", "3", "-q",
-                    "--set", "sound.k_move=2.0", "--epochs", "120"], check=True)
+                    "--set", "sound.k_move=2.0", "--epochs", "80"], check=True)
     results = []
     for jobs in (1, 2):
         proc = subprocess.run(
             [*RIRL, "learn", str(log), "-c", PATROL_YAML, "--json", "-q", "-m", "robust",
-             "-m", "mlt", "--set", "sound.calibrate=true", "--set", "learn.bootstrap=20",
+             "-m", "mlt", "--set", "sound.calibrate=true", "--set", "learn.bootstrap=8",
              "--set", "learn.restarts=1", "--set", f"learn.jobs={jobs}",
              "--cache-dir", str(tmp_path / f"cache{jobs}")],
             capture_output=True, text=True)
