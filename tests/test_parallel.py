@@ -56,6 +56,19 @@ def test_a_worker_s_own_map_runs_in_the_worker_and_errors_come_back():
     assert parallel._TASK is None  # the next map starts clean
 
 
+def _resolved_in_a_worker(jobs):
+    return resolve_jobs(jobs)
+
+
+def test_jobs_zero_means_one_inside_a_pool_s_worker():
+    """A sweep's Dask workers are daemonic, as a multiprocessing pool's: the pool has the
+    cores, so 0 resolves to one there, and a number given stays as given."""
+    import multiprocessing as mp
+
+    with mp.get_context("fork").Pool(1) as pool:
+        assert pool.map(_resolved_in_a_worker, [0, 3]) == [1, 3]
+
+
 def test_jobs_zero_means_one_per_core():
     assert resolve_jobs(0) == parallel.available_cores() >= 1
     assert resolve_jobs(3) == 3

@@ -33,10 +33,15 @@ def available_cores() -> int:
 
 
 def resolve_jobs(jobs: int) -> int:
-    """``jobs`` worker processes, 0 meaning one per available core (``available_cores``)."""
+    """``jobs`` worker processes (or threads), 0 meaning one per available core
+    (``available_cores``), or one inside a daemonic process: a Dask or multiprocessing
+    worker is one of a pool that already has the cores (a sweep's), and its children or
+    threads would only contend with its peers. A ``jobs`` given is taken as given."""
     if jobs < 0:
         raise ValueError(f"jobs: must be >= 0 (0: one per core), got {jobs}")
-    return available_cores() if jobs == 0 else jobs
+    if jobs == 0:
+        return 1 if mp.current_process().daemon else available_cores()
+    return jobs
 
 
 def can_fork() -> bool:

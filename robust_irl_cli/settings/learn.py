@@ -84,7 +84,8 @@ class LearnConfig:
     jobs: int = spec(
         0, help="worker processes for the bootstrap's refits, the sound calibration's starts, "
         "the sound emissions and the baseline's decoding, and threads for robust-IRL's E-step "
-        "(0: one per core; `rirl run/learn --jobs N` with N > 1 learns the methods side by "
+        "(0: one per core, or one in a sweep's worker, whose pool has the cores; `rirl "
+        "run/learn --jobs N` with N > 1 learns the methods side by "
         "side instead, one process each); the results are the same for any number, so it is "
         "not part of the cache key", min=0,
     )
