@@ -34,20 +34,16 @@ import numpy as np
 
 from robust_irl_cli.core.planning import value_iteration
 from robust_irl_cli.inference.motion_form import MotionLogEmissions
-from robust_irl_cli.inference.smoothing import smooth
 from robust_irl_cli.irl.fit import robust_irl
 from robust_irl_cli.sensors.observation import support_motions
 from robust_irl_cli.sensors.sound_outliers import OUTLIER_START
 from robust_irl_cli.sensors.sound_room import RoomSound, SoundSamples
 from robust_irl_cli.sensors.sound_room_fit import FREE, room_m_step
-from robust_irl_cli.settings import config_from_mapping
-from robust_irl_cli.stages.cache import Cache
 from robust_irl_cli.stages.calibration import room_emission_model
-from robust_irl_cli.stages.ingest import load_ingest
 from robust_irl_cli.stages.learn import _full_windows, _range_motion_part, fit_options
 from robust_irl_cli.stages.posterior import learned_model
 
-from .score import find_entry, hit_rates, truth_epochs
+from .score import entry_inputs, find_entry, hit_rates, state_probs, truth_epochs
 
 SHARP = 0.999  # the true action's probability in the "sharp true policy"
 
@@ -112,21 +108,16 @@ def hit_by_sensor(dom, model, room: RoomSound, policy: np.ndarray, rows: np.ndar
                              ("range", model.other)):
         log_e = MotionLogEmissions(per_motion.reshape(windows, -1, per_motion.shape[1]),
                                    model.index)
-        post = smooth(dom.mdp, policy, log_e, transition_counts=False)
-        probs = post.marginals.sum(axis=-1).reshape(-1, dom.mdp.num_states)
-        out[name] = hit_rates(probs, rows, ing.epochs, dom, truth)
+        out[name] = hit_rates(state_probs(dom, policy, log_e), rows, ing.epochs, dom, truth)
     return out
 
 
 def diagnose(truth_path: Path, learn: Path, method: str = "robust", veto: float = 12.0
              ) -> dict:
-    """Both diagnoses of one learn entry (module docstring)."""
+    """The diagnoses of one learn entry (module docstring)."""
     truth = json.loads(Path(truth_path).read_text())
     entry = find_entry(Path(learn), method)
-    cache, manifest = Cache.of_entry(entry)
-    ing = load_ingest(cache.lookup("ingest", manifest["inputs"][0]))
-    part = manifest["config"]
-    cfg = config_from_mapping({k: part[k] for k in ("domain", "sound", "range", "learn")})
+    ing, cfg = entry_inputs(entry)
     if cfg.sound.model != "room":
         raise SystemExit(f"{entry}: not a room-model learn (sound.model {cfg.sound.model})")
     dom = learned_model(entry).domain

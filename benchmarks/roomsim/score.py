@@ -54,28 +54,41 @@ def posterior(entry: Path) -> tuple[np.ndarray, np.ndarray, pd.DataFrame, object
     calibrated (``result.json``'s ``sound_gains``, ``sound_calibration.noise_std``), else the
     configured ones, or the calibrated room (``calibration.recorded_emissions``); with the
     epochs-table rows ``(T,)`` it covers, the table, the domain."""
-    from robust_irl_cli.inference.smoothing import smooth
-    from robust_irl_cli.settings import config_from_mapping
     from robust_irl_cli.stages.calibration import recorded_emissions
-    from robust_irl_cli.stages.ingest import load_ingest
     from robust_irl_cli.stages.learn import _full_windows, _range_motion_part, learning_data
 
-    cache, manifest = Cache.of_entry(entry)
-    ing = load_ingest(cache.lookup("ingest", manifest["inputs"][0]))
-    part = manifest["config"]
-    cfg = config_from_mapping({k: part[k] for k in ("domain", "sound", "range", "learn")})
+    ing, cfg = entry_inputs(entry)
     model = learned_model(entry)
-    dom, obs = model.domain, part["learn"].get("observation", "fused")
+    dom, obs = model.domain, cfg.learn.observation
     result = json.loads((entry / "result.json").read_text())
     full, _, _ = _full_windows(ing, cfg, None)
     rows = np.concatenate(full)
     log_e = recorded_emissions(dom, ing, cfg, obs, rows, len(full),
                                lambda m: _range_motion_part(dom, ing, cfg, rows, m), result)
     data = learning_data(dom, ing, cfg, obs, log_emissions=log_e)
-    post = smooth(dom.mdp, model.soft, data.log_emissions, model.initial,
-                  transition_counts=False)
-    probs = post.marginals.sum(axis=-1).reshape(-1, dom.mdp.num_states)
-    return probs, rows, ing.epochs, dom
+    return state_probs(dom, model.soft, data.log_emissions, model.initial), rows, ing.epochs, dom
+
+
+def entry_inputs(entry: Path) -> tuple[object, object]:
+    """A learn entry's ingest result and the config it learned with (its manifest's
+    domain, sound, range and learn sections)."""
+    from robust_irl_cli.settings import config_from_mapping
+    from robust_irl_cli.stages.ingest import load_ingest
+
+    cache, manifest = Cache.of_entry(entry)
+    ing = load_ingest(cache.lookup("ingest", manifest["inputs"][0]))
+    part = manifest["config"]
+    return ing, config_from_mapping({k: part[k] for k in ("domain", "sound", "range",
+                                                          "learn")})
+
+
+def state_probs(dom, policy: np.ndarray, log_emissions, initial=None) -> np.ndarray:
+    """The smoothed state posterior ``(W * L, S)`` of ``log_emissions (W, L, nnz)`` under
+    ``policy``."""
+    from robust_irl_cli.inference.smoothing import smooth
+
+    post = smooth(dom.mdp, policy, log_emissions, initial, transition_counts=False)
+    return post.marginals.sum(axis=-1).reshape(-1, dom.mdp.num_states)
 
 
 def truth_epochs(table: pd.DataFrame, rows: np.ndarray, truth: dict) -> np.ndarray:
